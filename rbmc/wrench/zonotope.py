@@ -1,0 +1,167 @@
+"""Exact H-description of the L-inf wrench space of eq. (1) and the closed-form tests on it.
+
+With generators g_i = u_i [d_i; r_i x d_i] (u_i = t_max q_i the tension bound of boom i), the wrench
+space is the zonotope Z = {sum_i t_i g_i : 0 <= t_i <= 1}. Every facet normal of a full-dimensional
+zonotope in R^6 is orthogonal to 5 of its generators, so the normals a_S of all 5-subsets S
+(generalised cross products: signed 5x5 cofactors) give
+
+    Z = {w : lo(a_S) <= a_S . w <= hi(a_S) for all S},
+    hi(a) = sum_i max(0, a . g_i),   lo(a) = sum_i min(0, a . g_i).
+
+Any direction a yields a *valid* inequality (hi is the support function), so near-degenerate
+subsets never make a contained wrench look outside; the 5-subsets just make the description
+complete. When the generators do not span R^6 (fewer than 6 booms attached, coplanar geometry)
+Z has no interior and the 5-subsets miss the facets inside its span; ``facets(..., complete=True)``
+then adds the orthonormal complement of the span (from an SVD) to the generator set, so that the
+subsets of (r - 1) generators plus the (6 - r) complement vectors give the relative facets and the
+complement vectors themselves the equalities. It costs C(n + 6, 5) instead of C(n, 5) subsets;
+use ``is_degenerate`` to pick the few instances that need it.
+
+Everything here is for one stance; vmap over trials at the call site. Wrenches are (force;
+torque), N and Nm mixed as in the paper.
+"""
+
+from __future__ import annotations
+
+import itertools
+from functools import lru_cache
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+_SIGNS = np.array([(-1.0) ** j for j in range(6)])
+_MINORS = np.array([[c for c in range(6) if c != j] for j in range(6)])  # (6, 5) columns kept
+
+
+@lru_cache(maxsize=None)
+def subsets(n: int, k: int = 5) -> np.ndarray:
+    """All k-subsets of range(n), shape (C(n, k), k) int32 (static index table)."""
+    combos = list(itertools.combinations(range(n), k))
+    return np.array(combos, dtype=np.int32).reshape(len(combos), k)
+
+
+class Facets(NamedTuple):
+    """H-description of a zonotope: lo <= normals @ w <= hi on rows where ``valid``.
+
+    normals: unit facet normals (n_facets, 6); lo, hi: (n_facets,); valid: bool (n_facets,).
+    scale: sum of generator norms (a size for tolerances), ().
+    """
+
+    normals: jnp.ndarray
+    lo: jnp.ndarray
+    hi: jnp.ndarray
+    valid: jnp.ndarray
+    scale: jnp.ndarray
+
+
+def _cross5(rows):
+    """Generalised cross product of 5 vectors in R^6: rows (..., 5, 6) -> (..., 6)."""
+    minors = rows[..., _MINORS]  # (..., 5, 6, 5) -> pick columns per output component
+    minors = jnp.moveaxis(minors, -2, -3)  # (..., 6, 5, 5)
+    return jnp.asarray(_SIGNS, rows.dtype) * jnp.linalg.det(minors)
+
+
+def _rank_rtol(dtype) -> float:
+    return float(1e4 * jnp.finfo(dtype).eps)
+
+
+def is_degenerate(generators, rtol: float | None = None):
+    """True when the generators (6, n) do not span R^6 (relative singular-value test), ()."""
+    rtol = _rank_rtol(generators.dtype) if rtol is None else rtol
+    n = generators.shape[-1]
+    if n < 6:
+        return jnp.asarray(True)
+    s = jnp.linalg.svd(generators, compute_uv=False)
+    return s[-1] <= rtol * jnp.maximum(s[0], jnp.finfo(generators.dtype).tiny)
+
+
+def facets(generators, *, complete: bool = False, rtol: float | None = None) -> Facets:
+    """Facet description of Z = generators @ [0, 1]^n.
+
+    Args:
+      generators: (6, n) columns g_i (N / Nm). Zero columns (detached booms) are allowed.
+      complete: also handle generators that do not span R^6 (static; see module docstring).
+      rtol: relative singular-value threshold of the rank test used when ``complete``.
+    Returns:
+      Facets with C(n, 5) rows, or C(n + 6, 5) rows when ``complete``.
+    """
+    g = generators.T  # (n, 6)
+    n = g.shape[0]
+    dtype = g.dtype
+    scale = jnp.sum(jnp.linalg.norm(g, axis=-1))
+    if complete:
+        u, s, _ = jnp.linalg.svd(generators, full_matrices=True)
+        s_full = jnp.zeros(6, dtype).at[: s.shape[0]].set(s)
+        rtol = _rank_rtol(dtype) if rtol is None else rtol
+        in_complement = s_full <= rtol * jnp.maximum(s_full[0], jnp.finfo(dtype).tiny)
+        comp = (u * in_complement[None, :]).T  # (6, 6) rows: complement basis or zero
+        ext = jnp.concatenate([g, comp], axis=0)
+        idx = subsets(n + 6)
+    else:
+        if n < 5:
+            raise ValueError(f"facets: {n} generators cannot span R^6; use complete=True")
+        ext = g
+        idx = subsets(n)
+    a = _cross5(ext[idx])  # (m, 6)
+    norm = jnp.linalg.norm(a, axis=-1)
+    row_norms = jnp.linalg.norm(ext, axis=-1)[idx]
+    valid = norm > 1e3 * jnp.finfo(dtype).eps * jnp.prod(jnp.maximum(row_norms, 1e-300), axis=-1)
+    valid = valid & (norm > jnp.finfo(dtype).tiny)
+    a = a / jnp.where(valid, norm, 1.0)[:, None]
+    proj = a @ g.T  # (m, n): only real generators contribute to the support
+    hi = jnp.sum(jnp.maximum(proj, 0.0), axis=-1)
+    lo = jnp.sum(jnp.minimum(proj, 0.0), axis=-1)
+    return Facets(a, lo, hi, valid, scale)
+
+
+def signed_distance(f: Facets, w):
+    """Facet-signed distance of wrench w (6,) to the boundary of Z, ().
+
+    Inside Z this is the exact Euclidean distance to the boundary (the radius of the largest ball
+    about w inside Z); outside it is minus the largest facet violation, a lower bound on the
+    distance to Z. A zonotope without interior gives <= 0 everywhere."""
+    c = f.normals @ w
+    slack = jnp.minimum(f.hi - c, c - f.lo)
+    return jnp.min(jnp.where(f.valid, slack, jnp.inf))
+
+
+def default_tol(f: Facets):
+    """Membership tolerance, N: 64 machine epsilons of the wrench-space size."""
+    return 64.0 * jnp.finfo(f.normals.dtype).eps * jnp.maximum(f.scale, 1.0)
+
+
+def contains(f: Facets, w, tol=None):
+    """True iff w (6,) lies in Z, to ``tol`` (default ``default_tol``), ()."""
+    tol = default_tol(f) if tol is None else tol
+    return signed_distance(f, w) >= -tol
+
+
+def ray_extent(f: Facets, w, direction, tol=None):
+    """max{s >= 0 : w + s * direction in Z}, or -inf if no s >= 0 works, ().
+
+    Ray shooting through the facet description: each facet bounds s to an interval; the answer
+    is the upper end of their intersection with [0, inf)."""
+    tol = default_tol(f) if tol is None else tol
+    c = f.normals @ w
+    b = f.normals @ direction
+    nonzero = b != 0
+    safe_b = jnp.where(nonzero, b, 1.0)
+    up = jnp.where(b > 0, (f.hi + tol - c) / safe_b, (f.lo - tol - c) / safe_b)
+    dn = jnp.where(b > 0, (f.lo - tol - c) / safe_b, (f.hi + tol - c) / safe_b)
+    inside_slab = (c <= f.hi + tol) & (c >= f.lo - tol)
+    up = jnp.where(nonzero, up, jnp.where(inside_slab, jnp.inf, -jnp.inf))
+    dn = jnp.where(nonzero, dn, jnp.where(inside_slab, -jnp.inf, jnp.inf))
+    s_hi = jnp.min(jnp.where(f.valid, up, jnp.inf))
+    s_lo = jnp.maximum(jnp.max(jnp.where(f.valid, dn, -jnp.inf)), 0.0)
+    return jnp.where(s_lo <= s_hi, s_hi, -jnp.inf)
+
+
+def polytope_metric(f: Facets, w, directions, tol=None):
+    """The paper's stance metric at one pose: min_k max{kappa >= 0 : w + kappa E_k in Z}, ().
+
+    ``directions`` (n_basis, 6) are E_k = sigma_k B_k (see ``Task.directions``); -inf if the task
+    wrench cannot be reached along some direction (the stance MILP would be infeasible)."""
+    ext = jax.vmap(lambda e: ray_extent(f, w, e, tol))(directions)
+    return jnp.min(ext)
