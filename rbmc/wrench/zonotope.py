@@ -148,14 +148,21 @@ def ray_extent(f: Facets, w, direction, tol=None):
     b = f.normals @ direction
     nonzero = b != 0
     safe_b = jnp.where(nonzero, b, 1.0)
-    up = jnp.where(b > 0, (f.hi + tol - c) / safe_b, (f.lo - tol - c) / safe_b)
-    dn = jnp.where(b > 0, (f.lo - tol - c) / safe_b, (f.hi + tol - c) / safe_b)
-    inside_slab = (c <= f.hi + tol) & (c >= f.lo - tol)
-    up = jnp.where(nonzero, up, jnp.where(inside_slab, jnp.inf, -jnp.inf))
-    dn = jnp.where(nonzero, dn, jnp.where(inside_slab, -jnp.inf, jnp.inf))
-    s_hi = jnp.min(jnp.where(f.valid, up, jnp.inf))
-    s_lo = jnp.maximum(jnp.max(jnp.where(f.valid, dn, -jnp.inf)), 0.0)
-    return jnp.where(s_lo <= s_hi, s_hi, -jnp.inf)
+
+    def bounds(slack):  # interval of s allowed by each facet, with the facet widened by ``slack``
+        up = jnp.where(b > 0, (f.hi + slack - c) / safe_b, (f.lo - slack - c) / safe_b)
+        dn = jnp.where(b > 0, (f.lo - slack - c) / safe_b, (f.hi + slack - c) / safe_b)
+        inside_slab = (c <= f.hi + slack) & (c >= f.lo - slack)
+        up = jnp.where(nonzero, up, jnp.where(inside_slab, jnp.inf, -jnp.inf))
+        dn = jnp.where(nonzero, dn, jnp.where(inside_slab, -jnp.inf, jnp.inf))
+        return jnp.min(jnp.where(f.valid, up, jnp.inf)), jnp.max(jnp.where(f.valid, dn, -jnp.inf))
+
+    # Feasibility is decided with the tolerance (so a wrench on the boundary counts as reachable);
+    # the extent itself is the exact exit point.
+    s_hi_tol, s_lo_tol = bounds(tol)
+    s_hi, _ = bounds(0.0)
+    feasible = jnp.maximum(s_lo_tol, 0.0) <= s_hi_tol
+    return jnp.where(feasible, jnp.maximum(s_hi, 0.0), -jnp.inf)
 
 
 def polytope_metric(f: Facets, w, directions, tol=None):
