@@ -31,10 +31,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-_SIGNS = np.array([(-1.0) ** j for j in range(6)])
-_MINORS = np.array([[c for c in range(6) if c != j] for j in range(6)])  # (6, 5) columns kept
-
-
 @lru_cache(maxsize=None)
 def subsets(n: int, k: int = 5) -> np.ndarray:
     """All k-subsets of range(n), shape (C(n, k), k) int32 (static index table)."""
@@ -56,11 +52,48 @@ class Facets(NamedTuple):
     scale: jnp.ndarray
 
 
-def _cross5(rows):
-    """Generalised cross product of 5 vectors in R^6: rows (..., 5, 6) -> (..., 6)."""
-    minors = rows[..., _MINORS]  # (..., 5, 6, 5) -> pick columns per output component
-    minors = jnp.moveaxis(minors, -2, -3)  # (..., 6, 5, 5)
-    return jnp.asarray(_SIGNS, rows.dtype) * jnp.linalg.det(minors)
+@lru_cache(maxsize=None)
+def _minor_tables(n: int):
+    """Index tables for all k x k minors (k = 2..5) of an (n, 6) matrix by Laplace expansion along
+    the first row: minor(R, C) = sum_j (-1)^j M[R[0], C[j]] minor(R[1:], C without C[j]).
+
+    Level 1 is the matrix itself (flattened, index r * 6 + c). Returns, per level k >= 2,
+    (first_row (N_k,), cols (N_k, k), sub (N_k, k)) and the level-5 index of each (5-subset, dropped
+    column j) so that the cross product is a_S[j] = (-1)^j minor5[idx[S, j]]."""
+    prev = {((r,), (c,)): r * 6 + c for r in range(n) for c in range(6)}
+    levels = []
+    for k in range(2, 6):
+        rows = list(itertools.combinations(range(n), k))
+        cols = list(itertools.combinations(range(6), k))
+        index, first, colidx, sub = {}, [], [], []
+        for R in rows:
+            for C in cols:
+                index[(R, C)] = len(first)
+                first.append(R[0])
+                colidx.append(C)
+                sub.append([prev[(R[1:], C[:j] + C[j + 1:])] for j in range(k)])
+        levels.append((np.array(first, np.int32), np.array(colidx, np.int32), np.array(sub, np.int32)))
+        prev = index
+    five = [[prev[(S, tuple(c for c in range(6) if c != j))] for j in range(6)]
+            for S in itertools.combinations(range(n), 5)]
+    return levels, np.array(five, np.int32)
+
+
+_ALTERNATING = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+
+
+def _cross5_all(m):
+    """Generalised cross products of every 5-subset of the rows of m (n, 6) -> (C(n, 5), 6), in
+    the order of ``subsets(n)``. Built from all minors level by level (gathers and multiply-adds
+    only, no LU), which is cheap in memory and fuses well on GPUs."""
+    n = m.shape[0]
+    levels, five = _minor_tables(n)
+    minors = m.reshape(-1)
+    for first, cols, sub in levels:
+        k = cols.shape[1]
+        signs = jnp.asarray(_ALTERNATING[:k], m.dtype)
+        minors = jnp.sum(signs * m[first[:, None], cols] * minors[sub], axis=-1)
+    return minors[five] * jnp.asarray(_ALTERNATING, m.dtype)
 
 
 def _rank_rtol(dtype) -> float:
@@ -104,7 +137,7 @@ def facets(generators, *, complete: bool = False, rtol: float | None = None) -> 
             raise ValueError(f"facets: {n} generators cannot span R^6; use complete=True")
         ext = g
         idx = subsets(n)
-    a = _cross5(ext[idx])  # (m, 6)
+    a = _cross5_all(ext)  # (m, 6), rows in the order of idx
     norm = jnp.linalg.norm(a, axis=-1)
     row_norms = jnp.linalg.norm(ext, axis=-1)[idx]
     valid = norm > 1e3 * jnp.finfo(dtype).eps * jnp.prod(jnp.maximum(row_norms, 1e-300), axis=-1)
