@@ -1,5 +1,5 @@
 """Boom geometry at a body pose: directions, lever arms, unit wrenches and cone tests (pure JAX,
-one stance at one pose; vmap at the call site)."""
+broadcasting over leading axes)."""
 
 from __future__ import annotations
 
@@ -13,26 +13,29 @@ def unit_wrenches(attachments, sites, position, quat):
 
     Args:
       attachments: boom attachment points, body frame, m (n_booms, 3).
-      sites: world positions of the grasp site each boom is clipped to, m (n_booms, 3).
-      position: body position, world frame, m (3,).
-      quat: body orientation, wxyz, body -> world (4,).
+      sites: world positions of the grasp site each boom is clipped to, m (..., n_booms, 3).
+      position: body position, world frame, m (..., 3).
+      quat: body orientation, wxyz, body -> world (..., 4).
+    Leading axes broadcast against each other.
     Returns:
-      G: unit wrench per boom, (6, n_booms): column i is [d_i; r_i x d_i], the wrench on the body
-        per newton of tension (world frame, torque about the body origin).
-      d: unit directions from the world attachment point to the site (n_booms, 3).
-      length: attachment-to-site distances, m (n_booms,).
+      G: unit wrench per boom, (..., 6, n_booms): column i is [d_i; r_i x d_i], the wrench on the
+        body per newton of tension (world frame, torque about the body origin).
+      d: unit directions from the world attachment point to the site (..., n_booms, 3).
+      length: attachment-to-site distances, m (..., n_booms).
     """
-    rot = quat_to_matrix(quat)
-    r = attachments @ rot.T
-    delta = sites - (position + r)
+    rot = quat_to_matrix(quat)  # (..., 3, 3)
+    r = jnp.einsum("...ij,nj->...ni", rot, attachments)  # (..., n, 3)
+    delta = sites - (position[..., None, :] + r)
     length = jnp.linalg.norm(delta, axis=-1)
     d = delta / jnp.maximum(length, jnp.finfo(delta.dtype).tiny)[..., None]
-    g = jnp.concatenate([d, jnp.cross(r, d)], axis=-1).T
+    r = jnp.broadcast_to(r, d.shape)
+    g = jnp.swapaxes(jnp.concatenate([d, jnp.cross(r, d)], axis=-1), -1, -2)
     return g, d, length
 
 
 def cone_cosines(cone_axes, d, quat):
-    """cos of the angle between each boom direction d_i (n_booms, 3) and its cone axis (body frame
-    (n_booms, 3), rotated to the world by ``quat``); the cone holds iff this >= cos(half_angle)."""
-    axes = cone_axes @ quat_to_matrix(quat).T
+    """cos of the angle between each boom direction d_i (..., n_booms, 3) and its cone axis (body
+    frame (n_booms, 3), rotated to the world by ``quat`` (..., 4)), (..., n_booms); the cone
+    constraint holds iff this is >= cos(half_angle)."""
+    axes = jnp.einsum("...ij,nj->...ni", quat_to_matrix(quat), cone_axes)
     return jnp.sum(axes * d, axis=-1)

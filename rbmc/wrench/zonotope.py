@@ -17,8 +17,8 @@ subsets of (r - 1) generators plus the (6 - r) complement vectors give the relat
 complement vectors themselves the equalities. It costs C(n + 6, 5) instead of C(n, 5) subsets;
 use ``is_degenerate`` to pick the few instances that need it.
 
-Everything here is for one stance; vmap over trials at the call site. Wrenches are (force;
-torque), N and Nm mixed as in the paper.
+Every function takes leading batch axes itself (see ``_cross5_all`` for why this kernel is not
+written for one stance and vmapped). Wrenches are (force; torque), N and Nm mixed as in the paper.
 """
 
 from __future__ import annotations
@@ -79,21 +79,30 @@ def _minor_tables(n: int):
     return levels, np.array(five, np.int32)
 
 
-_ALTERNATING = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+_ALTERNATING = (1.0, -1.0, 1.0, -1.0, 1.0, -1.0)
 
 
 def _cross5_all(m):
-    """Generalised cross products of every 5-subset of the rows of m (n, 6) -> (C(n, 5), 6), in
-    the order of ``subsets(n)``. Built from all minors level by level (gathers and multiply-adds
-    only, no LU), which is cheap in memory and fuses well on GPUs."""
-    n = m.shape[0]
+    """Generalised cross products of every 5-subset of the rows of m (..., n, 6) -> (..., C(n, 5), 6),
+    in the order of ``subsets(n)``.
+
+    Built from all minors level by level (constant-index row gathers and multiply-adds only, no LU).
+    The batch is moved to the trailing axis so each gather copies contiguous rows: measured on 2 CPU
+    cores this is ~37x faster than the same code under ``jax.vmap`` (whose batched gathers are scalar
+    loops), which is why this kernel takes leading batch axes itself instead of being vmapped."""
+    n = m.shape[-2]
+    batch = m.shape[:-2]
     levels, five = _minor_tables(n)
-    minors = m.reshape(-1)
+    flat = jnp.moveaxis(m.reshape((-1, n * 6)), 0, -1)  # (n * 6, B)
+    minors = flat
     for first, cols, sub in levels:
-        k = cols.shape[1]
-        signs = jnp.asarray(_ALTERNATING[:k], m.dtype)
-        minors = jnp.sum(signs * m[first[:, None], cols] * minors[sub], axis=-1)
-    return minors[five] * jnp.asarray(_ALTERNATING, m.dtype)
+        acc = 0.0
+        for j in range(cols.shape[1]):
+            acc = acc + _ALTERNATING[j] * flat[first * 6 + cols[:, j]] * minors[sub[:, j]]
+        minors = acc
+    out = minors[five.reshape(-1)].reshape(five.shape + minors.shape[1:])  # (C, 6, B)
+    out = out * jnp.asarray(_ALTERNATING, m.dtype)[None, :, None]
+    return jnp.moveaxis(out, -1, 0).reshape(batch + five.shape)
 
 
 def _rank_rtol(dtype) -> float:
@@ -101,63 +110,65 @@ def _rank_rtol(dtype) -> float:
 
 
 def is_degenerate(generators, rtol: float | None = None):
-    """True when the generators (6, n) do not span R^6 (relative singular-value test), ()."""
+    """True when the generators (..., 6, n) do not span R^6 (relative singular-value test), (...,)."""
     rtol = _rank_rtol(generators.dtype) if rtol is None else rtol
     n = generators.shape[-1]
     if n < 6:
-        return jnp.asarray(True)
+        return jnp.ones(generators.shape[:-2], bool)
     s = jnp.linalg.svd(generators, compute_uv=False)
-    return s[-1] <= rtol * jnp.maximum(s[0], jnp.finfo(generators.dtype).tiny)
+    return s[..., -1] <= rtol * jnp.maximum(s[..., 0], jnp.finfo(generators.dtype).tiny)
 
 
 def facets(generators, *, complete: bool = False, rtol: float | None = None) -> Facets:
-    """Facet description of Z = generators @ [0, 1]^n.
+    """Facet description of Z = generators @ [0, 1]^n, batched over leading axes.
 
     Args:
-      generators: (6, n) columns g_i (N / Nm). Zero columns (detached booms) are allowed.
+      generators: (..., 6, n) columns g_i (N / Nm). Zero columns (detached booms) are allowed.
       complete: also handle generators that do not span R^6 (static; see module docstring).
       rtol: relative singular-value threshold of the rank test used when ``complete``.
     Returns:
-      Facets with C(n, 5) rows, or C(n + 6, 5) rows when ``complete``.
+      Facets with m = C(n, 5) rows, or C(n + 6, 5) rows when ``complete``: normals (..., m, 6),
+      lo, hi, valid (..., m), scale (...).
     """
-    g = generators.T  # (n, 6)
-    n = g.shape[0]
+    g = jnp.swapaxes(generators, -1, -2)  # (..., n, 6)
+    n = g.shape[-2]
     dtype = g.dtype
-    scale = jnp.sum(jnp.linalg.norm(g, axis=-1))
+    scale = jnp.sum(jnp.linalg.norm(g, axis=-1), axis=-1)
     if complete:
         u, s, _ = jnp.linalg.svd(generators, full_matrices=True)
-        s_full = jnp.zeros(6, dtype).at[: s.shape[0]].set(s)
+        s_full = jnp.zeros(generators.shape[:-2] + (6,), dtype).at[..., : s.shape[-1]].set(s)
         rtol = _rank_rtol(dtype) if rtol is None else rtol
-        in_complement = s_full <= rtol * jnp.maximum(s_full[0], jnp.finfo(dtype).tiny)
-        comp = (u * in_complement[None, :]).T  # (6, 6) rows: complement basis or zero
-        ext = jnp.concatenate([g, comp], axis=0)
+        tiny = jnp.finfo(dtype).tiny
+        in_complement = s_full <= rtol * jnp.maximum(s_full[..., :1], tiny)
+        comp = jnp.swapaxes(u * in_complement[..., None, :], -1, -2)  # rows: complement basis or zero
+        ext = jnp.concatenate([g, comp], axis=-2)
         idx = subsets(n + 6)
     else:
         if n < 5:
             raise ValueError(f"facets: {n} generators cannot span R^6; use complete=True")
         ext = g
         idx = subsets(n)
-    a = _cross5_all(ext)  # (m, 6), rows in the order of idx
+    a = _cross5_all(ext)  # (..., m, 6), rows in the order of idx
     norm = jnp.linalg.norm(a, axis=-1)
-    row_norms = jnp.linalg.norm(ext, axis=-1)[idx]
-    valid = norm > 1e3 * jnp.finfo(dtype).eps * jnp.prod(jnp.maximum(row_norms, 1e-300), axis=-1)
-    valid = valid & (norm > jnp.finfo(dtype).tiny)
-    a = a / jnp.where(valid, norm, 1.0)[:, None]
-    proj = a @ g.T  # (m, n): only real generators contribute to the support
+    row_norms = jnp.linalg.norm(ext, axis=-1)[..., idx]  # (..., m, 5)
+    eps = jnp.finfo(dtype).eps
+    valid = (norm > 1e3 * eps * jnp.prod(jnp.maximum(row_norms, 1e-300), axis=-1)) & (norm > jnp.finfo(dtype).tiny)
+    a = a / jnp.where(valid, norm, 1.0)[..., None]
+    proj = jnp.einsum("...mk,...nk->...mn", a, g)  # only real generators contribute to the support
     hi = jnp.sum(jnp.maximum(proj, 0.0), axis=-1)
     lo = jnp.sum(jnp.minimum(proj, 0.0), axis=-1)
     return Facets(a, lo, hi, valid, scale)
 
 
 def signed_distance(f: Facets, w):
-    """Facet-signed distance of wrench w (6,) to the boundary of Z, ().
+    """Facet-signed distance of wrench w (..., 6) to the boundary of Z, (...).
 
     Inside Z this is the exact Euclidean distance to the boundary (the radius of the largest ball
     about w inside Z); outside it is minus the largest facet violation, a lower bound on the
     distance to Z. A zonotope without interior gives <= 0 everywhere."""
-    c = f.normals @ w
+    c = jnp.einsum("...mk,...k->...m", f.normals, w)
     slack = jnp.minimum(f.hi - c, c - f.lo)
-    return jnp.min(jnp.where(f.valid, slack, jnp.inf))
+    return jnp.min(jnp.where(f.valid, slack, jnp.inf), axis=-1)
 
 
 def default_tol(f: Facets):
@@ -166,19 +177,20 @@ def default_tol(f: Facets):
 
 
 def contains(f: Facets, w, tol=None):
-    """True iff w (6,) lies in Z, to ``tol`` (default ``default_tol``), ()."""
+    """True iff w (..., 6) lies in Z, to ``tol`` (default ``default_tol``), (...)."""
     tol = default_tol(f) if tol is None else tol
     return signed_distance(f, w) >= -tol
 
 
 def ray_extent(f: Facets, w, direction, tol=None):
-    """max{s >= 0 : w + s * direction in Z}, or -inf if no s >= 0 works, ().
+    """max{s >= 0 : w + s * direction in Z}, or -inf if no s >= 0 works; w, direction (..., 6) -> (...).
 
     Ray shooting through the facet description: each facet bounds s to an interval; the answer
     is the upper end of their intersection with [0, inf)."""
     tol = default_tol(f) if tol is None else tol
-    c = f.normals @ w
-    b = f.normals @ direction
+    c = jnp.einsum("...mk,...k->...m", f.normals, w)
+    b = jnp.einsum("...mk,...k->...m", f.normals, direction)
+    tol = jnp.asarray(tol)[..., None]
     nonzero = b != 0
     safe_b = jnp.where(nonzero, b, 1.0)
 
@@ -188,7 +200,8 @@ def ray_extent(f: Facets, w, direction, tol=None):
         inside_slab = (c <= f.hi + slack) & (c >= f.lo - slack)
         up = jnp.where(nonzero, up, jnp.where(inside_slab, jnp.inf, -jnp.inf))
         dn = jnp.where(nonzero, dn, jnp.where(inside_slab, -jnp.inf, jnp.inf))
-        return jnp.min(jnp.where(f.valid, up, jnp.inf)), jnp.max(jnp.where(f.valid, dn, -jnp.inf))
+        return (jnp.min(jnp.where(f.valid, up, jnp.inf), axis=-1),
+                jnp.max(jnp.where(f.valid, dn, -jnp.inf), axis=-1))
 
     # Feasibility is decided with the tolerance (so a wrench on the boundary counts as reachable);
     # the extent itself is the exact exit point.
@@ -199,9 +212,9 @@ def ray_extent(f: Facets, w, direction, tol=None):
 
 
 def polytope_metric(f: Facets, w, directions, tol=None):
-    """The paper's stance metric at one pose: min_k max{kappa >= 0 : w + kappa E_k in Z}, ().
+    """The paper's stance metric at one pose: min_k max{kappa >= 0 : w + kappa E_k in Z}, (...).
 
     ``directions`` (n_basis, 6) are E_k = sigma_k B_k (see ``Task.directions``); -inf if the task
     wrench cannot be reached along some direction (the stance MILP would be infeasible)."""
-    ext = jax.vmap(lambda e: ray_extent(f, w, e, tol))(directions)
-    return jnp.min(ext)
+    ext = [ray_extent(f, w, directions[k], tol) for k in range(directions.shape[0])]
+    return jnp.min(jnp.stack(ext, axis=-1), axis=-1)
