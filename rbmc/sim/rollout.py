@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import typing
 
 import jax
 import jax.numpy as jnp
@@ -161,8 +162,20 @@ def _lost(model: SimModel, state: BodyState):
     return jnp.any(jnp.sum(radial * radial, axis=-1) >= model.cave_radius**2)
 
 
-def rollout_one(model: SimModel, options: PhysicsOptions, planner, trial: TrialInputs) -> SimOutcome:
-    """Roll out one trial (unbatched ``trial``); returns a SimOutcome of scalars (detached (n_booms,))."""
+class Trace(typing.NamedTuple):
+    """Per-physics-step record of one trial (``rollout_one(..., record=True)``), pre-step state:
+    position (n_steps, 3) m, quat (n_steps, 4) wxyz, tensions (n_steps, n_booms) N applied."""
+
+    position: jax.Array
+    quat: jax.Array
+    tensions: jax.Array
+
+
+def rollout_one(model: SimModel, options: PhysicsOptions, planner, trial: TrialInputs, *, record: bool = False):
+    """Roll out one trial (unbatched ``trial``).
+
+    Returns a SimOutcome of scalars (detached: (n_booms,)); with ``record`` (static) the pair
+    (SimOutcome, Trace)."""
     dtype = model.attachments.dtype
     m = model.mjx_model
     dt = options.physics_dt
@@ -227,7 +240,8 @@ def rollout_one(model: SimModel, options: PhysicsOptions, planner, trial: TrialI
             peak_t=upd(st["peak_t"], jnp.maximum(st["peak_t"], jnp.max(t_app))),
         )
         d = mjx.step(m, d.replace(xfrc_applied=xfrc))
-        return (d, attached, st)
+        y = Trace(state.position, state.quat, t_app) if record else None
+        return (d, attached, st), y
 
     def control_step(carry, c):
         d, attached, vib, st = carry
@@ -242,17 +256,17 @@ def rollout_one(model: SimModel, options: PhysicsOptions, planner, trial: TrialI
                   first_infeasible=jnp.where(bad & jnp.isinf(st["first_infeasible"]), time, st["first_infeasible"]))
         vib = dist.vibration_step(vib, key, c, vib_a, vib_b)
         ks = c * options.substeps + jnp.arange(options.substeps, dtype=jnp.int32)
-        inner, _ = jax.lax.scan(lambda cr, k: (physics_step(cr, k, tensions, tau, vib), None), (d, attached, st), ks)
-        d, attached, st = inner
-        return (d, attached, vib, st), None
+        (d, attached, st), ys = jax.lax.scan(lambda cr, k: physics_step(cr, k, tensions, tau, vib),
+                                             (d, attached, st), ks)
+        return (d, attached, vib, st), ys
 
-    (d, attached, _, st), _ = jax.lax.scan(control_step, carry0, jnp.arange(options.n_control, dtype=jnp.int32))
+    (d, attached, _, st), trace = jax.lax.scan(control_step, carry0, jnp.arange(options.n_control, dtype=jnp.int32))
     duration = jnp.asarray(options.n_steps * dt, dtype)
     exceeded = jnp.isfinite(st["first_exceed"])
     settled = st["last_exceed"] < duration - options.settle_time
     outcome = jnp.where(st["lost"], Outcome.LOST,
                         jnp.where(~exceeded, Outcome.HELD, jnp.where(settled, Outcome.RECOVERED, Outcome.UNSETTLED)))
-    return SimOutcome(
+    out = SimOutcome(
         outcome=outcome.astype(jnp.int32), lost=st["lost"], lost_time=st["lost_time"],
         peak_position_error=st["peak_p"], peak_orientation_error=st["peak_r"],
         final_position_error=st["final_p"], final_orientation_error=st["final_r"],
@@ -260,6 +274,9 @@ def rollout_one(model: SimModel, options: PhysicsOptions, planner, trial: TrialI
         detached=~attached, n_detached=st["n_detached"], first_detach_time=st["first_detach"],
         infeasible_replans=st["infeasible"], first_infeasible_time=st["first_infeasible"], peak_tension=st["peak_t"],
     )
+    if record:
+        return out, jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), trace)
+    return out
 
 
 @functools.partial(jax.jit, static_argnames=("options", "planner"))
