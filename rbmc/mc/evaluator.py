@@ -1,0 +1,208 @@
+"""One sweep cell of the Monte-Carlo study: caves -> tasks -> stances -> trial batches -> records.
+
+``evaluate_cell`` is the pipeline of DESIGN.md; it reads like the paper's Section III-D: plan the
+stances (cached), then for each (task family, morphology) run the trial chunks through the batched
+stages (sample, geometry, tensions and outcomes) and collect per-trial records.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rbmc.config import Config
+from rbmc.mc import kernels
+from rbmc.mc.devices import Placement
+from rbmc.mc.outcomes import Outcome
+from rbmc.mc.scenario import FAMILY_INDEX, build_caves, build_robot, build_tasks
+from rbmc.plan.stance import plan_stance
+
+FAMILIES = list(FAMILY_INDEX)
+PLANNERS = ["naive", "optimal"]
+MORPHOLOGIES = ["cable", "boom"]
+LABELS = {"planner": PLANNERS, "morphology": MORPHOLOGIES, "family": FAMILIES}
+EVALUABLE = ("optimal", "time_limit", "feasible", "solution_limit")
+
+
+@dataclasses.dataclass
+class CellResult:
+    records: dict[str, np.ndarray]
+    stances: list[dict]
+    timings: dict[str, float]
+    dtype: str
+    device: str
+
+
+def resolve_dtype(cfg: Config) -> str:
+    if cfg.evaluation.dtype != "auto":
+        return cfg.evaluation.dtype
+    return "float64" if jax.default_backend() == "cpu" else "float32"
+
+
+def plan_stances(cfg: Config, caves, cache_dir: str | None):
+    """Plan every (cave, family, task, planner) stance with the cable model (the paper's planner
+    has no boom variant; booms reuse the stance). Returns (tasks, plans) keyed by
+    (cave, family) -> [Task] and (cave, family, task, planner) -> StancePlan."""
+    robot = build_robot(cfg, "cable")
+    p = cfg.planning
+    tasks, plans = {}, {}
+    for ci, cave in enumerate(caves):
+        for family in cfg.tasks.families:
+            tasks[ci, family] = build_tasks(cfg, robot, family, ci)
+            for ti, task in enumerate(tasks[ci, family]):
+                for planner in p.planners:
+                    plans[ci, family, ti, planner] = plan_stance(
+                        robot, cave, task, planner, formulation=p.formulation, quality=p.quality,
+                        confidence=p.confidence, solver=p.solver, time_limit=p.time_limit,
+                        cache_dir=cache_dir if p.cache else None)
+    return tasks, plans
+
+
+def _task_arrays(cfg: Config, tasks_by_cave, family: str, dtype) -> tuple[kernels.Tasks, dict]:
+    root = jax.random.PRNGKey(cfg.seed)
+    rows, slot = [], {}
+    for (ci, fam), tasks in sorted(tasks_by_cave.items()):
+        if fam != family:
+            continue
+        for ti, t in enumerate(tasks):
+            key = jax.random.fold_in(jax.random.fold_in(jax.random.fold_in(root, ci), FAMILY_INDEX[fam]), ti)
+            slot[ci, ti] = len(rows)
+            rows.append((t, np.asarray(key)))
+    f = lambda get: jnp.asarray(np.stack([get(t) for t, _ in rows]), dtype)  # noqa: E731
+    arrays = kernels.Tasks(
+        positions=f(lambda t: t.positions), quats=f(lambda t: t.quats), wrenches=f(lambda t: t.wrenches),
+        wrench_var=f(lambda t: t.wrench_var), position_var=f(lambda t: t.position_var),
+        orientation_var=f(lambda t: np.float64(t.orientation_var)),
+        keys=jnp.asarray(np.stack([k for _, k in rows])),
+    )
+    return arrays, slot
+
+
+def _group_arrays(caves, entries, slot, dtype) -> kernels.Groups:
+    cols = {k: [] for k in kernels.Groups._fields}
+    for (ci, ti, plan) in entries:
+        cave, a = caves[ci], np.asarray(plan.assignment)
+        cols["task"].append(slot[ci, ti])
+        cols["sites"].append(cave.positions[a])
+        cols["normals"].append(cave.normals[a])
+        cols["fn"].append(cave.normal_force[a])
+        cols["ft"].append(cave.transverse_force[a])
+        cols["sn"].append(cave.normal_stdev[a])
+        cols["st"].append(cave.transverse_stdev[a])
+        cols["upper"].append(np.asarray(plan.upper))
+    return kernels.Groups(**{k: jnp.asarray(np.stack(v), jnp.int32 if k == "task" else dtype) for k, v in cols.items()})
+
+
+class _Stages:
+    """The three jitted stages of one (family, morphology) batch, compiled once per shape."""
+
+    def __init__(self, setup, attachments, cone_axes, n_booms, dtype):
+        self.sample = jax.jit(lambda t, k, j: kernels.sample(t, k, j, n_booms, dtype))
+        self.geometry = jax.jit(lambda grp, gi, s: kernels.geometry(setup, attachments, cone_axes, grp, gi, s))
+        self.finish = jax.jit(lambda g, s: kernels.tensions_and_outcomes(setup, g, s))
+
+
+def evaluate_cell(cfg: Config, *, cache_dir: str | None = None, progress: Callable[[int], None] | None = None,
+                  placement: Placement | None = None) -> CellResult:
+    timings = {"planning": 0.0, "compile": 0.0, "sampling": 0.0, "geometry": 0.0, "tensions": 0.0,
+               "transfer": 0.0}
+    dtype_name = resolve_dtype(cfg)
+    if dtype_name == "float64":
+        jax.config.update("jax_enable_x64", True)  # the float64 reference path needs x64 arrays
+    dtype = jnp.float64 if dtype_name == "float64" else jnp.float32
+    placement = placement or Placement.create(cfg.evaluation.shard)
+
+    t0 = time.perf_counter()
+    caves = build_caves(cfg)
+    tasks, plans = plan_stances(cfg, caves, cache_dir)
+    timings["planning"] = time.perf_counter() - t0
+    stances = [dict(cave=ci, family=fam, task=ti, planner=pl, **plans[ci, fam, ti, pl].to_record())
+               for (ci, fam, ti, pl) in plans]
+
+    chunks: list[dict[str, np.ndarray]] = []
+    trials = cfg.tasks.trials
+    for family in cfg.tasks.families:
+        task_arrays, slot = _task_arrays(cfg, tasks, family, dtype)
+        n_steps = task_arrays.positions.shape[1]
+        per_chunk = placement.round(max(1, cfg.evaluation.chunk_size // n_steps))
+        for morphology in cfg.robot.morphologies:
+            robot = build_robot(cfg, morphology)
+            setup = kernels.StaticSetup(
+                morphology=morphology, shoulder=robot.total_shoulder(), cos_cone=math.cos(robot.cone_half_angle),
+                cone_check=cfg.evaluation.cone_check, constant_strength=cfg.evaluation.strength == "constant",
+                t_max=robot.t_max)
+            entries, labels, skipped = [], [], []
+            for (ci, fam, ti, pl), plan in plans.items():
+                if fam != family:
+                    continue
+                label = (ci, ti, PLANNERS.index(pl), MORPHOLOGIES.index(morphology), FAMILY_INDEX[family])
+                if plan.status in EVALUABLE:
+                    entries.append((ci, ti, plan))
+                    labels.append(label)
+                else:
+                    skipped.append(label)
+            for label in skipped:
+                chunks.append(_not_evaluated(label, trials, robot.n_booms))
+                if progress:
+                    progress(trials)
+            if not entries:
+                continue
+            groups = placement.replicate(_group_arrays(caves, entries, slot, dtype))
+            tasks_dev = placement.replicate(task_arrays)
+            stages = _Stages(setup, jnp.asarray(robot.attachments, dtype), jnp.asarray(robot.cone_axes, dtype),
+                             robot.n_booms, dtype)
+            total = len(entries) * trials
+            group_of = np.repeat(np.arange(len(entries), dtype=np.int32), trials)
+            trial_of = np.tile(np.arange(trials, dtype=np.int32), len(entries))
+            for start in range(0, total, per_chunk):
+                stop = min(start + per_chunk, total)
+                gi = np.zeros(per_chunk, np.int32)
+                tj = np.zeros(per_chunk, np.int32)
+                gi[: stop - start], tj[: stop - start] = group_of[start:stop], trial_of[start:stop]
+                gi_d, tj_d = placement.shard(gi), placement.shard(tj)
+                rec = _run_chunk(stages, groups, tasks_dev, gi_d, tj_d, timings)
+                t = time.perf_counter()
+                rec = {k: np.asarray(v)[: stop - start] for k, v in rec._asdict().items()}
+                timings["transfer"] += time.perf_counter() - t
+                lab = np.asarray(labels, np.int32)[gi[: stop - start]]
+                rec.update(cave=lab[:, 0], task=lab[:, 1], planner=lab[:, 2], morphology=lab[:, 3], family=lab[:, 4],
+                           trial=tj[: stop - start].copy())
+                chunks.append(rec)
+                if progress:
+                    progress(stop - start)
+    records = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]} if chunks else {}
+    return CellResult(records, stances, timings, dtype_name, placement.describe())
+
+
+def _run_chunk(stages: _Stages, groups, tasks, gi, tj, timings) -> kernels.Records:
+    def timed(name, fn, *args):
+        if not hasattr(fn, "_compiled"):
+            t = time.perf_counter()
+            fn._compiled = fn.lower(*args).compile()
+            timings["compile"] += time.perf_counter() - t
+        t = time.perf_counter()
+        out = jax.block_until_ready(fn._compiled(*args))
+        timings[name] += time.perf_counter() - t
+        return out
+
+    k = jnp.take(groups.task, gi)
+    samples = timed("sampling", stages.sample, tasks, k, tj)
+    geo = timed("geometry", stages.geometry, groups, gi, samples)
+    return timed("tensions", stages.finish, geo, samples)
+
+
+def _not_evaluated(label, trials: int, n_booms: int) -> dict[str, np.ndarray]:
+    ci, ti, pl, mo, fa = label
+    full = lambda v, dt: np.full(trials, v, dt)  # noqa: E731
+    return dict(outcome=full(Outcome.NOT_EVALUATED, np.int8), failed_step=full(-1, np.int8),
+                failed_boom=full(-1, np.int8), margin=full(np.nan, np.float64), log_p=full(-np.inf, np.float64),
+                p_success=full(0.0, np.float64), tension=np.full((trials, n_booms), np.nan),
+                tension_status=full(-1, np.int8), cave=full(ci, np.int32), task=full(ti, np.int32),
+                planner=full(pl, np.int32), morphology=full(mo, np.int32), family=full(fa, np.int32),
+                trial=np.arange(trials, dtype=np.int32))

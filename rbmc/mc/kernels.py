@@ -1,0 +1,176 @@
+"""The batched trial stages of the static Monte-Carlo check (pure JAX; jit at the caller).
+
+Axis names: N trials in a chunk, P task steps (poses), n booms, G groups (stance x task), T tasks.
+Every stage maps arrays to arrays; nothing here touches the host.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from rbmc.models.limit_surface import pull_angle, strength
+from rbmc.models.task import sample_task_instances
+from rbmc.plan.tension import solve_tensions
+from rbmc.plan.tension.log_phi import log_ndtr
+from rbmc.wrench import cone_cosines, contains, facets, signed_distance, unit_wrenches
+from rbmc.mc.outcomes import Outcome
+
+
+@dataclasses.dataclass(frozen=True)
+class StaticSetup:
+    """Trace-time constants of one batch (hashable; a new value recompiles).
+
+    morphology: "cable" or "boom". shoulder: aggregate shoulder-moment bound, Nm (booms).
+    cos_cone: cos of the cone half-angle. cone_check: enforce cones at sampled poses.
+    constant_strength: use mean t_max, stdev t_max/5 instead of the limit surfaces (the original
+    code's constants). t_max: N.
+    """
+
+    morphology: str
+    shoulder: float
+    cos_cone: float
+    cone_check: bool
+    constant_strength: bool
+    t_max: float
+
+
+class Tasks(NamedTuple):
+    """Nominal tasks, stacked (T, ...): positions (T, P, 3) m, quats (T, P, 4) wxyz, wrenches
+    (T, P, 6), wrench_var (T, 6), position_var (T, 3), orientation_var (T,), keys (T, 2) uint32."""
+
+    positions: jax.Array
+    quats: jax.Array
+    wrenches: jax.Array
+    wrench_var: jax.Array
+    position_var: jax.Array
+    orientation_var: jax.Array
+    keys: jax.Array
+
+
+class Groups(NamedTuple):
+    """Stances, stacked (G, ...): task (G,) index into Tasks; sites (G, n, 3) m; normals (G, n, 3);
+    limit-surface parameters fn, ft, sn, st (G, n) N; upper (G, n) = t_max q, N."""
+
+    task: jax.Array
+    sites: jax.Array
+    normals: jax.Array
+    fn: jax.Array
+    ft: jax.Array
+    sn: jax.Array
+    st: jax.Array
+    upper: jax.Array
+
+
+class Samples(NamedTuple):
+    """One chunk's sampled trials: positions (N, P, 3), quats (N, P, 4), wrenches (N, P, 6), and
+    z (N, n) standard normals: site i's strength at a step is mu_i + z_i sigma_i (one draw per
+    trial and site, shared by all steps and by every planner and morphology of the task)."""
+
+    positions: jax.Array
+    quats: jax.Array
+    wrenches: jax.Array
+    z: jax.Array
+
+
+class Geometry(NamedTuple):
+    """G (N, P, 6, n) unit wrenches; upper (N, n); mu, sigma (N, P, n) strength along the actual
+    pull direction; cone_ok (N, P); zonotope (cables) margin (N, P) and inside (N, P)."""
+
+    G: jax.Array
+    upper: jax.Array
+    mu: jax.Array
+    sigma: jax.Array
+    cone_ok: jax.Array
+    margin: jax.Array
+    inside: jax.Array
+
+
+class Records(NamedTuple):
+    """Per-trial results (N, ...): outcome int8; failed_step, failed_boom int8 (-1: none);
+    margin (min over steps, N/Nm); log_p (planned log P(no grasp fails)); p_success;
+    tension (N, n) max over steps, N; tension_status (worst TensionPlan.status)."""
+
+    outcome: jax.Array
+    failed_step: jax.Array
+    failed_boom: jax.Array
+    margin: jax.Array
+    log_p: jax.Array
+    p_success: jax.Array
+    tension: jax.Array
+    tension_status: jax.Array
+
+
+def sample(tasks: Tasks, task_index, trial_index, n_booms: int, dtype) -> Samples:
+    """Draw the trials of a chunk. The key of trial j of task k is fold_in(keys[k], j), so the
+    draws do not depend on chunking, sharding or on which planner/morphology is evaluated."""
+
+    def one(k, j):
+        key = jax.random.fold_in(tasks.keys[k], j)
+        k_task, k_strength = jax.random.split(key)
+        p, q, w = sample_task_instances(k_task, tasks.positions[k], tasks.quats[k], tasks.wrenches[k],
+                                        tasks.wrench_var[k], tasks.position_var[k], tasks.orientation_var[k], 1)
+        z = jax.random.normal(k_strength, (n_booms,), dtype)
+        return p[0], q[0], w[0], z
+
+    return Samples(*jax.vmap(one)(task_index, trial_index))
+
+
+def geometry(setup: StaticSetup, attachments, cone_axes, groups: Groups, group_index, s: Samples) -> Geometry:
+    """Stance directions, cones, strengths and (cables) the exact zonotope test at sampled poses."""
+    sites = groups.sites[group_index][:, None]  # (N, 1, n, 3)
+    G, d, _ = unit_wrenches(attachments, sites, s.positions, s.quats)  # (N, P, 6, n)
+    upper = groups.upper[group_index]
+    cone_ok = jnp.all(cone_cosines(cone_axes, d, s.quats) >= setup.cos_cone - 1e-9, axis=-1)
+    if not setup.cone_check:
+        cone_ok = jnp.ones_like(cone_ok)
+    if setup.constant_strength:
+        mu = jnp.full(d.shape[:-1], setup.t_max, d.dtype)
+        sigma = jnp.full(d.shape[:-1], setup.t_max / 5.0, d.dtype)
+    else:
+        theta = pull_angle(-d, groups.normals[group_index][:, None])
+        pick = lambda a: a[group_index][:, None]  # noqa: E731
+        mu, sigma = strength(theta, pick(groups.fn), pick(groups.ft), pick(groups.sn), pick(groups.st))
+    if setup.morphology == "cable":
+        f = facets(G * upper[:, None, None, :])
+        margin = signed_distance(f, s.wrenches)
+        inside = contains(f, s.wrenches)
+    else:  # booms: decided by the tension planner's phase 1 in ``tensions``
+        margin = jnp.zeros(cone_ok.shape, d.dtype)
+        inside = jnp.ones(cone_ok.shape, bool)
+    return Geometry(G, upper, mu, sigma, cone_ok, margin, inside)
+
+
+def tensions_and_outcomes(setup: StaticSetup, g: Geometry, s: Samples) -> Records:
+    """Tension plan at every step, the stochastic check, and the per-trial outcome."""
+    upper = jnp.broadcast_to(g.upper[:, None], g.mu.shape)
+    shoulder = setup.shoulder if setup.morphology == "boom" else None
+    plan = solve_tensions(g.G, s.wrenches, upper, g.mu, g.sigma, shoulder)
+    if setup.morphology == "boom":
+        margin, inside = plan.margin, plan.feasible
+    else:
+        margin, inside = g.margin, g.inside & plan.feasible  # the rare 1e-9-band disagreement fails safe
+    step_ok = g.cone_ok & inside  # (N, P)
+    geometric_ok = jnp.all(step_ok, axis=-1)
+    strengths = g.mu + s.z[:, None, :] * g.sigma
+    excess = plan.t - strengths  # (N, P, n)
+    exceeded = jnp.any(excess > 0, axis=-1)  # (N, P)
+    stochastic_fail = geometric_ok & jnp.any(exceeded, axis=-1)
+    # P(no grasp fails over all steps) with one strength draw per site: prod_i min_p Phi_ip.
+    log_phi = log_ndtr((g.mu - plan.t) / g.sigma)
+    log_p = jnp.sum(jnp.min(jnp.where(upper > 0, log_phi, 0.0), axis=1), axis=-1)
+    outcome = jnp.where(~geometric_ok, Outcome.GEOMETRIC_FAILURE,
+                        jnp.where(stochastic_fail, Outcome.STOCHASTIC_FAILURE, Outcome.SUCCESS)).astype(jnp.int8)
+    first = lambda mask: jnp.where(jnp.any(mask, -1), jnp.argmax(mask, -1), -1)  # noqa: E731
+    failed_step = jnp.where(~geometric_ok, first(~step_ok), jnp.where(stochastic_fail, first(exceeded), -1))
+    worst_boom = jnp.argmax(jnp.max(excess, axis=1), axis=-1)
+    failed_boom = jnp.where(stochastic_fail, worst_boom, -1)
+    return Records(
+        outcome=outcome, failed_step=failed_step.astype(jnp.int8), failed_boom=failed_boom.astype(jnp.int8),
+        margin=jnp.min(jnp.where(g.cone_ok, margin, jnp.minimum(margin, 0.0)), axis=-1),
+        log_p=jnp.where(geometric_ok, log_p, -jnp.inf), p_success=jnp.where(geometric_ok, jnp.exp(log_p), 0.0),
+        tension=jnp.max(plan.t, axis=1), tension_status=jnp.max(plan.status, axis=-1).astype(jnp.int8),
+    )

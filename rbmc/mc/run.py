@@ -1,0 +1,173 @@
+"""Running a config: sweep cells into a run directory, resumable, never losing finished work.
+
+Layout of a run directory (all files written atomically):
+    config.json              the fully resolved config, sweep table included
+    summary.json             every cell's summary (written after each cell)
+    cells/<cell>/config.json the resolved config of the cell
+    cells/<cell>/stances.json  the stance of every (cave, family, task, planner)
+    cells/<cell>/records.parquet  one row per trial
+    cells/<cell>/timings.json per-stage timings, trials/s, device, versions (vary run to run)
+    cells/<cell>/summary.json failure rates; written last: it marks the cell finished. Holds only
+                             results, so the same config gives the same bytes.
+A cell whose summary.json carries the same content hash (cell config + rbmc version + results
+format) is kept on a re-run; anything else is redone.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import time
+import traceback
+
+import jax
+import numpy as np
+
+import rbmc
+from rbmc.config import Config, expand_sweep
+from rbmc.mc.evaluator import LABELS, evaluate_cell
+from rbmc.results import RESULTS_FORMAT, read_json, summarise, write_json, write_parquet
+
+
+def cell_hash(cell_cfg: Config) -> str:
+    payload = json.dumps({"config": cell_cfg.model_dump(mode="json"), "version": rbmc.__version__,
+                          "format": RESULTS_FORMAT}, sort_keys=True)
+    return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+
+def cell_name(index: int, point: dict) -> str:
+    return f"cell-{index:04d}"
+
+
+def _versions() -> dict:
+    import cvxpy
+    import scipy
+
+    return {"rbmc": rbmc.__version__, "jax": jax.__version__, "numpy": np.__version__, "scipy": scipy.__version__,
+            "cvxpy": cvxpy.__version__, "python": platform.python_version()}
+
+
+def _cell_done(cell_dir: str, digest: str) -> dict | None:
+    path = os.path.join(cell_dir, "summary.json")
+    if not os.path.exists(path):
+        return None
+    try:
+        summary = read_json(path)
+    except (OSError, ValueError):
+        return None  # unreadable: redo the cell
+    if summary.get("format") != RESULTS_FORMAT or summary.get("hash") != digest or summary.get("status") != "done":
+        return None
+    if not os.path.exists(os.path.join(cell_dir, "records.parquet")):
+        return None
+    return summary
+
+
+def run(cfg: Config, output: str | None = None, *, progress: bool | None = None, log=print) -> dict:
+    """Evaluate every sweep cell of ``cfg`` into ``output`` (default cfg.output); return the
+    top-level summary. Finished cells with a matching hash are reused."""
+    out = os.path.abspath(output or cfg.output)
+    os.makedirs(out, exist_ok=True)
+    _check_existing(out)
+    write_json(os.path.join(out, "config.json"), cfg.model_dump(mode="json"))
+    cache_dir = os.path.join(out, "stance-cache")
+    cells = expand_sweep(cfg)
+    show = cfg.evaluation.progress if progress is None else progress
+    summaries = []
+    for index, (point, cell_cfg) in enumerate(cells):
+        name = cell_name(index, point)
+        cell_dir = os.path.join(out, "cells", name)
+        digest = cell_hash(cell_cfg)
+        done = _cell_done(cell_dir, digest)
+        if done is not None:
+            log(f"[{index + 1}/{len(cells)}] {name} {_fmt(point)}: finished earlier, kept")
+            summaries.append(done)
+            continue
+        log(f"[{index + 1}/{len(cells)}] {name} {_fmt(point)}: evaluating")
+        summaries.append(_run_cell(cell_cfg, cell_dir, name, point, digest, cache_dir, show, log))
+        _write_top(out, cfg, summaries, cells)
+    return _write_top(out, cfg, summaries, cells)
+
+
+def _fmt(point: dict) -> str:
+    return " ".join(f"{k}={v}" for k, v in point.items())
+
+
+def _check_existing(out: str) -> None:
+    path = os.path.join(out, "summary.json")
+    if os.path.exists(path):
+        try:
+            fmt = read_json(path).get("format")
+        except (OSError, ValueError):
+            return
+        if fmt != RESULTS_FORMAT:
+            raise ValueError(f"output {out!r}: holds results of format {fmt!r} (this rbmc writes format "
+                             f"{RESULTS_FORMAT}); choose another output folder")
+
+
+def _run_cell(cell_cfg, cell_dir, name, point, digest, cache_dir, show, log) -> dict:
+    os.makedirs(cell_dir, exist_ok=True)
+    write_json(os.path.join(cell_dir, "config.json"), cell_cfg.model_dump(mode="json"))
+    bar = None
+    if show:
+        from tqdm.auto import tqdm
+
+        n_groups = (cell_cfg.caves.count * len(cell_cfg.tasks.families) * cell_cfg.tasks.count
+                    * len(cell_cfg.planning.planners) * len(cell_cfg.robot.morphologies))
+        bar = tqdm(total=n_groups * cell_cfg.tasks.trials, unit="trial", desc=name, leave=False)
+    t0 = time.perf_counter()
+    base = {"format": RESULTS_FORMAT, "hash": digest, "cell": name, "point": point}
+    try:
+        result = evaluate_cell(cell_cfg, cache_dir=cache_dir, progress=bar.update if bar else None)
+    except Exception as e:  # a broken cell is recorded and the sweep goes on
+        if bar:
+            bar.close()
+        summary = {**base, "status": "error", "error": f"{type(e).__name__}: {e}",
+                   "traceback": traceback.format_exc(limit=8)}
+        write_json(os.path.join(cell_dir, "summary.json"), summary)
+        log(f"  {name}: FAILED ({type(e).__name__}: {e}); continuing")
+        return summary
+    if bar:
+        bar.close()
+    t_report = time.perf_counter()
+    write_json(os.path.join(cell_dir, "stances.json"), result.stances)
+    rec = result.records
+    write_parquet(os.path.join(cell_dir, "records.parquet"), rec,
+                  metadata={"rbmc.labels": json.dumps(LABELS), "rbmc.format": str(RESULTS_FORMAT)})
+    groups = summarise(rec, LABELS) if rec else []
+    timings = dict(result.timings)
+    timings["reporting"] = time.perf_counter() - t_report
+    timings["total"] = time.perf_counter() - t0
+    n = int(rec["outcome"].size) if rec else 0
+    # summary.json holds only results, so the same config gives the same bytes (resumed or not,
+    # any chunking); what varies between runs (timings, device, versions) goes to timings.json.
+    write_json(os.path.join(cell_dir, "timings.json"), {
+        "cell": name, "timings_s": timings, "trials_per_s": n / max(timings["total"] - timings["planning"], 1e-9),
+        "dtype": result.dtype, "device": result.device, "versions": _versions(), "machine": _machine()})
+    summary = {**base, "status": "done", "dtype": result.dtype, "n_trials": n, "groups": groups,
+               "stances": _stance_status_counts(result.stances)}
+    write_json(os.path.join(cell_dir, "summary.json"), summary)
+    return summary
+
+
+def _machine() -> dict:
+    return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+            "cpu_count": os.cpu_count()}
+
+
+def _stance_status_counts(stances: list[dict]) -> dict:
+    counts: dict[str, int] = {}
+    for s in stances:
+        key = f"{s['planner']}:{s['status']}"
+        counts[key] = counts.get(key, 0) + 1
+    return counts
+
+
+def _write_top(out: str, cfg: Config, summaries: list[dict], cells) -> dict:
+    top = {"format": RESULTS_FORMAT, "name": cfg.name, "n_cells": len(cells),
+           "sweep": {k: list(v) for k, v in cfg.sweep.items()},
+           "cells": [{k: v for k, v in s.items() if k not in ("traceback",)} for s in summaries],
+           "complete": len(summaries) == len(cells) and all(s.get("status") == "done" for s in summaries)}
+    write_json(os.path.join(out, "summary.json"), top)
+    return top

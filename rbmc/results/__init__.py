@@ -1,0 +1,10 @@
+"""Run directories, per-trial records (Parquet) and summaries (JSON), all written atomically."""
+
+from rbmc.results.io import (
+    RESULTS_FORMAT as RESULTS_FORMAT,
+    read_json as read_json,
+    read_parquet as read_parquet,
+    write_json as write_json,
+    write_parquet as write_parquet,
+)
+from rbmc.results.summary import rates as rates, summarise as summarise, wilson as wilson

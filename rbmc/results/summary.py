@@ -1,0 +1,76 @@
+"""Failure rates with Wilson intervals, aggregated per (planner, morphology, task family)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rbmc.mc.outcomes import Outcome
+
+Z95 = 1.959963984540054
+
+
+def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """95 % Wilson score interval of a binomial proportion k / n; (0, 1) when n = 0."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = k / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def rates(outcome: np.ndarray) -> dict:
+    """Counts, rates and Wilson intervals of an outcome array (NOT_EVALUATED excluded from n)."""
+    evaluated = outcome != Outcome.NOT_EVALUATED
+    n = int(evaluated.sum())
+    out = {"n_trials": int(outcome.size), "n_evaluated": n}
+    for o in (Outcome.SUCCESS, Outcome.GEOMETRIC_FAILURE, Outcome.STOCHASTIC_FAILURE):
+        k = int((outcome == o).sum())
+        name = o.name.lower()
+        out[name] = {"count": k, "rate": (k / n) if n else None, "ci95": list(wilson(k, n))}
+    return out
+
+
+def group_summary(rec: dict[str, np.ndarray]) -> dict:
+    """Summary of one (planner, morphology, family) slice of the records."""
+    out = rates(rec["outcome"])
+    geo_ok = (rec["outcome"] == Outcome.SUCCESS) | (rec["outcome"] == Outcome.STOCHASTIC_FAILURE)
+    n_ok = int(geo_ok.sum())
+    k_st = int((rec["outcome"] == Outcome.STOCHASTIC_FAILURE).sum())
+    out["stochastic_given_geometric_ok"] = {
+        "count": k_st, "n": n_ok, "rate": (k_st / n_ok) if n_ok else None, "ci95": list(wilson(k_st, n_ok)),
+        "predicted_rate": float(1.0 - rec["p_success"][geo_ok].mean()) if n_ok else None,
+    }
+    ev = rec["outcome"] != Outcome.NOT_EVALUATED
+    out["margin"] = _stats(rec["margin"][ev])
+    out["p_success"] = _stats(rec["p_success"][geo_ok])
+    if "physics_outcome" in rec:
+        from rbmc.mc.physics import physics_summary
+
+        out["physics"] = physics_summary(rec)
+    return out
+
+
+def _stats(x: np.ndarray) -> dict:
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return {"n": 0, "mean": None, "p05": None, "median": None, "p95": None}
+    q = np.quantile(x, [0.05, 0.5, 0.95])
+    return {"n": int(x.size), "mean": float(x.mean()), "p05": float(q[0]), "median": float(q[1]), "p95": float(q[2])}
+
+
+def summarise(rec: dict[str, np.ndarray], labels: dict[str, list[str]]) -> list[dict]:
+    """One entry per (planner, morphology, family) present in the records, in a stable order."""
+    out = []
+    keys = ("planner", "morphology", "family")
+    codes = np.stack([rec[k] for k in keys], axis=1)
+    for combo in sorted({tuple(int(c) for c in row) for row in codes}):
+        mask = np.all(codes == np.array(combo), axis=1)
+        entry = {k: labels[k][c] for k, c in zip(keys, combo)}
+        entry.update(group_summary({k: v[mask] for k, v in rec.items()}))
+        out.append(entry)
+    return out
