@@ -1,0 +1,61 @@
+"""``rbmc plan``: plan stances and print the stance table.
+
+``rbmc plan --sites FILE`` plans for one sites file with the default robot (cables) and the default
+single-pose task (hold the 10 kg body against Mars gravity at the origin: w = (0, 0, 37.1, 0, 0, 0),
+basis +-I6, unit sigma). ``rbmc plan CONFIG`` (experiment configs) is wired by the config layer
+through ``rbmc.plan.stance.plan_table``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("plan", help="plan stances (optimal / naive) and print the stance table",
+                              description=__doc__.splitlines()[0])
+    p.add_argument("config", nargs="?", help="experiment config (TOML); not yet supported here, use --sites")
+    p.add_argument("--sites", help="sites file (JSON list of sites, as written by Cave.save)")
+    p.add_argument("--method", default="optimal", help="optimal | naive | heuristic (default optimal)")
+    p.add_argument("--formulation", default="fast", help="fast | paper (optimal only; default fast)")
+    p.add_argument("--quality", default="unit", help="unit | limit-surface (default unit)")
+    p.add_argument("--confidence", type=float, default=0.95, help="limit-surface confidence (default 0.95)")
+    p.add_argument("--solver", default="highs", help="highs | scip (default highs)")
+    p.add_argument("--time-limit", type=float, default=300.0, help="solver time limit, s (default 300)")
+    p.add_argument("--cache-dir", default=None, help="plan cache folder (default: no cache)")
+    p.add_argument("--json", dest="json_out", default=None, help="write the plan as JSON to this file")
+    p.set_defaults(func=run)
+
+
+def _write_json(path: str, obj) -> None:
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".plan-", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, indent=1)
+    os.replace(tmp, path)
+
+
+def run(args) -> int:
+    from rbmc.models import Cave, Robot, hold_task
+    from rbmc.plan.stance import plan_stance
+    from rbmc.plan.stance.table import print_table
+
+    if args.sites is None:
+        if args.config is not None:
+            raise ValueError("plan: config files are not supported by this command yet; pass --sites FILE")
+        raise ValueError("plan: --sites FILE is required")
+    cave = Cave.load(args.sites)
+    robot = Robot()
+    task = hold_task(robot)
+    plan = plan_stance(robot, cave, task, args.method, formulation=args.formulation, quality=args.quality,
+                       confidence=args.confidence, solver=args.solver, time_limit=args.time_limit,
+                       cache_dir=args.cache_dir)
+    d = plan.to_dict()
+    if args.json_out:
+        _write_json(args.json_out, d)
+    print_table([{"cave": os.path.basename(args.sites), **d}], file=sys.stdout)
+    return 0

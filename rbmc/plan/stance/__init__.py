@@ -1,0 +1,28 @@
+"""Stance planners: which grasp site each boom clips to.
+
+``plan_stance(robot, cave, task, method)`` with
+
+- ``method="optimal"``: the paper's task-polytope MILP, eq. (3)-(9) (multi-pose tasks, the
+  lambda-rescaled task polytope ``Task.directions``, site qualities). ``formulation="paper"`` is
+  the literal cvxpy transcription; ``formulation="fast"`` returns the same optimum faster (see
+  ``rbmc.plan.stance.fast``).
+- ``method="naive"``: the paper's baseline (Section III-A): booms along their cone axes, nominal
+  wrench feasible.
+- ``method="heuristic"``: the local search alone (no optimality proof), for comparison.
+
+Every plan is scored by ``rbmc.wrench.stance_metric`` (float64), whatever the method, and
+carries the solver status, proven gap, time and where its assignment came from.
+"""
+
+from rbmc.plan.stance.api import (
+    FORMULATIONS as FORMULATIONS,
+    METHODS as METHODS,
+    StancePlan as StancePlan,
+    plan_stance as plan_stance,
+)
+from rbmc.plan.stance.quality import QUALITIES as QUALITIES, site_qualities as site_qualities
+from rbmc.plan.stance.solve import SOLVERS as SOLVERS
+from rbmc.plan.stance.table import plan_table as plan_table
+
+__all__ = ["FORMULATIONS", "METHODS", "QUALITIES", "SOLVERS", "StancePlan", "plan_stance", "plan_table",
+           "site_qualities"]

@@ -1,0 +1,230 @@
+"""``plan_stance`` and its result record."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from rbmc._validate import integer, number
+from rbmc.models import Cave, Robot, Task
+from rbmc.plan.stance import cache as _cache
+from rbmc.plan.stance.evaluate import reported_metric
+from rbmc.plan.stance.problem import StanceProblem, build_problem
+from rbmc.plan.stance.quality import check_quality, site_qualities
+from rbmc.plan.stance.solve import check_solver, solve_milp
+
+METHODS = ("optimal", "naive", "heuristic")
+FORMULATIONS = ("fast", "paper")
+#: Statuses a plan can carry. "optimal": proven within the MIP gap; "time_limit": the best
+#: incumbent when the limit hit (never called optimal); "gap_limit": the solver stopped with a
+#: larger gap than asked; "feasible": a feasible stance without optimality claim (naive MILP is
+#: solved to optimality of *its* objective, heuristic never claims anything); "infeasible": no
+#: stance satisfies the constraints; "error": the solver failed.
+STATUSES = ("optimal", "time_limit", "gap_limit", "feasible", "infeasible", "error")
+
+
+def _name(field: str, value, allowed) -> str:
+    name = str(value).strip().lower()
+    if name not in allowed:
+        raise ValueError(f"{field}: {value!r} is not one of {list(allowed)}")
+    return name
+
+
+def _ro(a, dtype):
+    a = np.array(a, dtype=dtype)
+    a.setflags(write=False)
+    return a
+
+
+@dataclasses.dataclass(frozen=True)
+class StancePlan:
+    """A planned stance.
+
+    Attributes:
+      assignment: site index per boom (n_booms,) int; -1 everywhere when there is no stance.
+      metric: the paper's stance metric (eq. 3) by ``rbmc.wrench.stance_metric``, N / Nm; -inf if none.
+      status: one of ``STATUSES``.
+      gap: proven relative optimality gap (bound - metric) / metric for "optimal" methods; inf when
+        nothing is proven; nan for methods that make no optimality claim (naive, heuristic).
+      bound: proven upper bound on the optimal metric (nan when none).
+      solve_time_s: wall time of the whole plan (search + solver), s.
+      method, formulation, solver: what produced it.
+      incumbent_source: "heuristic" (the local search's stance survived) or "solver".
+      quality: site quality q of each boom's pair (n_booms,) in [0, 1].
+      upper: tension bound t_max q per boom, N (n_booms,).
+      quality_model: "unit" or "limit-surface".
+      details: solver-specific numbers (nodes, heuristic metric, evaluations, ...).
+      cached: True when read from the plan cache.
+    """
+
+    assignment: np.ndarray
+    metric: float
+    status: str
+    gap: float
+    bound: float
+    solve_time_s: float
+    method: str
+    formulation: str
+    solver: str
+    incumbent_source: str
+    quality: np.ndarray
+    upper: np.ndarray
+    quality_model: str = "unit"
+    details: dict = dataclasses.field(default_factory=dict)
+    cached: bool = False
+
+    @property
+    def proven_optimal(self) -> bool:
+        return self.status == "optimal"
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict (non-finite floats become None)."""
+        def f(x):
+            return float(x) if x is not None and math.isfinite(x) else None
+        return {
+            "assignment": [int(a) for a in self.assignment], "metric": f(self.metric), "status": self.status,
+            "gap": f(self.gap), "bound": f(self.bound), "solve_time_s": float(self.solve_time_s),
+            "method": self.method, "formulation": self.formulation, "solver": self.solver,
+            "incumbent_source": self.incumbent_source, "quality": [float(q) for q in self.quality],
+            "upper": [float(u) for u in self.upper], "quality_model": self.quality_model, "details": self.details,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict, *, cached: bool = False) -> "StancePlan":
+        def f(x, none):
+            return none if x is None else float(x)
+        return cls(
+            assignment=_ro(d["assignment"], np.int64), metric=f(d["metric"], -math.inf), status=d["status"],
+            gap=f(d["gap"], math.inf if d["method"] == "optimal" else math.nan), bound=f(d["bound"], math.nan),
+            solve_time_s=float(d["solve_time_s"]), method=d["method"], formulation=d["formulation"],
+            solver=d["solver"], incumbent_source=d["incumbent_source"], quality=_ro(d["quality"], float),
+            upper=_ro(d["upper"], float), quality_model=d.get("quality_model", "unit"),
+            details=dict(d.get("details", {})), cached=cached,
+        )
+
+
+def _assignment_from_x(prob: StanceProblem, x: np.ndarray) -> np.ndarray:
+    chosen = np.flatnonzero(np.asarray(x) > 0.5)
+    out = -np.ones(prob.n_booms, np.int64)
+    out[prob.boom_of[chosen]] = prob.site_of[chosen]
+    return out
+
+
+def _none_plan(prob, method, formulation, solver, status, t0, quality_model, details=None) -> StancePlan:
+    nb = prob.n_booms
+    return StancePlan(
+        assignment=_ro(-np.ones(nb), np.int64), metric=-math.inf, status=status,
+        gap=math.inf if method == "optimal" else math.nan, bound=math.nan, solve_time_s=time.perf_counter() - t0,
+        method=method, formulation=formulation, solver=solver, incumbent_source="solver",
+        quality=_ro(np.zeros(nb), float), upper=_ro(np.zeros(nb), float), quality_model=quality_model,
+        details=details or {},
+    )
+
+
+def plan_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *, formulation: str = "fast",
+                quality: str = "unit", confidence: float = 0.95, solver: str = "highs", time_limit: float = 300.0,
+                cache_dir=None, seed: int = 0, n_starts: int = 6) -> StancePlan:
+    """Plan a stance.
+
+    Main arguments:
+      robot, cave, task: the models (``task.directions`` is the task polytope, lambda included).
+      method: "optimal" | "naive" | "heuristic".
+    Other arguments:
+      formulation: for "optimal": "fast" (default) or "paper" (the literal eq. 3-9 transcription).
+      quality: "unit" (q = 1, the original's) or "limit-surface" (lower confidence bound of the
+        pull-out force along the nominal pull direction, first task pose, over t_max; per pair).
+      confidence: the confidence of that bound, in (0, 1).
+      solver: "highs" | "scip" (the MILP solver).
+      time_limit: solver wall-clock limit, s (> 0). A plan stopped by it is "time_limit".
+      cache_dir: folder of the on-disk plan cache (None: no caching).
+      seed, n_starts: the local search's random starts.
+    Returns:
+      StancePlan.
+    Raises:
+      ValueError naming the field for unknown names or out-of-range values.
+    """
+    method = _name("method", method, METHODS)
+    formulation = _name("formulation", formulation, FORMULATIONS)
+    quality = check_quality(quality)
+    solver = check_solver(solver)
+    time_limit = number("time_limit", time_limit, lo=0.0, lo_open=True)
+    confidence = number("confidence", confidence, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
+    seed = integer("seed", seed, lo=0)
+    n_starts = integer("n_starts", n_starts, lo=1)
+    if method != "optimal":
+        formulation = "-"
+    key = None
+    if cache_dir is not None:
+        key = _cache.content_key(
+            robot={"attachments": robot.attachments, "cone_axes": robot.cone_axes, "cone": robot.cone_half_angle,
+                   "t_max": robot.t_max, "morphology": robot.morphology.value},
+            sites=cave.positions, normals=cave.normals,
+            strength=[cave.normal_force, cave.transverse_force, cave.normal_stdev, cave.transverse_stdev],
+            task=[task.positions, task.quats, task.wrenches, task.directions], method=method,
+            formulation=formulation, quality=quality, confidence=confidence if quality != "unit" else None,
+            solver=solver, time_limit=time_limit, seed=seed, n_starts=n_starts)
+        hit = _cache.load(cache_dir, key)
+        if hit is not None:
+            return StancePlan.from_dict(hit, cached=True)
+    plan = _plan(robot, cave, task, method, formulation, quality, confidence, solver, time_limit, seed, n_starts)
+    if key is not None:
+        _cache.store(cache_dir, key, plan.to_dict())
+    return plan
+
+
+def _plan(robot, cave, task, method, formulation, quality, confidence, solver, time_limit, seed, n_starts):
+    from rbmc.plan.stance import fast, heuristic
+    from rbmc.plan.stance.naive import naive_problem
+    from rbmc.plan.stance.paper import paper_problem
+
+    t0 = time.perf_counter()
+    q = site_qualities(robot, cave, task, quality, confidence=confidence)
+    prob = build_problem(robot, cave, task, q)
+    if heuristic._assign(prob, np.zeros((prob.n_booms, prob.n_sites))) is None:
+        # No assignment respects the cones and one-boom-per-site (e.g. fewer allowed sites than booms).
+        return _none_plan(prob, method, formulation, solver, "infeasible", t0, quality,
+                          {"reason": "no assignment of every boom to a distinct allowed site"})
+    details: dict = {"n_pairs": prob.n_pairs}
+    bound, gap, source = math.nan, math.nan, "solver"
+    if method == "heuristic":
+        res = heuristic.search(prob, n_starts=n_starts, seed=seed)
+        details.update(evaluations=res.evaluations)
+        if res.pairs is None or not math.isfinite(res.metric):
+            return _none_plan(prob, method, formulation, solver, "infeasible", t0, quality, details)
+        assignment, status, source = prob.site_of[res.pairs], "feasible", "heuristic"
+    elif method == "naive":
+        problem, x = naive_problem(prob)
+        out = solve_milp(problem, solver, time_limit)
+        details.update(solver_status=out.message, naive_objective=out.objective, naive_gap=out.gap)
+        if not out.has_solution:
+            return _none_plan(prob, method, formulation, solver, out.status, t0, quality, details)
+        assignment = _assignment_from_x(prob, x.value)
+        status = {"optimal": "feasible"}.get(out.status, out.status)
+    elif formulation == "paper":
+        problem, x = paper_problem(prob)
+        out = solve_milp(problem, solver, time_limit)
+        details.update(solver_status=out.message, solver_objective=out.objective)
+        if not out.has_solution:
+            return _none_plan(prob, method, formulation, solver, out.status, t0, quality, details)
+        assignment = _assignment_from_x(prob, x.value)
+        status, bound, gap = out.status, out.bound, out.gap
+    else:
+        res = fast.solve(prob, solver=solver, time_limit=time_limit, seed=seed, n_starts=n_starts)
+        details.update(res.details)
+        if res.pairs is None:
+            return _none_plan(prob, method, formulation, solver, res.status, t0, quality, details)
+        assignment, status, bound, gap, source = prob.site_of[res.pairs], res.status, res.bound, res.gap, res.source
+    idx = prob.pair_index()[np.arange(prob.n_booms), assignment]
+    upper = prob.upper[idx]
+    metric = reported_metric(robot, cave, task, assignment, upper)
+    if method == "optimal" and math.isfinite(bound) and math.isfinite(metric):
+        gap = max(0.0, (bound - metric) / max(abs(metric), 1e-12)) if status != "optimal" else gap
+    return StancePlan(
+        assignment=_ro(assignment, np.int64), metric=metric, status=status, gap=gap, bound=bound,
+        solve_time_s=time.perf_counter() - t0, method=method, formulation=formulation, solver=solver,
+        incumbent_source=source, quality=_ro(upper / robot.t_max, float), upper=_ro(upper, float),
+        quality_model=quality, details=details,
+    )
