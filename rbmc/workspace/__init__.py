@@ -16,3 +16,9 @@ from rbmc.workspace.core import (
 )
 from rbmc.workspace.facets import fast_facets as fast_facets
 from rbmc.workspace.shoulder import ShoulderMargin as ShoulderMargin, shoulder_margin as shoulder_margin
+from rbmc.workspace.quality import (
+    ball_radius as ball_radius,
+    ellipsoid_scale as ellipsoid_scale,
+    min_singular_value as min_singular_value,
+    task_polytope_metric as task_polytope_metric,
+)

@@ -209,7 +209,7 @@ def check_points(robot: Robot, cave: Cave, assignment, positions, quats=None, *,
     shoulder = robot.total_shoulder()
     w = jnp.asarray(wrench, dtype)
     tol = None if options.tol is None else jnp.asarray(options.tol, dtype)
-    chunk = min(options.chunk, max(256, 1 << (max(n, 1) - 1).bit_length()))
+    chunk = min(options.chunk, -(-max(n, 1) // 1024) * 1024)  # one compile per grid size
     sd, outer, deg, cone_ok, reach_ok, cave_ok, tol_arr = _chunked(
         _pose_batch, chunk, positions.astype(dtype), quats.astype(dtype), stance, w, jnp.asarray(shoulder, dtype), tol,
         cone=options.cone, reach=options.max_reach, cave=options.cave)
@@ -274,26 +274,28 @@ def _neighbour_any(mask):
 def grid_volume(mask, spacing):
     """Volume of a 3-D feasibility grid, m^3, with a boundary-cell resolution estimate.
 
-    volume = count * h^3. The 'inner' count keeps the feasible cells whose 6 neighbours are all
-    feasible (cells on the grid edge count as boundary); 'outer' adds the infeasible cells next to
-    a feasible one. error = (outer - inner) / 2 * h^3 is a resolution estimate, not a bound.
+    Each grid point owns the h^3 cell around it, clipped to the grid box (a point on a face of
+    the box owns half a cell, on an edge a quarter, ...), so that volumes over the same box are
+    comparable between spacings and with Monte Carlo. 'inner' keeps the feasible cells whose 6
+    neighbours are all feasible; 'outer' adds the infeasible cells next to a feasible one;
+    error = (outer - inner) / 2 is a resolution estimate, not a bound.
     Returns dict(volume, error, inner, outer, count, touches_grid_edge)."""
     m = np.asarray(mask, bool)
     h3 = float(spacing) ** 3
-    inner = m & ~_neighbour_any(~m)
+    weight = np.ones(m.shape)
     edge = np.zeros_like(m)
     for ax in range(3):
-        idx0 = [slice(None)] * 3
-        idx0[ax] = 0
-        idx1 = [slice(None)] * 3
-        idx1[ax] = -1
-        edge[tuple(idx0)] = True
-        edge[tuple(idx1)] = True
-    inner &= ~edge
+        for end in (0, -1):
+            idx = [slice(None)] * 3
+            idx[ax] = end
+            weight[tuple(idx)] *= 0.5
+            edge[tuple(idx)] = True
+    inner = m & ~_neighbour_any(~m)
     outer = _neighbour_any(m)
+    vol = lambda x: float(np.sum(weight * x) * h3)  # noqa: E731
+    v_in, v_out = vol(inner), vol(outer)
     return {
-        "volume": float(m.sum() * h3), "error": 0.5 * float(outer.sum() - inner.sum()) * h3,
-        "inner": float(inner.sum() * h3), "outer": float(outer.sum() * h3), "count": int(m.sum()),
+        "volume": vol(m), "error": 0.5 * (v_out - v_in), "inner": v_in, "outer": v_out, "count": int(m.sum()),
         "touches_grid_edge": bool(np.any(m & edge)),
     }
 
