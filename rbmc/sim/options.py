@@ -115,5 +115,28 @@ class PhysicsOptions:
         end = self.duration - self.settle_time if self.impulse_end is None else self.impulse_end
         return self.impulse_start, max(self.impulse_start, end)
 
+    @classmethod
+    def from_table(cls, table, **overrides) -> "PhysicsOptions":
+        """Options from the config's [physics] table (rbmc.config.schema.Physics, read by attribute
+        name: duration, physics_hz, control_hz, impulse_force, impulse_torque, vibration_force_std,
+        vibration_torque_std, position_tolerance, orientation_tolerance_deg; any other
+        PhysicsOptions field the table has, by its own name). ``overrides`` win."""
+        kw = {}
+        renames = {"physics_hz": ("physics_dt", lambda v: 1.0 / float(v)), "control_hz": ("control_rate", float),
+                   "vibration_force_std": ("vibration_force", float),
+                   "vibration_torque_std": ("vibration_torque", float),
+                   "orientation_tolerance_deg": ("orientation_tolerance", lambda v: math.radians(float(v)))}
+        names = {f.name for f in dataclasses.fields(cls)}
+        for src, (dst, conv) in renames.items():
+            if hasattr(table, src):
+                kw[dst] = conv(getattr(table, src))
+        for name in names:
+            if hasattr(table, name):
+                kw[name] = getattr(table, name)
+        if kw.get("impulse_count") is None and (kw.get("impulse_force") or kw.get("impulse_torque")):
+            kw["impulse_count"] = 2
+        kw.update(overrides)
+        return cls(**kw)
+
     def replace(self, **changes) -> "PhysicsOptions":
         return dataclasses.replace(self, **changes)

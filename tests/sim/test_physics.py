@@ -2,6 +2,7 @@
 analytic free fall."""
 
 import math
+import os
 import typing
 
 import jax
@@ -15,7 +16,8 @@ from rbmc.models import Cave, Robot, hold_task  # noqa: E402
 from rbmc.sim import Outcome, PhysicsOptions, build_mjcf, make_sim_model, make_trials, rollout_one  # noqa: E402
 from rbmc.sim._mjx import mujoco  # noqa: E402
 
-CAVE_FILE = "tests/data/original-seed0-20-sites.json"
+CAVE_FILE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data",
+                         "original-seed0-20-sites.json")
 OPTIMAL = np.array([4, 9, 12, 7, 15, 11, 14, 0])
 
 
