@@ -168,7 +168,14 @@ def _chunked(fn, chunk, positions, quats, *args, **kw):
     return [np.concatenate(col) for col in zip(*outs)]
 
 
-def stance_arrays(robot: Robot, cave: Cave, assignment, upper=None, dtype=np.float64):
+def _default_dtype(dtype):
+    """float64 when JAX has x64 enabled, else float32 (the library never toggles x64)."""
+    if dtype is not None:
+        return np.dtype(dtype)
+    return np.dtype(np.float64) if jax.config.jax_enable_x64 else np.dtype(np.float32)
+
+
+def stance_arrays(robot: Robot, cave: Cave, assignment, upper=None, dtype=None):
     """The stance as a tuple of arrays for the kernels (attachments, cone axes, cos half-angle,
     sites (n_booms, 3), upper (n_booms,), body size, cave centre, axis, radius, length)."""
     assignment = np.asarray(assignment)
@@ -181,13 +188,14 @@ def stance_arrays(robot: Robot, cave: Cave, assignment, upper=None, dtype=np.flo
     upper = np.full(robot.n_booms, robot.t_max) if upper is None else finite_array("upper", upper, (robot.n_booms,))
     if np.any(upper < 0):
         raise ValueError("upper: tension bounds must be >= 0 N")
+    dtype = _default_dtype(dtype)
     arrs = (robot.attachments, robot.cone_axes, math.cos(robot.cone_half_angle), cave.positions[assignment], upper,
             robot.body_size, cave.center, cave.axis, cave.radius, cave.length)
     return tuple(jnp.asarray(a, dtype) for a in arrs)
 
 
 def check_points(robot: Robot, cave: Cave, assignment, positions, quats=None, *, wrench=None, upper=None,
-                 options: WorkspaceOptions = WorkspaceOptions(), dtype=np.float64) -> PointChecks:
+                 options: WorkspaceOptions = WorkspaceOptions(), dtype=None) -> PointChecks:
     """Evaluate every pose (positions[i], quats[i]) for one stance.
 
     Args:
@@ -198,9 +206,11 @@ def check_points(robot: Robot, cave: Cave, assignment, positions, quats=None, *,
       wrench: task wrench the booms apply to the body, world, N / Nm (6,); default
         ``robot.weight_wrench`` (hold the body against gravity).
       upper: tension bound per boom, N (n_booms,); default robot.t_max.
+      dtype: float64 or float32; default float64 when JAX x64 is on, else float32.
     Returns:
       PointChecks.
     """
+    dtype = _default_dtype(dtype)
     positions = finite_array("positions", positions, (None, 3))
     n = positions.shape[0]
     quats = np.tile(IDENTITY, (n, 1)) if quats is None else finite_array("quats", quats, (n, 4))
@@ -324,7 +334,7 @@ def _combine(flags, n_points, n_q, mode):
 
 
 def workspace(robot: Robot, cave: Cave, assignment, *, limits, spacing, quats=None, wrench=None, upper=None,
-              options: WorkspaceOptions = WorkspaceOptions(), dtype=np.float64) -> Workspace:
+              options: WorkspaceOptions = WorkspaceOptions(), dtype=None) -> Workspace:
     """The manipulation workspace of one stance on a grid (see the module docstring).
 
     Args:
@@ -345,7 +355,7 @@ def workspace(robot: Robot, cave: Cave, assignment, *, limits, spacing, quats=No
 
 
 def sample_volume(robot: Robot, cave: Cave, assignment, *, limits, n_samples: int, seed: int, quats=None, wrench=None,
-                  upper=None, options: WorkspaceOptions = WorkspaceOptions(), dtype=np.float64) -> dict:
+                  upper=None, options: WorkspaceOptions = WorkspaceOptions(), dtype=None) -> dict:
     """Monte-Carlo workspace volume: uniform positions in the box ``limits`` (seeded).
 
     Returns dict(volume, stderr, n_samples, fraction), m^3; stderr = box * sqrt(f (1 - f) / n)."""

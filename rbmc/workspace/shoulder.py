@@ -62,7 +62,7 @@ def _chol_solve4(h, b):
     return jnp.stack(x)
 
 
-def shoulder_margin(f: Facets, w, shoulder, weights=None, *, n_outer: int = 14, n_inner: int = 6,
+def shoulder_margin(f: Facets, w, shoulder, weights=None, *, n_outer: int | None = None, n_inner: int = 6,
                     shrink: float = 0.2) -> ShoulderMargin:
     """Certified bounds on max_{|tau| <= shoulder} min_j omega_j slack_j(w - (0, tau)), one point.
 
@@ -73,11 +73,14 @@ def shoulder_margin(f: Facets, w, shoulder, weights=None, *, n_outer: int = 14, 
       weights: omega per facet (n_facets,) > 0, applied to both sides of a facet; default 1
         (Euclidean margin in N / Nm units as they stand).
       n_outer, n_inner: barrier stages (mu shrinks by ``shrink`` per stage) and Newton steps per
-        stage (static).
+        stage (static). n_outer defaults to 14 in float64 (final mu ~ 1e-10 of the wrench-space
+        size) and 8 in float32 (~1e-5; smaller slacks drown in rounding).
     Returns:
       ShoulderMargin(lower, upper, tau). Membership of w in Z + torque ball: lower >= -tol.
     """
     dtype = f.normals.dtype
+    if n_outer is None:
+        n_outer = 14 if dtype == jnp.float64 else 8
     omega = jnp.ones_like(f.hi) if weights is None else weights
     c = f.normals @ w
     p = jnp.concatenate([f.hi - c, c - f.lo]) * jnp.concatenate([omega, omega])
