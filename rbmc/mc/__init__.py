@@ -1,5 +1,6 @@
-"""The Monte-Carlo evaluator: sweep cells -> stances -> batched trials -> records and summaries."""
+"""The Monte-Carlo evaluator: sweep cells -> stances -> batched trials -> records and summaries.
 
-from rbmc.mc.evaluator import evaluate_cell as evaluate_cell
+Import ``rbmc.mc.run.run`` / ``rbmc.mc.evaluator.evaluate_cell`` for the pipeline; this package
+itself stays light so the batched kernels can be imported without the planners' solvers."""
+
 from rbmc.mc.outcomes import Outcome as Outcome
-from rbmc.mc.run import run as run

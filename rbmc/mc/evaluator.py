@@ -27,7 +27,7 @@ FAMILIES = list(FAMILY_INDEX)
 PLANNERS = ["naive", "optimal"]
 MORPHOLOGIES = ["cable", "boom"]
 LABELS = {"planner": PLANNERS, "morphology": MORPHOLOGIES, "family": FAMILIES}
-EVALUABLE = ("optimal", "time_limit", "feasible", "solution_limit")
+EVALUABLE = ("optimal", "time_limit", "gap_limit", "feasible")  # plan statuses that carry a stance
 
 
 @dataclasses.dataclass
@@ -122,7 +122,7 @@ def evaluate_cell(cfg: Config, *, cache_dir: str | None = None, progress: Callab
     caves = build_caves(cfg)
     tasks, plans = plan_stances(cfg, caves, cache_dir)
     timings["planning"] = time.perf_counter() - t0
-    stances = [dict(cave=ci, family=fam, task=ti, planner=pl, **plans[ci, fam, ti, pl].to_record())
+    stances = [dict(cave=ci, family=fam, task=ti, planner=pl, **plans[ci, fam, ti, pl].to_dict())
                for (ci, fam, ti, pl) in plans]
 
     chunks: list[dict[str, np.ndarray]] = []
@@ -142,7 +142,7 @@ def evaluate_cell(cfg: Config, *, cache_dir: str | None = None, progress: Callab
                 if fam != family:
                     continue
                 label = (ci, ti, PLANNERS.index(pl), MORPHOLOGIES.index(morphology), FAMILY_INDEX[family])
-                if plan.status in EVALUABLE:
+                if plan.status in EVALUABLE and np.all(np.asarray(plan.assignment) >= 0):
                     entries.append((ci, ti, plan))
                     labels.append(label)
                 else:

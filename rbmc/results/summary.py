@@ -45,6 +45,10 @@ def group_summary(rec: dict[str, np.ndarray]) -> dict:
         "predicted_rate": float(1.0 - rec["p_success"][geo_ok].mean()) if n_ok else None,
     }
     ev = rec["outcome"] != Outcome.NOT_EVALUATED
+    # Honesty counters: trials whose tension solve stopped on its iteration budget (status 3:
+    # feasible but not proven optimal; 4: feasibility undecided, counted as geometric failure).
+    out["tension_not_converged"] = int((rec["tension_status"] == 3).sum())
+    out["tension_undecided"] = int((rec["tension_status"] == 4).sum())
     out["margin"] = _stats(rec["margin"][ev])
     out["p_success"] = _stats(rec["p_success"][geo_ok])
     if "physics_outcome" in rec:

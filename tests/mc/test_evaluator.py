@@ -1,0 +1,117 @@
+"""End-to-end Monte-Carlo runs with outcomes known in advance, the stochastic rate against the
+planned success probability, determinism, and config errors at the CLI."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from rbmc.cli import main
+from rbmc.config import load_config
+from rbmc.mc.run import run
+from rbmc.results import read_parquet
+
+BASE = [
+    "caves.count=1", "caves.sites=10", "tasks.trials=300", "evaluation.progress=false", "evaluation.chunk_size=2048",
+    "tasks.families=['single_pose']", "planning.time_limit=60",
+]
+
+
+def _run(tmp_path, name, extra):
+    cfg = load_config(None, BASE + extra)
+    return run(cfg, str(tmp_path / name), log=lambda *_: None), tmp_path / name
+
+
+def _groups(top):
+    (cell,) = top["cells"]
+    assert cell["status"] == "done", cell
+    return {(g["planner"], g["morphology"], g["family"]): g for g in cell["groups"]}
+
+
+def test_huge_margins_succeed(tmp_path):
+    # Sites ~30x stronger than any tension, almost no uncertainty: every trial must succeed.
+    top, _ = _run(tmp_path, "easy", ["caves.priors.normal_force=[1000.0, 1.0]", "caves.priors.transverse_force=[900.0, 1.0]",
+                                     "tasks.wrench_std=[0.01,0.01,0.01,0.001,0.001,0.001]", "tasks.position_std=0.001",
+                                     "tasks.orientation_std_deg=0.01", "planning.planners=['optimal']"])
+    for g in _groups(top).values():
+        assert g["success"]["rate"] >= 0.999, g
+
+
+def test_impossible_wrenches_fail_geometrically(tmp_path):
+    # Wrench noise of 1e4 N puts every sampled wrench far outside a wrench space of < 300 N.
+    top, _ = _run(tmp_path, "impossible", ["tasks.wrench_std=[1e4,1e4,1e4,1e4,1e4,1e4]"])
+    for g in _groups(top).values():
+        assert g["geometric_failure"]["rate"] == 1.0, g
+
+
+def test_weak_sites_fail_stochastically(tmp_path):
+    # Mean strength ~1 N against ~5-15 N of tension needed to hold 37 N: essentially every
+    # geometrically feasible trial breaks a grasp.
+    top, _ = _run(tmp_path, "weak", ["caves.priors.normal_force=[1.0, 0.01]", "caves.priors.transverse_force=[0.8, 0.01]",
+                                     "caves.priors.normal_stdev=[0.1, 0.01]", "caves.priors.transverse_stdev=[0.1, 0.01]",
+                                     "tasks.wrench_std=[0.1,0.1,0.1,0.01,0.01,0.01]"])
+    for g in _groups(top).values():
+        cond = g["stochastic_given_geometric_ok"]
+        assert cond["n"] > 200 and cond["rate"] >= 0.99, g
+
+
+def test_stochastic_rate_matches_planned_success_probability(tmp_path):
+    # Strength draws are independent of the tension plan, so P(stochastic failure | geometric ok)
+    # = 1 - E[prod_i min_p Phi((mu_ip - t_ip) / sigma_ip)]: the observed rate must lie in its
+    # Wilson interval (z = 1.96; widened by 1.5 to keep the false-alarm rate of this test tiny).
+    top, _ = _run(tmp_path, "calib", ["tasks.trials=4000", "planning.planners=['naive']", "robot.morphologies=['cable']"])
+    (g,) = _groups(top).values()
+    cond = g["stochastic_given_geometric_ok"]
+    lo, hi = cond["ci95"]
+    half = 1.5 * (hi - lo) / 2
+    assert cond["n"] > 1000 and 0.05 < cond["predicted_rate"] < 0.95
+    assert abs(cond["rate"] - cond["predicted_rate"]) <= half, cond
+
+
+def test_same_config_same_bytes_and_chunking_invariance(tmp_path):
+    _, a = _run(tmp_path, "a", [])
+    _, b = _run(tmp_path, "b", [])
+    _, c = _run(tmp_path, "c", ["evaluation.chunk_size=97"])
+    sa = (a / "summary.json").read_bytes()
+    assert sa == (b / "summary.json").read_bytes()
+    ra, rc = read_parquet(str(a / "cells/cell-0000/records.parquet")), read_parquet(str(c / "cells/cell-0000/records.parquet"))
+    np.testing.assert_array_equal(ra["outcome"], rc["outcome"])
+    np.testing.assert_allclose(ra["margin"], rc["margin"], rtol=1e-12)
+    # The summaries differ only in the recorded chunk size of the resolved config.
+    ja, jc = json.loads(sa), json.loads((c / "summary.json").read_bytes())
+    assert ja["cells"][0]["groups"] == jc["cells"][0]["groups"]
+
+
+def test_records_have_one_row_per_trial(tmp_path):
+    top, d = _run(tmp_path, "rec", ["tasks.families=['single_pose','pick_and_place']"])
+    rec = read_parquet(str(d / "cells/cell-0000/records.parquet"))
+    assert rec["outcome"].shape == (300 * 2 * 2 * 2,)  # trials x families x planners x morphologies
+    assert rec["tension"].shape == (rec["outcome"].size, 8)
+    pnp = rec["family"] == 1
+    assert rec["failed_step"][pnp].max() <= 3 and rec["failed_step"][~pnp].max() <= 0
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--set", "tasks.trials=-1"], "tasks.trials"),
+    (["--set", "tasks.trails=3"], "tasks.trails"),
+    (["--set", "caves.radius=nan"], "caves.radius"),
+    (["--set", "planning.planners=['genius']"], "planning.planners"),
+    (["missing.toml"], "no such file"),
+])
+def test_bad_configs_exit_2_with_one_line(tmp_path, capsys, args, needle):
+    out = tmp_path / "never"
+    code = main(["run", *args, "--output", str(out), "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and needle in err[0], err
+    assert not out.exists()
+
+
+def test_bad_toml_file(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[caves]\ncount = 'three'\n")
+    assert main(["run", str(bad), "--output", str(tmp_path / "x")]) == 2
+    assert "caves.count" in capsys.readouterr().err
+    bad.write_text("[caves\n")
+    assert main(["run", str(bad), "--output", str(tmp_path / "x")]) == 2
+    assert "not valid TOML" in capsys.readouterr().err
