@@ -52,7 +52,8 @@ class StancePlan:
       bound: proven upper bound on the optimal metric (nan when none).
       solve_time_s: wall time of the whole plan (search + solver), s.
       method, formulation, solver: what produced it.
-      incumbent_source: "heuristic" (the local search's stance survived) or "solver".
+      incumbent_source: "heuristic" (the local search's stance survived) or "solver" (found by the
+        MILP solver or, for formulation "fast", by the exact branch-and-bound).
       quality: site quality q of each boom's pair (n_booms,) in [0, 1].
       upper: tension bound t_max q per boom, N (n_booms,).
       quality_model: "unit" or "limit-surface".
@@ -137,7 +138,8 @@ def plan_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *
       quality: "unit" (q = 1, the original's) or "limit-surface" (lower confidence bound of the
         pull-out force along the nominal pull direction, first task pose, over t_max; per pair).
       confidence: the confidence of that bound, in (0, 1).
-      solver: "highs" | "scip" (the MILP solver).
+      solver: "highs" | "scip": the MILP solver of the paper formulation and the naive planner
+        (the fast formulation solves by its own exact search and records solver "bnb").
       time_limit: solver wall-clock limit, s (> 0). A plan stopped by it is "time_limit".
       cache_dir: folder of the on-disk plan cache (None: no caching).
       seed, n_starts: the local search's random starts.
@@ -212,7 +214,8 @@ def _plan(robot, cave, task, method, formulation, quality, confidence, solver, t
         assignment = _assignment_from_x(prob, x.value)
         status, bound, gap = out.status, out.bound, out.gap
     else:
-        res = fast.solve(prob, solver=solver, time_limit=time_limit, seed=seed, n_starts=n_starts)
+        res = fast.solve(prob, time_limit=time_limit, seed=seed, n_starts=n_starts)
+        solver = "bnb"  # the fast formulation needs no LP/MILP solver
         details.update(res.details)
         if res.pairs is None:
             return _none_plan(prob, method, formulation, solver, res.status, t0, quality, details)

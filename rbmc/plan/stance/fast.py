@@ -1,8 +1,11 @@
-"""``formulation="fast"``: an incumbent from the closed-form local search, then an exact solve
-that starts from it.
+"""``formulation="fast"``: a closed-form local search for the incumbent, then an exact depth-first
+branch-and-bound over boom assignments with closed-form facet-cut bounds (``bnb.py``).
 
-The exact part is the stance MILP of ``milp.py`` (one shared kappa when the task polytope is
-symmetric) solved by HiGHS or SCIP with the incumbent as a warm start.
+No LP or MILP solver is involved: every bound is a valid inequality of the zonotope wrench space
+(support function along a facet normal, linear in the assignment), every leaf is scored exactly
+by the closed-form stance metric, and the search stops only when no unexplored subtree can beat
+the incumbent by more than the relative tolerance ``MIP_REL_GAP / 2``. A time-limited search
+reports "time_limit" with the best bound of the subtrees it did not finish.
 """
 
 from __future__ import annotations
@@ -14,8 +17,7 @@ import time
 import numpy as np
 
 from rbmc.plan.stance import heuristic
-from rbmc.plan.stance.evaluate import batch_metric
-from rbmc.plan.stance.milp import build_milp, solve_highs, solve_scip
+from rbmc.plan.stance.bnb import branch_and_bound
 from rbmc.plan.stance.problem import StanceProblem
 
 
@@ -29,30 +31,15 @@ class FastResult:
     details: dict
 
 
-def solve(prob: StanceProblem, *, solver: str = "highs", time_limit: float = 300.0, seed: int = 0,
-          n_starts: int = 6) -> FastResult:
+def solve(prob: StanceProblem, *, time_limit: float = 300.0, seed: int = 0, n_starts: int = 6) -> FastResult:
     t0 = time.perf_counter()
     inc = heuristic.search(prob, n_starts=n_starts, seed=seed)
     details = {"heuristic_metric": inc.metric if math.isfinite(inc.metric) else None,
                "heuristic_time_s": inc.solve_time_s, "heuristic_evaluations": inc.evaluations}
-    m = build_milp(prob)
-    start = None
-    if inc.pairs is not None and math.isfinite(inc.metric):
-        start = np.zeros(prob.n_pairs)
-        start[inc.pairs] = 1.0
-    remaining = max(time_limit - (time.perf_counter() - t0), 1e-3)
-    run = solve_highs if solver == "highs" else solve_scip
-    out, x = run(m, remaining, start_x=start)
-    details.update(solver_status=out.message, solver_time_s=out.solve_time_s, solver_objective=out.objective)
-    if out.status == "infeasible" or (x is None and start is None):
-        return FastResult(None, out.status if out.status != "time_limit" else "time_limit", math.nan, math.inf,
-                          "solver", details)
-    pairs, source = inc.pairs, "heuristic"
-    if x is not None:
-        cand = np.flatnonzero(x > 0.5)
-        cand = cand[np.argsort(prob.boom_of[cand])]
-        if cand.size == prob.n_booms:
-            val = float(batch_metric(prob, cand[None])[0][0])
-            if pairs is None or val > inc.metric * (1 + 1e-9) + 1e-12:
-                pairs, source = cand, "solver"
-    return FastResult(pairs, out.status, out.bound, out.gap, source, details)
+    starts = [(np.array(k), v) for k, v in inc.local_optima if v > -1e5]
+    res = branch_and_bound(prob, starts, time_limit=max(time_limit - (time.perf_counter() - t0), 1e-3))
+    details.update(nodes=res.nodes, leaves=res.leaves, cuts=res.cuts, search_time_s=res.time_s)
+    if res.pairs is None:
+        return FastResult(None, res.status, math.nan, math.inf, "search", details)
+    source = "heuristic" if res.found_by == "heuristic" else "solver"
+    return FastResult(res.pairs, res.status, res.bound, res.gap, source, details)
