@@ -29,6 +29,7 @@ def seed0():
     return robot, Cave.load(SEED0), hold_task(robot)
 
 
+@pytest.mark.slow
 def test_seed0_optimal_matches_original(seed0):
     robot, cave, task = seed0
     plan = plan_stance(robot, cave, task, "optimal")
@@ -41,6 +42,21 @@ def test_seed0_optimal_matches_original(seed0):
     np.testing.assert_allclose(plan.metric, ref, rtol=1e-6)
     assert sorted(plan.assignment.tolist()) != [] and len(set(plan.assignment.tolist())) == 8
     assert plan.incumbent_source in ("heuristic", "solver")
+
+
+@pytest.mark.slow
+def test_seed0_pick_and_place_matches_original():
+    # The original manip_task check: seed-0 20 sites, 4 poses (above pick, pick, above place,
+    # place), 40.81 N each, T_max = 100 -> [10, 1, 13, 16, 2, 17, 5, 8], metric 57.54.
+    from rbmc.models import pick_and_place_task
+
+    robot = Robot(t_max=100.0)
+    task = pick_and_place_task(robot)
+    np.testing.assert_allclose(task.wrenches[1:, 2], 40.81, atol=1e-9)
+    plan = plan_stance(robot, Cave.load(SEED0), task, "optimal")
+    assert plan.status == "optimal"
+    np.testing.assert_allclose(plan.metric, 57.54, atol=5e-3)
+    assert plan.assignment.tolist() == [10, 1, 13, 16, 2, 17, 5, 8]
 
 
 def test_seed0_naive_matches_original(seed0):

@@ -74,6 +74,7 @@ PAPER_CASES = [(n, s, "hold") for n in (8, 9, 10) for s in range(5)] + [(9, s, "
               [(12, 0, "hold")]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n_sites, seed, kind", PAPER_CASES)
 def test_fast_matches_paper_formulation(n_sites, seed, kind):
     robot = Robot()

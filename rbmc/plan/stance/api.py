@@ -50,7 +50,8 @@ class StancePlan:
       gap: proven relative optimality gap (bound - metric) / metric for "optimal" methods; inf when
         nothing is proven; nan for methods that make no optimality claim (naive, heuristic).
       bound: proven upper bound on the optimal metric (nan when none).
-      solve_time_s: wall time of the whole plan (search + solver), s.
+      solve_time_s: planning wall time (qualities, pruning, search / solver), s; the final scoring by
+        ``stance_metric`` is in ``details["score_time_s"]``.
       method, formulation, solver: what produced it.
       incumbent_source: "heuristic" (the local search's stance survived) or "solver" (found by the
         MILP solver or, for formulation "fast", by the exact branch-and-bound).
@@ -222,12 +223,15 @@ def _plan(robot, cave, task, method, formulation, quality, confidence, solver, t
         assignment, status, bound, gap, source = prob.site_of[res.pairs], res.status, res.bound, res.gap, res.source
     idx = prob.pair_index()[np.arange(prob.n_booms), assignment]
     upper = prob.upper[idx]
+    plan_time = time.perf_counter() - t0
+    t1 = time.perf_counter()
     metric = reported_metric(robot, cave, task, assignment, upper)
+    details["score_time_s"] = time.perf_counter() - t1  # the JAX stance_metric (compiles once per shape)
     if method == "optimal" and math.isfinite(bound) and math.isfinite(metric):
         gap = max(0.0, (bound - metric) / max(abs(metric), 1e-12)) if status != "optimal" else gap
     return StancePlan(
         assignment=_ro(assignment, np.int64), metric=metric, status=status, gap=gap, bound=bound,
-        solve_time_s=time.perf_counter() - t0, method=method, formulation=formulation, solver=solver,
+        solve_time_s=plan_time, method=method, formulation=formulation, solver=solver,
         incumbent_source=source, quality=_ro(upper / robot.t_max, float), upper=_ro(upper, float),
         quality_model=quality, details=details,
     )

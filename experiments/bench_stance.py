@@ -1,0 +1,125 @@
+"""Benchmark: stance planner wall time, fast vs paper formulation (issue 3).
+
+For each size in --sizes and seeds 0 .. --caves-1 (``sample_cave(n, seed)``), two tasks:
+single-pose hold (robot defaults, t_max 30 N) and the original's 4-pose pick-and-place (t_max
+100 N, as manip_task.py). Plans with formulation "fast" (every size) and "paper" (only
+--paper-sizes, first --paper-caves caves, with --paper-time-limit; reported as time_limit where
+it stops), plus the local-search heuristic alone with its ratio to the proven optimum. Writes
+median / max wall time, statuses, gaps and metrics to results/bench/stance.json.
+
+    python experiments/bench_stance.py                      # default, bounded run
+    python experiments/bench_stance.py --sizes 10 20 --caves 5 --paper-time-limit 60
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+
+import numpy as np
+
+
+def _machine():
+    import cvxpy
+    import highspy
+    import jax
+
+    return {"platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count(),
+            "python": sys.version.split()[0], "numpy": np.__version__, "jax": jax.__version__,
+            "cvxpy": cvxpy.__version__, "highspy": getattr(highspy, "__version__", "1.16"),
+            "note": "shared 2-core CPU machine (other jobs running): wall times are indicative and noisy"}
+
+
+def _summary(rows):
+    times = [r["solve_time_s"] for r in rows]
+    return {"n": len(rows), "median_s": statistics.median(times) if times else None,
+            "max_s": max(times) if times else None,
+            "statuses": {s: sum(r["status"] == s for r in rows) for s in sorted({r["status"] for r in rows})},
+            "max_gap": max((r["gap"] for r in rows if r["gap"] is not None), default=None)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[10, 20, 30, 50])
+    ap.add_argument("--caves", type=int, default=5)
+    ap.add_argument("--tasks", nargs="+", default=["hold", "pick_and_place"])
+    ap.add_argument("--fast-time-limit", type=float, default=120.0)
+    ap.add_argument("--paper-sizes", type=int, nargs="*", default=[10, 20, 30])
+    ap.add_argument("--paper-caves", type=int, default=2)
+    ap.add_argument("--paper-time-limit", type=float, default=300.0)
+    ap.add_argument("--out", default="results/bench/stance.json")
+    args = ap.parse_args(argv)
+
+    from rbmc.models import Robot, hold_task, pick_and_place_task, sample_cave
+    from rbmc.plan.stance import plan_stance
+
+    robots = {"hold": Robot(), "pick_and_place": Robot(t_max=100.0)}
+    tasks = {"hold": hold_task(robots["hold"]), "pick_and_place": pick_and_place_task(robots["pick_and_place"])}
+    rows = []
+    t_start = time.perf_counter()
+    for n in args.sizes:
+        for seed in range(args.caves):
+            cave = sample_cave(n, seed)
+            for tk in args.tasks:
+                robot, task = robots[tk], tasks[tk]
+                runs = [("fast", "optimal", args.fast_time_limit)]
+                if n in args.paper_sizes and seed < args.paper_caves:
+                    runs.append(("paper", "optimal", args.paper_time_limit))
+                runs.append(("-", "heuristic", args.fast_time_limit))
+                for form, method, limit in runs:
+                    plan = plan_stance(robot, cave, task, method, formulation="fast" if form == "-" else form,
+                                       time_limit=limit)
+                    row = {"n_sites": n, "seed": seed, "task": tk, "formulation": form, "method": method,
+                           "metric": plan.metric if np.isfinite(plan.metric) else None, "status": plan.status,
+                           "gap": plan.gap if np.isfinite(plan.gap) else None, "solve_time_s": plan.solve_time_s,
+                           "assignment": plan.assignment.tolist(), "incumbent_source": plan.incumbent_source,
+                           "details": {k: v for k, v in plan.details.items() if isinstance(v, (int, float, str))}}
+                    rows.append(row)
+                    print(f"n={n:3d} seed={seed} {tk:15s} {method:9s} {form:5s} {plan.status:10s} "
+                          f"metric={plan.metric:9.4f} gap={plan.gap:.1e} t={plan.solve_time_s:7.2f}s", flush=True)
+    # heuristic optimality ratio against the proven fast optimum
+    best = {(r["n_sites"], r["seed"], r["task"]): r["metric"] for r in rows
+            if r["formulation"] == "fast" and r["status"] == "optimal"}
+    for r in rows:
+        if r["method"] == "heuristic":
+            ref = best.get((r["n_sites"], r["seed"], r["task"]))
+            r["optimality_ratio"] = (r["metric"] / ref) if (ref and r["metric"] is not None) else None
+    summary = {}
+    for n in args.sizes:
+        for tk in args.tasks:
+            for form, method in (("fast", "optimal"), ("paper", "optimal"), ("-", "heuristic")):
+                sel = [r for r in rows if r["n_sites"] == n and r["task"] == tk and r["formulation"] == form
+                       and r["method"] == method]
+                if sel:
+                    s = _summary(sel)
+                    if method == "heuristic":
+                        ratios = [r["optimality_ratio"] for r in sel if r.get("optimality_ratio") is not None]
+                        s["median_ratio"] = statistics.median(ratios) if ratios else None
+                        s["min_ratio"] = min(ratios) if ratios else None
+                    summary[f"{tk}/{n}/{method if method == 'heuristic' else form}"] = s
+    # agreement of fast and paper where both proved optimality
+    agree = []
+    for r in rows:
+        if r["formulation"] == "paper" and r["status"] == "optimal":
+            f = best.get((r["n_sites"], r["seed"], r["task"]))
+            if f is not None:
+                agree.append(abs(f - r["metric"]) / max(abs(r["metric"]), 1e-12))
+    out = {"benchmark": "stance", "machine": _machine(), "args": vars(args),
+           "total_time_s": time.perf_counter() - t_start, "summary": summary,
+           "fast_vs_paper_max_rel_diff": max(agree) if agree else None, "rows": rows}
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    tmp = args.out + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(out, f, indent=1)
+    os.replace(tmp, args.out)
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
