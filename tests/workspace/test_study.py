@@ -10,7 +10,7 @@ def test_fig6_config_loads():
     cfg = load_config("configs/paper/fig6.toml")
     assert cfg["caves"]["count"] >= 3 and cfg["grid"]["spacing"] == 1.0
     names = [n for n, _ in cfg["variants"]]
-    assert names == ["paper", "full"]
+    assert names == ["paper", "cones", "full"]
     full = dict(cfg["variants"])["full"]
     assert full.cone and full.cave == "body" and full.max_reach == 20.0
 
