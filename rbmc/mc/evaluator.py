@@ -39,6 +39,20 @@ class CellResult:
     device: str
 
 
+def enable_compilation_cache() -> None:
+    """Keep compiled XLA programs on disk (JAX's persistent cache) so that repeated runs and sweep
+    cells of the same shapes skip compilation: the tension planner's programs take ~10 s each to
+    compile on 2 CPU cores. RBMC_JAX_CACHE overrides the folder; RBMC_JAX_CACHE=off disables it."""
+    import os
+
+    folder = os.environ.get("RBMC_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "rbmc", "jax"))
+    if folder.lower() in ("", "off", "0", "none"):
+        return
+    if jax.config.jax_compilation_cache_dir is None:
+        jax.config.update("jax_compilation_cache_dir", folder)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
 def resolve_dtype(cfg: Config) -> str:
     if cfg.evaluation.dtype != "auto":
         return cfg.evaluation.dtype
@@ -117,6 +131,7 @@ def evaluate_cell(cfg: Config, *, cache_dir: str | None = None, progress: Callab
         jax.config.update("jax_enable_x64", True)  # the float64 reference path needs x64 arrays
     dtype = jnp.float64 if dtype_name == "float64" else jnp.float32
     placement = placement or Placement.create(cfg.evaluation.shard)
+    enable_compilation_cache()
 
     t0 = time.perf_counter()
     caves = build_caves(cfg)
@@ -203,6 +218,6 @@ def _not_evaluated(label, trials: int, n_booms: int) -> dict[str, np.ndarray]:
     return dict(outcome=full(Outcome.NOT_EVALUATED, np.int8), failed_step=full(-1, np.int8),
                 failed_boom=full(-1, np.int8), margin=full(np.nan, np.float64), log_p=full(-np.inf, np.float64),
                 p_success=full(0.0, np.float64), tension=np.full((trials, n_booms), np.nan),
-                tension_status=full(-1, np.int8), cave=full(ci, np.int32), task=full(ti, np.int32),
+                tension_status=full(-1, np.int8), cone_violation=full(False, bool), cave=full(ci, np.int32), task=full(ti, np.int32),
                 planner=full(pl, np.int32), morphology=full(mo, np.int32), family=full(fa, np.int32),
                 trial=np.arange(trials, dtype=np.int32))

@@ -92,7 +92,8 @@ class Geometry(NamedTuple):
 class Records(NamedTuple):
     """Per-trial results (N, ...): outcome int8; failed_step, failed_boom int8 (-1: none);
     margin (min over steps, N/Nm); log_p (planned log P(no grasp fails)); p_success;
-    tension (N, n) max over steps, N; tension_status (worst TensionPlan.status)."""
+    tension (N, n) max over steps, N; tension_status (worst TensionPlan.status); cone_violation
+    (bool: a boom left its cone at some sampled pose, one cause of geometric failure)."""
 
     outcome: jax.Array
     failed_step: jax.Array
@@ -102,6 +103,7 @@ class Records(NamedTuple):
     p_success: jax.Array
     tension: jax.Array
     tension_status: jax.Array
+    cone_violation: jax.Array
 
 
 def sample(tasks: Tasks, task_index, trial_index, n_booms: int, dtype) -> Samples:
@@ -173,4 +175,5 @@ def tensions_and_outcomes(setup: StaticSetup, g: Geometry, s: Samples) -> Record
         margin=jnp.min(jnp.where(g.cone_ok, margin, jnp.minimum(margin, 0.0)), axis=-1),
         log_p=jnp.where(geometric_ok, log_p, -jnp.inf), p_success=jnp.where(geometric_ok, jnp.exp(log_p), 0.0),
         tension=jnp.max(plan.t, axis=1), tension_status=jnp.max(plan.status, axis=-1).astype(jnp.int8),
+        cone_violation=~jnp.all(g.cone_ok, axis=-1),
     )

@@ -47,6 +47,9 @@ def group_summary(rec: dict[str, np.ndarray]) -> dict:
     ev = rec["outcome"] != Outcome.NOT_EVALUATED
     # Honesty counters: trials whose tension solve stopped on its iteration budget (status 3:
     # feasible but not proven optimal; 4: feasibility undecided, counted as geometric failure).
+    if "cone_violation" in rec:
+        out["geometric_failure"]["cone_violations"] = int(
+            (rec["cone_violation"] & (rec["outcome"] == Outcome.GEOMETRIC_FAILURE)).sum())
     out["tension_not_converged"] = int((rec["tension_status"] == 3).sum())
     out["tension_undecided"] = int((rec["tension_status"] == 4).sum())
     out["margin"] = _stats(rec["margin"][ev])
