@@ -15,6 +15,7 @@ format) is kept on a re-run; anything else is redone.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -64,30 +65,55 @@ def _cell_done(cell_dir: str, digest: str) -> dict | None:
     return summary
 
 
-def run(cfg: Config, output: str | None = None, *, progress: bool | None = None, log=print) -> dict:
-    """Evaluate every sweep cell of ``cfg`` into ``output`` (default cfg.output); return the
-    top-level summary. Finished cells with a matching hash are reused."""
+@dataclasses.dataclass(frozen=True)
+class CellJob:
+    """One sweep cell to evaluate: everything a worker (local or remote) needs."""
+
+    index: int
+    name: str
+    point: dict
+    config: Config
+    digest: str
+    cell_dir: str
+    cache_dir: str
+
+
+def prepare(cfg: Config, output: str | None = None) -> tuple[str, list[CellJob]]:
+    """Create the run directory, store the resolved config, and list the sweep's cells."""
     out = os.path.abspath(output or cfg.output)
     os.makedirs(out, exist_ok=True)
     _check_existing(out)
     write_json(os.path.join(out, "config.json"), cfg.model_dump(mode="json"))
-    cache_dir = os.path.join(out, "stance-cache")
-    cells = expand_sweep(cfg)
+    jobs = []
+    for index, (point, cell_cfg) in enumerate(expand_sweep(cfg)):
+        name = cell_name(index, point)
+        jobs.append(CellJob(index, name, point, cell_cfg, cell_hash(cell_cfg), os.path.join(out, "cells", name),
+                            os.path.join(out, "stance-cache")))
+    return out, jobs
+
+
+def finished(job: CellJob) -> dict | None:
+    """The cell's summary if it finished earlier with the same content hash, else None."""
+    return _cell_done(job.cell_dir, job.digest)
+
+
+def run(cfg: Config, output: str | None = None, *, progress: bool | None = None, log=print) -> dict:
+    """Evaluate every sweep cell of ``cfg`` into ``output`` (default cfg.output); return the
+    top-level summary. Finished cells with a matching hash are reused."""
+    out, jobs = prepare(cfg, output)
     show = cfg.evaluation.progress if progress is None else progress
     summaries = []
-    for index, (point, cell_cfg) in enumerate(cells):
-        name = cell_name(index, point)
-        cell_dir = os.path.join(out, "cells", name)
-        digest = cell_hash(cell_cfg)
-        done = _cell_done(cell_dir, digest)
+    for job in jobs:
+        done = finished(job)
+        tag = f"[{job.index + 1}/{len(jobs)}] {job.name} {_fmt(job.point)}"
         if done is not None:
-            log(f"[{index + 1}/{len(cells)}] {name} {_fmt(point)}: finished earlier, kept")
+            log(f"{tag}: finished earlier, kept")
             summaries.append(done)
             continue
-        log(f"[{index + 1}/{len(cells)}] {name} {_fmt(point)}: evaluating")
-        summaries.append(_run_cell(cell_cfg, cell_dir, name, point, digest, cache_dir, show, log))
-        _write_top(out, cfg, summaries, cells)
-    return _write_top(out, cfg, summaries, cells)
+        log(f"{tag}: evaluating")
+        summaries.append(run_cell(job, progress=show, log=log))
+        write_top(out, cfg, summaries, len(jobs))
+    return write_top(out, cfg, summaries, len(jobs))
 
 
 def _fmt(point: dict) -> str:
@@ -106,7 +132,12 @@ def _check_existing(out: str) -> None:
                              f"{RESULTS_FORMAT}); choose another output folder")
 
 
-def _run_cell(cell_cfg, cell_dir, name, point, digest, cache_dir, show, log) -> dict:
+def run_cell(job: CellJob, *, progress: bool = False, log=print) -> dict:
+    """Evaluate one cell and write its files (summary.json last); return its summary. A failing
+    cell is recorded with status "error" and its message, never raised."""
+    cell_cfg, cell_dir, name, point, digest, cache_dir = (job.config, job.cell_dir, job.name, job.point, job.digest,
+                                                          job.cache_dir)
+    show = progress
     os.makedirs(cell_dir, exist_ok=True)
     write_json(os.path.join(cell_dir, "config.json"), cell_cfg.model_dump(mode="json"))
     bar = None
@@ -164,10 +195,12 @@ def _stance_status_counts(stances: list[dict]) -> dict:
     return counts
 
 
-def _write_top(out: str, cfg: Config, summaries: list[dict], cells) -> dict:
-    top = {"format": RESULTS_FORMAT, "name": cfg.name, "n_cells": len(cells),
+def write_top(out: str, cfg: Config, summaries: list[dict], n_cells: int) -> dict:
+    """Write the run's summary.json from the cell summaries (in cell order)."""
+    summaries = sorted(summaries, key=lambda s: s["cell"])
+    top = {"format": RESULTS_FORMAT, "name": cfg.name, "n_cells": n_cells,
            "sweep": {k: list(v) for k, v in cfg.sweep.items()},
            "cells": [{k: v for k, v in s.items() if k not in ("traceback",)} for s in summaries],
-           "complete": len(summaries) == len(cells) and all(s.get("status") == "done" for s in summaries)}
+           "complete": len(summaries) == n_cells and all(s.get("status") == "done" for s in summaries)}
     write_json(os.path.join(out, "summary.json"), top)
     return top
