@@ -74,6 +74,10 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--chunk", type=int, default=4096)
     ap.add_argument("--fixed", action="store_true", help="seed-0 cave with the known assignments (no MILP)")
+    ap.add_argument("--stances", default=None, help="JSON file of planned stances (from --save-stances): plan "
+                    "once on a CPU host with cvxpy, simulate elsewhere")
+    ap.add_argument("--save-stances", default=None, help="write the planned stances to this JSON file")
+    ap.add_argument("--plan-only", action="store_true", help="plan (and save) the stances, do not simulate")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=os.path.join(ROOT, "results", "paper", "physics.json"))
     ap.add_argument("--note", default="")
@@ -86,7 +90,15 @@ def main(argv=None) -> int:
     planner = default_planner()
     caves = [sample_cave(args.sites, seed) for seed in range(1 if args.fixed else args.caves)]
     stances = []  # (cave_index, planner_name, assignment, metric, status)
-    for ci, cave in enumerate(caves):
+    if args.stances:
+        with open(args.stances) as f:
+            saved = json.load(f)
+        if saved["caves"] != len(caves) or saved["sites"] != args.sites:
+            raise ValueError(f"--stances: planned for {saved['caves']} caves of {saved['sites']} sites, "
+                             f"asked for {len(caves)} of {args.sites}")
+        stances = [(s["cave"], s["planner"], np.array(s["assignment"]), s["metric"], s["status"])
+                   for s in saved["stances"]]
+    for ci, cave in enumerate([] if args.stances else caves):
         for name in ("optimal", "naive"):
             if args.fixed:
                 stances.append((ci, name, np.array(SEED0_FIXED[name]), None, "fixed"))
@@ -98,12 +110,20 @@ def main(argv=None) -> int:
             print(f"cave {ci} {name:8s}: {plan.assignment.tolist()} metric {plan.metric:.3f} ({plan.status})",
                   flush=True)
 
+    if args.save_stances:
+        with open(args.save_stances, "w") as f:
+            json.dump({"caves": len(caves), "sites": args.sites, "stances": [
+                {"cave": ci, "planner": n, "assignment": [int(x) for x in a], "metric": m, "status": st}
+                for ci, n, a, m, st in stances]}, f, indent=1)
+    if args.plan_only:
+        return 0
     model = make_sim_model(robot, caves[0])  # the cave geometry is shared (same radius/axis); sites are per trial
     root = jax.random.PRNGKey(args.seed)
     groups = []
     t_total = time.perf_counter()
     for li, (level, dist_kw) in enumerate(LEVELS.items()):
-        options = PhysicsOptions(duration=args.duration, chunk_size=args.chunk, **dist_kw)
+        options = PhysicsOptions(duration=args.duration, settle_time=min(2.0, args.duration / 2),
+                                 impulse_start=min(0.5, args.duration / 4), chunk_size=args.chunk, **dist_kw)
         parts, meta = [], []
         for si, (ci, name, assignment, metric, status) in enumerate(stances):
             if np.any(assignment < 0):
@@ -143,7 +163,7 @@ def main(argv=None) -> int:
         "note": args.note, "machine": platform.node(), "backend": jax.default_backend(), "device": str(dev),
         "wall_s": round(time.perf_counter() - t_total, 1), "seed": args.seed, "sites": args.sites,
         "task": "hold at the origin, wrench var (1,1,1,.1,.1,.1), position var 0.01 m^2/axis, orientation 2 deg stdev",
-        "physics": {k: v for k, v in PhysicsOptions(duration=args.duration).__dict__.items()},
+        "physics": {k: v for k, v in options.__dict__.items() if k not in LEVELS["disturbed"]},
         "levels": LEVELS, "groups": groups,
     }
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
