@@ -1,0 +1,320 @@
+"""Run a sweep on a Ray cluster: the same run directory as ``rbmc.mc.run.run``, cell for cell.
+
+``run_ray(cfg, output, address=...)`` is what ``rbmc run CONFIG --executor ray`` calls. Ray is an
+optional extra (``pip install rbmc[ray]``); nothing outside this module imports it.
+
+How the work is split (Ray schedules it; the driver only submits tasks and writes the top summary):
+  1. Stance planning, one Ray task per (cell, cave) (num_cpus=1, never a GPU, JAX on CPU): plans
+     every (family, task, planner) stance of that cave through ``plan_stance`` with the run's
+     on-disk plan cache (``<output>/stance-cache``; writes are atomic). Identical planning inputs
+     in several cells (a sweep over trials or task uncertainty, say) are planned once.
+  2. Trial evaluation, one Ray task per cell once its caves are planned: ``rbmc.mc.run.run_cell``,
+     which finds every stance in the cache and writes the cell's files, summary.json last. It asks
+     for one GPU when the cluster has GPUs (``num_gpus=1``), else one CPU.
+Results are those of the local executor: the same layout and, for the same config, the same
+summary.json bytes and records (timings.json and the plans' solve times differ run to run, as they
+do between two local runs). Cells finished earlier (``finished(job)``) are skipped; a crashed
+worker's task is retried by Ray (``max_retries``); a cell that still fails is recorded with status
+"error" and redone on the next run. Because each cell task writes its own files, a killed driver
+loses no finished cell.
+
+Shared file system or not: the driver writes a random token into the run directory; a task that
+can read it writes straight into the run directory (NFS, one machine). A task on a node that
+cannot see it works in a local temporary folder and ships the files back, and the driver writes
+them (summary.json last); then a killed driver loses the cells whose files it had not yet written.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import shutil
+import tempfile
+import time
+import traceback
+import uuid
+
+from rbmc.config import Config
+from rbmc.mc.run import CellJob, finished, prepare, run_cell, write_top
+from rbmc.results import RESULTS_FORMAT, write_json
+
+TOKEN_FILE = ".rbmc-ray-token"
+MAX_RETRIES = 3
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError as e:  # pragma: no cover - depends on the environment
+        raise ImportError("--executor ray needs Ray: pip install 'rbmc[ray]' (or pip install 'ray[default]>=2.9')") from e
+    return ray
+
+
+def _visible(out: str, token: str) -> bool:
+    """Whether this process sees the driver's run directory (shared file system or same machine)."""
+    try:
+        with open(os.path.join(out, TOKEN_FILE)) as f:
+            return f.read() == token
+    except OSError:
+        return False
+
+
+def _write_bytes(path: str, data: bytes) -> None:
+    folder = os.path.dirname(path)
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _read_folder(folder: str) -> dict[str, bytes]:
+    files = {}
+    if os.path.isdir(folder):
+        for name in sorted(os.listdir(folder)):
+            path = os.path.join(folder, name)
+            if os.path.isfile(path) and not name.startswith("."):
+                with open(path, "rb") as f:
+                    files[name] = f.read()
+    return files
+
+
+def _cell_dtype(cfg: Config, gpu: bool) -> str:
+    """The dtype the cell task will resolve (``evaluator.resolve_dtype`` on its device)."""
+    if cfg.evaluation.dtype != "auto":
+        return cfg.evaluation.dtype
+    return "float32" if gpu else "float64"
+
+
+def plan_inputs_digests(cfg: Config) -> list[str]:
+    """Per cave of a cell config: a content hash of everything its stance plans depend on (the
+    cable robot, the cave, its nominal tasks, the planning settings). Caves with equal digests are
+    planned once per run. The digest only saves duplicate work: a cell whose plans are missing
+    from the cache plans them itself, so a too-coarse digest costs time, never correctness."""
+    from rbmc.mc.scenario import build_caves, build_robot, build_tasks
+    from rbmc.plan.stance.cache import content_key
+
+    robot = build_robot(cfg, "cable")
+    digests = []
+    for ci, cave in enumerate(build_caves(cfg)):
+        tasks = {f: [[t.positions, t.quats, t.wrenches, t.directions] for t in build_tasks(cfg, robot, f, ci)]
+                 for f in cfg.tasks.families}
+        digests.append(content_key(
+            robot=[robot.attachments, robot.cone_axes, robot.cone_half_angle, robot.t_max],
+            cave=[cave.positions, cave.normals, cave.normal_force, cave.transverse_force, cave.normal_stdev,
+                  cave.transverse_stdev], tasks=tasks, planning=cfg.planning.model_dump(mode="json")))
+    return digests
+
+
+def _plan_cave(cfg: Config, cave_index: int, out: str, token: str, x64: bool) -> dict[str, bytes]:
+    """Ray task: plan every (family, task, planner) stance of one cave into the plan cache, with
+    the arguments of ``evaluator.plan_stances`` (so the cell task hits the cache). Returns the new
+    cache files when the run directory is not visible here (else {})."""
+    import jax
+
+    from rbmc.mc.evaluator import enable_compilation_cache
+    from rbmc.mc.scenario import build_caves, build_robot, build_tasks
+    from rbmc.plan.stance import plan_stance
+
+    jax.config.update("jax_enable_x64", x64)  # as evaluate_cell has it while it plans
+    enable_compilation_cache()
+    shared = _visible(out, token)
+    cache_dir = os.path.join(out, "stance-cache") if shared else tempfile.mkdtemp(prefix="rbmc-stance-")
+    try:
+        robot = build_robot(cfg, "cable")
+        cave = build_caves(cfg)[cave_index]
+        p = cfg.planning
+        for family in cfg.tasks.families:
+            for task in build_tasks(cfg, robot, family, cave_index):
+                for planner in p.planners:
+                    plan_stance(robot, cave, task, planner, formulation=p.formulation, quality=p.quality,
+                                confidence=p.confidence, solver=p.solver, time_limit=p.time_limit,
+                                cache_dir=cache_dir)
+        return {} if shared else _read_folder(cache_dir)
+    finally:
+        if not shared:
+            shutil.rmtree(cache_dir, ignore_errors=True)
+
+
+def _crash_once(fault_dir: str | None, name: str) -> None:
+    """Testing hook: the first attempt of each cell task kills its worker process (os._exit)."""
+    if fault_dir is None:
+        return
+    marker = os.path.join(fault_dir, f"{name}.crashed")
+    if not os.path.exists(marker):
+        with open(marker, "w") as f:
+            f.write(str(os.getpid()))
+        os._exit(17)
+
+
+def _evaluate(job: CellJob, out: str, token: str, cache_files: dict[str, bytes], fault_dir: str | None):
+    """Ray task: run one cell. Returns (summary, files or None, new cache files or None): the
+    files come back only when the run directory is not visible here."""
+    _crash_once(fault_dir, job.name)
+    if _visible(out, token):
+        done = finished(job)  # a retried task whose first attempt finished the cell
+        if done is not None:
+            return done, None, None
+        return run_cell(job, progress=False, log=print), None, None
+    tmp = tempfile.mkdtemp(prefix="rbmc-cell-")
+    try:
+        cache = os.path.join(tmp, "stance-cache")
+        for name, data in cache_files.items():
+            _write_bytes(os.path.join(cache, name), data)
+        local = dataclasses.replace(job, cell_dir=os.path.join(tmp, "cells", job.name), cache_dir=cache)
+        summary = run_cell(local, progress=False, log=print)
+        new = {k: v for k, v in _read_folder(cache).items() if k not in cache_files}
+        return summary, _read_folder(local.cell_dir), new
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _store_cell(job: CellJob, files: dict[str, bytes]) -> None:
+    for name, data in files.items():
+        if name != "summary.json":
+            _write_bytes(os.path.join(job.cell_dir, name), data)
+    if "summary.json" in files:  # last: it marks the cell finished
+        _write_bytes(os.path.join(job.cell_dir, "summary.json"), files["summary.json"])
+
+
+def _store_cache(out: str, files: dict[str, bytes] | None) -> None:
+    for name, data in (files or {}).items():
+        path = os.path.join(out, "stance-cache", name)
+        if not os.path.exists(path):
+            _write_bytes(path, data)
+
+
+def _error_summary(job: CellJob, e: BaseException) -> dict:
+    return {"format": RESULTS_FORMAT, "hash": job.digest, "cell": job.name, "point": job.point, "status": "error",
+            "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc(limit=8)}
+
+
+def run_ray(cfg: Config, output: str | None = None, *, address: str | None = None, log=print,
+            max_retries: int = MAX_RETRIES, gpus_per_cell: float | None = None, _fault_dir: str | None = None) -> dict:
+    """Evaluate every sweep cell of ``cfg`` into ``output`` on a Ray cluster; return the
+    top-level summary (the dict of ``rbmc.mc.run.run``).
+
+    Arguments:
+      address: the cluster (``ray.init(address=...)``: "auto", "HOST:6379", "ray://HOST:10001");
+        None: the cluster Ray finds (RAY_ADDRESS, the latest ``ray start`` here) or a new local one.
+        Ignored when Ray is already initialised in this process.
+      max_retries: Ray retries of a task whose worker died (>= 0).
+      gpus_per_cell: GPUs a cell's trial task asks for; None: 1 when the cluster has GPUs, else 0.
+      _fault_dir: testing only: kill the first attempt of every cell task (see ``_crash_once``).
+    """
+    if not isinstance(max_retries, int) or max_retries < 0:
+        raise ValueError(f"max_retries: {max_retries!r} must be an integer >= 0")
+    if gpus_per_cell is not None and not (0 <= gpus_per_cell <= 64):
+        raise ValueError(f"gpus_per_cell: {gpus_per_cell!r} must be in [0, 64]")
+    ray = _import_ray()
+    out, jobs = prepare(cfg, output)
+    summaries: dict[str, dict] = {}
+    todo = []
+    for job in jobs:
+        done = finished(job)
+        if done is not None:
+            log(f"[{job.index + 1}/{len(jobs)}] {job.name} {_fmt(job.point)}: finished earlier, kept")
+            summaries[job.name] = done
+        else:
+            todo.append(job)
+    if not todo:
+        return write_top(out, cfg, list(summaries.values()), len(jobs))
+
+    started = False
+    if not ray.is_initialized():
+        ray.init(address=address, log_to_driver=True)
+        started = True
+    try:
+        if gpus_per_cell is None:
+            gpus_per_cell = 1.0 if float(ray.cluster_resources().get("GPU", 0)) >= 1 else 0.0
+        cell_gpus = float(gpus_per_cell)
+        token = uuid.uuid4().hex
+        _write_bytes(os.path.join(out, TOKEN_FILE), token.encode())
+        res = ray.cluster_resources()
+        log(f"ray: {len(todo)} cells to evaluate on {res.get('CPU', 0):g} CPUs, {res.get('GPU', 0):g} GPUs "
+            f"(per cell task: 1 CPU, {cell_gpus:g} GPU; per stance-planning task: 1 CPU)")
+
+        plan_opts = dict(num_cpus=1, num_gpus=0, max_retries=max_retries)
+        if cell_gpus > 0:  # keep the planners' JAX off the GPUs the cell tasks hold
+            plan_opts["runtime_env"] = {"env_vars": {"JAX_PLATFORMS": "cpu"}}
+        plan_task = ray.remote(_plan_cave).options(**plan_opts)
+        cell_task = ray.remote(_evaluate).options(num_cpus=1, num_gpus=cell_gpus, max_retries=max_retries)
+
+        pending: dict = {}  # ObjectRef -> ("plan", digest) | ("cell", job)
+        needs: dict[str, set[str]] = {}  # cell -> digests of its caves' plans
+        submitted: set[str] = set()
+        for job in todo:
+            needs[job.name] = set()
+            if not job.config.planning.cache:  # without the cache each cell plans its own stances
+                continue
+            x64 = _cell_dtype(job.config, cell_gpus > 0) == "float64"
+            for ci, digest in enumerate(plan_inputs_digests(job.config)):
+                digest += "-x64" if x64 else ""
+                if digest not in submitted:
+                    submitted.add(digest)
+                    pending[plan_task.remote(job.config, ci, out, token, x64)] = ("plan", digest)
+                needs[job.name].add(digest)
+        waiting = set(needs)
+        by_name = {job.name: job for job in todo}
+        planned: set[str] = set()
+        plan_files: dict[str, dict[str, bytes]] = {}
+
+        def submit_ready():
+            for name in sorted(waiting):
+                if needs[name] <= planned:
+                    waiting.discard(name)
+                    job = by_name[name]
+                    files = {}
+                    for d in sorted(needs[name]):
+                        files.update(plan_files.get(d, {}))
+                    pending[cell_task.remote(job, out, token, files, _fault_dir)] = ("cell", job)
+
+        submit_ready()
+        t0 = time.perf_counter()
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            ref = ready[0]
+            kind, what = pending.pop(ref)
+            if kind == "plan":
+                try:
+                    plan_files[what] = ray.get(ref)
+                    _store_cache(out, plan_files[what])
+                except Exception as e:  # the cell task will plan what is missing
+                    log(f"  stance planning task failed ({type(e).__name__}: {e}); its cells plan for themselves")
+                planned.add(what)
+                submit_ready()
+                continue
+            job = what
+            try:
+                summary, files, cache_new = ray.get(ref)
+                if files is not None:
+                    _store_cell(job, files)
+                    _store_cache(out, cache_new)
+            except Exception as e:  # the task failed beyond its retries: record it, go on
+                summary = _error_summary(job, e)
+                write_json(os.path.join(job.cell_dir, "summary.json"), summary)
+            summaries[job.name] = summary
+            status = summary.get("status")
+            log(f"[{job.index + 1}/{len(jobs)}] {job.name} {_fmt(job.point)}: {status}"
+                + (f" ({summary.get('error')})" if status != "done" else "")
+                + f"  [{len(summaries)}/{len(jobs)} cells, {time.perf_counter() - t0:.1f} s]")
+            write_top(out, cfg, list(summaries.values()), len(jobs))
+    finally:
+        try:
+            os.unlink(os.path.join(out, TOKEN_FILE))
+        except OSError:
+            pass
+        if started:
+            ray.shutdown()
+    return write_top(out, cfg, list(summaries.values()), len(jobs))
+
+
+def _fmt(point: dict) -> str:
+    return " ".join(f"{k}={v}" for k, v in point.items())
