@@ -197,7 +197,8 @@ def _error_summary(job: CellJob, e: BaseException) -> dict:
 
 
 def run_ray(cfg: Config, output: str | None = None, *, address: str | None = None, log=print,
-            max_retries: int = MAX_RETRIES, gpus_per_cell: float | None = None, _fault_dir: str | None = None) -> dict:
+            max_retries: int = MAX_RETRIES, gpus_per_cell: float | None = None, _fault_dir: str | None = None,
+            _unshared: bool = False) -> dict:
     """Evaluate every sweep cell of ``cfg`` into ``output`` on a Ray cluster; return the
     top-level summary (the dict of ``rbmc.mc.run.run``).
 
@@ -208,6 +209,8 @@ def run_ray(cfg: Config, output: str | None = None, *, address: str | None = Non
       max_retries: Ray retries of a task whose worker died (>= 0).
       gpus_per_cell: GPUs a cell's trial task asks for; None: 1 when the cluster has GPUs, else 0.
       _fault_dir: testing only: kill the first attempt of every cell task (see ``_crash_once``).
+      _unshared: testing only: tasks act as if the run directory were not visible to them (they
+        work in temporary folders and ship their files back to the driver).
     """
     if not isinstance(max_retries, int) or max_retries < 0:
         raise ValueError(f"max_retries: {max_retries!r} must be an integer >= 0")
@@ -237,6 +240,8 @@ def run_ray(cfg: Config, output: str | None = None, *, address: str | None = Non
         cell_gpus = float(gpus_per_cell)
         token = uuid.uuid4().hex
         _write_bytes(os.path.join(out, TOKEN_FILE), token.encode())
+        if _unshared:
+            token = "not-" + token
         res = ray.cluster_resources()
         log(f"ray: {len(todo)} cells to evaluate on {res.get('CPU', 0):g} CPUs, {res.get('GPU', 0):g} GPUs "
             f"(per cell task: 1 CPU, {cell_gpus:g} GPU; per stance-planning task: 1 CPU)")
