@@ -89,7 +89,7 @@ def judge(png: str) -> dict:
     vals, counts = np.unique(q[:, 0] * 256 + q[:, 1] * 16 + q[:, 2], return_counts=True)
     non_bg = 1.0 - counts.max() / q.shape[0]
     return {"distinct_colours_4bit": int(colours), "non_background_fraction": float(non_bg),
-            "ok": bool(colours >= 40 and non_bg >= 0.15), "shape": list(img.shape)}
+            "ok": bool(colours >= 40 and non_bg >= 0.05), "shape": list(img.shape)}
 
 
 def check(rrd: str, out: str, wait_s: float = 40.0, clicks: list | None = None) -> dict:

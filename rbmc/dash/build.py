@@ -42,6 +42,7 @@ PLANNER_COLORS = {"naive": (255, 140, 0), "optimal": (30, 144, 255)}
 SHORT = {"success": "ok", "geometric_failure": "geo", "stochastic_failure": "sto", "held": "held",
          "recovered": "rec", "unsettled": "unset", "lost": "lost"}
 BAR = 6.0  # width of one bar of the failure chart, in chart units (height: 1 unit per %)
+FAMILY_SHORT = {"single_pose": "hold", "pick_and_place": "pick&place"}
 OUTCOME_CODES = ("success", "geometric_failure", "stochastic_failure", "not_evaluated")
 
 
@@ -120,15 +121,15 @@ def _log_failures(rec, rr, cell: dd.Cell) -> None:
             colors.append(OUTCOME_COLORS[o])
             labels.append(f"{SHORT[o]} {r:.1f}%")
             whiskers.append([(x, -lo[j]), (x, -hi[j])])
-        glabels.append(f"{g.planner}\n{g.morphology}\n{g.family}")
-        gpos.append((x0 + len(outs) * BAR / 2, 6.0))
+        glabels.append(f"{g.planner} {g.morphology} {FAMILY_SHORT.get(g.family, g.family)}")
+        gpos.append((x0 + len(outs) * BAR / 2, 6.0 if gi % 2 == 0 else 13.0))  # staggered: labels do not collide
     base = f"failures/{cell.name}/chart"
     # bars as thick vertical strokes (2D boxes draw only outlines)
     strokes = [[(m[0] + sz[0] / 2, 0.0), (m[0] + sz[0] / 2, m[1])] for m, sz in zip(boxes_min, boxes_size)]
     rec.log(f"{base}/bars", rr.LineStrips2D(strokes, colors=colors, radii=0.4 * BAR, labels=labels, show_labels=False),
             static=True)
     rec.log(f"{base}/ci95", rr.LineStrips2D(whiskers, colors=[(230, 230, 230)] * len(whiskers), radii=0.35), static=True)
-    rec.log(f"{base}/labels", rr.Points2D(gpos, labels=glabels, radii=0.01, colors=[(230, 230, 230)] * len(gpos),
+    rec.log(f"{base}/labels", rr.Points2D(gpos, labels=glabels, radii=0.01, colors=[(110, 110, 130)] * len(gpos),
                                           show_labels=True), static=True)
     right = len(cell.groups) * width * BAR
     ys = (0, 25, 50, 75, 100)
@@ -144,7 +145,7 @@ def _log_failures(rec, rr, cell: dd.Cell) -> None:
 def chart_bounds(cell: dd.Cell) -> tuple[float, float, float, float]:
     """x_range and y_range of the failure chart (for the blueprint's VisualBounds2D)."""
     right = len(cell.groups) * (len(group_outcomes(cell)) + 1.5) * BAR
-    return (-12.0, right + 4.0, -120.0, 20.0)
+    return (-12.0, right + 4.0, -120.0, 24.0)
 
 
 def _axis_sequence(values: list) -> dict:
