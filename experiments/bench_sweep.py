@@ -1,0 +1,149 @@
+"""Benchmark: a sweep of tiny cells, local executor vs the Ray executor on this machine.
+
+Each cell: 1 cave of 10 sites, 1 single-pose task, both planners, cables, 50 trials. The sweep is
+over the seed (N cells with the same shapes, so the JAX persistent compilation cache serves every
+cell after the first compile). Runs, in order: a warm-up cell (fills the compilation cache), the
+local executor, then Ray on a fresh local cluster for each of --ray-cpus (1 CPU: Ray's overhead
+alone; all CPUs: with concurrency). Checks that every run's summary.json has the same bytes.
+Writes results/bench/sweep.json.
+
+    python experiments/bench_sweep.py [--cells 32] [--ray-cpus 1,2] [--out results/bench/sweep.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import tempfile
+import time
+
+os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # keep the local cluster on 127.0.0.1
+
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
+
+import numpy as np  # noqa: E402
+
+from rbmc.config import load_config  # noqa: E402
+from rbmc.mc.run import run as run_local  # noqa: E402
+
+BASE = ["name=bench_sweep", "caves.count=1", "caves.sites=10", "tasks.families=['single_pose']", "tasks.trials=50",
+        "robot.morphologies=['cable']", "planning.planners=['naive','optimal']", "evaluation.chunk_size=1024",
+        "evaluation.progress=false"]
+
+
+def _cell_times(out: str) -> dict:
+    rows = []
+    for cell in sorted(os.listdir(os.path.join(out, "cells"))):
+        with open(os.path.join(out, "cells", cell, "timings.json")) as f:
+            rows.append(json.load(f)["timings_s"])
+    tot = lambda k: float(sum(r.get(k, 0.0) for r in rows))  # noqa: E731
+    return {"cells": len(rows), "sum_total_s": tot("total"), "sum_planning_s": tot("planning"),
+            "sum_compile_s": tot("compile"), "mean_total_s": tot("total") / max(len(rows), 1)}
+
+
+def _read(path):
+    with open(path, "rb") as f:
+        return f.read()
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cells", type=int, default=32)
+    ap.add_argument("--ray-cpus", default="1,2", help="comma-separated CPU counts of the local Ray clusters")
+    ap.add_argument("--out", default="results/bench/sweep.json")
+    args = ap.parse_args(argv)
+    if args.cells < 1:
+        raise ValueError(f"--cells: {args.cells} must be >= 1")
+    import ray
+
+    from rbmc.mc.ray_executor import run_ray
+
+    work = tempfile.mkdtemp(prefix="rbmc-bench-sweep-")
+    quiet = lambda m: None  # noqa: E731
+    seeds = list(range(100, 100 + args.cells))
+    cfg = load_config(None, BASE + [f"sweep.seed={seeds}"])
+    t = time.perf_counter()
+    run_local(load_config(None, BASE + ["seed=99"]), os.path.join(work, "warmup"), progress=False, log=quiet)
+    warmup = time.perf_counter() - t
+    print(f"warm-up cell {warmup:.1f} s", flush=True)
+
+    t = time.perf_counter()
+    top_local = run_local(cfg, os.path.join(work, "local"), progress=False, log=quiet)
+    local_wall = time.perf_counter() - t
+    local = {"wall_s": local_wall, "per_cell_s": local_wall / args.cells, "complete": top_local["complete"],
+             **_cell_times(os.path.join(work, "local"))}
+    print(f"local: {local_wall:.1f} s ({local['per_cell_s']:.2f} s/cell)", flush=True)
+    ref = _read(os.path.join(work, "local", "summary.json"))
+
+    rays = []
+    for cpus in [int(c) for c in args.ray_cpus.split(",") if c]:
+        temp = tempfile.mkdtemp(prefix="rbr", dir="/tmp")
+        t = time.perf_counter()
+        ray.init(address="local", num_cpus=cpus, num_gpus=0, include_dashboard=False, log_to_driver=False,
+                 _temp_dir=temp)
+        init = time.perf_counter() - t
+        out = os.path.join(work, f"ray{cpus}")
+        try:
+            t = time.perf_counter()
+            top = run_ray(cfg, out, log=quiet)
+            wall = time.perf_counter() - t
+        finally:
+            ray.shutdown()
+            shutil.rmtree(temp, ignore_errors=True)
+        ideal = local_wall / min(cpus, args.cells)
+        row = {"ray_cpus": cpus, "cluster_start_s": init, "wall_s": wall, "per_cell_s": wall / args.cells,
+               "speedup_vs_local": local_wall / wall, "ideal_wall_s": ideal,
+               # worker-seconds per cell beyond the local executor's seconds per cell
+               "overhead_per_cell_s": (wall * min(cpus, args.cells) - local_wall) / args.cells,
+               "complete": top["complete"], "summary_identical_to_local": _read(os.path.join(out, "summary.json")) == ref,
+               **_cell_times(out)}
+        rays.append(row)
+        print(f"ray {cpus} CPU: start {init:.1f} s, sweep {wall:.1f} s ({row['per_cell_s']:.2f} s/cell, "
+              f"x{row['speedup_vs_local']:.2f} vs local, overhead {row['overhead_per_cell_s']:.2f} worker-s/cell), "
+              f"summary identical: {row['summary_identical_to_local']}", flush=True)
+
+    t_cell = local["per_cell_s"]
+    over = min((r["overhead_per_cell_s"] for r in rays if r["ray_cpus"] == 1), default=0.0)
+    projection = []
+    for machines in (1, 4, 16, 64):
+        for cores in (2, 16):
+            workers = machines * cores
+            for cells in (args.cells, 1000):
+                projection.append({"machines": machines, "cores_each": cores, "cells": cells,
+                                   "wall_s": float(np.ceil(cells / workers) * (t_cell + max(over, 0.0)))})
+    try:
+        load = os.getloadavg()
+    except OSError:
+        load = None
+    result = {
+        "benchmark": "sweep executor: local vs Ray (local cluster on this machine)",
+        "cells": args.cells, "cell": {"caves": 1, "sites": 10, "families": ["single_pose"], "planners": ["naive", "optimal"],
+                                      "morphologies": ["cable"], "trials": 50, "sweep": "seed"},
+        "warmup_cell_s": warmup, "local": local, "ray": rays, "projection_ideal": projection,
+        "notes": ("Shared 2-core CPU machine with other engineers' jobs running (load average in machine.load): "
+                  "figures are indicative. Every cell is tiny, so a cell's time is mostly JAX tracing and loading "
+                  "the compiled programs from the persistent cache (sum_compile_s), not trials. overhead_per_cell_s "
+                  "= (Ray wall x concurrent tasks - local wall) / cells: the extra worker-seconds a cell costs under "
+                  "Ray (task hops for the planning and the cell task, worker start-up, contention of concurrent "
+                  "tasks on 2 cores). projection_ideal: ceil(cells / (machines x cores)) x (local s/cell + the "
+                  "1-CPU overhead), i.e. perfect scaling of independent cells, a shared file system for the run "
+                  "directory, cluster start-up excluded; GPU nodes would shorten the trial stage of large cells."),
+        "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(), "python": platform.python_version(),
+                    "jax": jax.__version__, "ray": ray.__version__, "backend": jax.default_backend(),
+                    "device": str(jax.devices()[0]), "load": load},
+    }
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    with open(args.out, "w") as f:
+        json.dump(result, f, indent=1)
+        f.write("\n")
+    shutil.rmtree(work, ignore_errors=True)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
