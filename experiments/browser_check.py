@@ -46,7 +46,7 @@ def chromium() -> str:
 async def _capture(ws_url: str, url: str, wait_s: float, out: str, clicks: list) -> dict:
     import websockets
 
-    async with websockets.connect(ws_url, max_size=2**28) as ws:
+    async with websockets.connect(ws_url, max_size=2**28, ping_interval=None) as ws:
         counter = 0
 
         async def call(method, **params):
@@ -67,9 +67,12 @@ async def _capture(ws_url: str, url: str, wait_s: float, out: str, clicks: list)
         await call("Page.navigate", url=url)
         await asyncio.sleep(wait_s)
         for x, y in clicks:  # e.g. switch blueprint tabs before the shot
+            await call("Input.dispatchMouseEvent", type="mouseMoved", x=x, y=y)
+            await asyncio.sleep(1)
             for kind in ("mousePressed", "mouseReleased"):
                 await call("Input.dispatchMouseEvent", type=kind, x=x, y=y, button="left", clickCount=1)
-            await asyncio.sleep(3)
+                await asyncio.sleep(0.3)
+            await asyncio.sleep(wait_s / 4)
         title = (await call("Runtime.evaluate", expression="document.title")).get("result", {}).get("value")
         text = (await call("Runtime.evaluate", expression="document.body ? document.body.innerText.slice(0, 400) : ''"))
         shot = await call("Page.captureScreenshot", format="png")
