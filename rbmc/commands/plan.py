@@ -2,8 +2,9 @@
 
 ``rbmc plan --sites FILE`` plans for one sites file with the default robot (cables) and the default
 single-pose task (hold the 10 kg body against Mars gravity at the origin: w = (0, 0, 37.1, 0, 0, 0),
-basis +-I6, unit sigma). ``rbmc plan CONFIG`` (experiment configs) is wired by the config layer
-through ``rbmc.plan.stance.plan_table``.
+basis +-I6, unit sigma). ``rbmc plan CONFIG [--set k=v]`` plans every (cave, task family, task, planner) of an experiment
+config exactly as ``rbmc run`` does (same caves, tasks, options and plan cache), prints the table
+and writes it as JSON (``--json``, default ``<output>/stances.json``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,9 @@ import tempfile
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("plan", help="plan stances (optimal / naive) and print the stance table",
                               description=__doc__.splitlines()[0])
-    p.add_argument("config", nargs="?", help="experiment config (TOML); not yet supported here, use --sites")
+    p.add_argument("config", nargs="?", help="experiment config (TOML): plan its stances as `rbmc run` would")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key (with CONFIG)")
     p.add_argument("--sites", help="sites file (JSON list of sites, as written by Cave.save)")
     p.add_argument("--method", default="optimal", help="optimal | naive | heuristic (default optimal)")
     p.add_argument("--formulation", default="fast", help="fast | paper (optimal only; default fast)")
@@ -46,8 +49,8 @@ def run(args) -> int:
 
     if args.sites is None:
         if args.config is not None:
-            raise ValueError("plan: config files are not supported by this command yet; pass --sites FILE")
-        raise ValueError("plan: --sites FILE is required")
+            return _run_config(args, print_table)
+        raise ValueError("plan: give a CONFIG or --sites FILE")
     cave = Cave.load(args.sites)
     robot = Robot()
     task = hold_task(robot)
@@ -58,4 +61,24 @@ def run(args) -> int:
     if args.json_out:
         _write_json(args.json_out, d)
     print_table([{"cave": os.path.basename(args.sites), **d}], file=sys.stdout)
+    return 0
+
+
+def _run_config(args, print_table) -> int:
+    from rbmc.config import expand_sweep, load_config
+    from rbmc.mc.evaluator import plan_stances
+    from rbmc.mc.scenario import build_caves
+
+    cfg = load_config(args.config, args.overrides)
+    out = os.path.abspath(cfg.output)
+    rows = []
+    for point, cell in expand_sweep(cfg):
+        caves = build_caves(cell)
+        _, plans = plan_stances(cell, caves, os.path.join(out, "stance-cache") if cell.planning.cache else None)
+        tag = " ".join(f"{k}={v}" for k, v in point.items())
+        for (ci, fam, ti, planner), plan in plans.items():
+            rows.append({"cave": f"{ci} {fam}[{ti}] {tag}".strip(), "family": fam, "task": ti, "point": point,
+                         **plan.to_dict()})
+    print_table(rows, title=f"Stance plans of {cfg.name}", file=sys.stdout)
+    _write_json(args.json_out or os.path.join(out, "stances.json"), rows)
     return 0
