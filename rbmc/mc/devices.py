@@ -13,13 +13,19 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 @dataclasses.dataclass(frozen=True)
 class Placement:
     mesh: Mesh | None
+    device: jax.Device | None = None
+
+    def __post_init__(self):
+        if self.device is None:
+            object.__setattr__(self, "device", jax.local_devices()[0] if self.mesh is None else None)
 
     @classmethod
-    def create(cls, shard: bool = True) -> "Placement":
-        devices = jax.local_devices()
+    def create(cls, shard: bool = True, platform: str | None = None) -> "Placement":
+        """All local devices of ``platform`` (default: the default backend's)."""
+        devices = jax.local_devices(backend=platform)
         if shard and len(devices) > 1:
             return cls(Mesh(np.array(devices), ("trials",)))
-        return cls(None)
+        return cls(None, devices[0])
 
     @property
     def n_devices(self) -> int:
@@ -32,15 +38,14 @@ class Placement:
 
     def shard(self, x):
         if self.mesh is None:
-            return jax.device_put(x)
+            return jax.device_put(x, self.device)
         return jax.device_put(x, NamedSharding(self.mesh, PartitionSpec("trials")))
 
     def replicate(self, tree):
         if self.mesh is None:
-            return jax.device_put(tree)
+            return jax.device_put(tree, self.device)
         return jax.device_put(tree, NamedSharding(self.mesh, PartitionSpec()))
 
     def describe(self) -> str:
-        devs = jax.local_devices()
-        kind = devs[0].device_kind if devs else "?"
-        return f"{self.n_devices} x {kind} ({jax.default_backend()})"
+        dev = self.device if self.mesh is None else self.mesh.devices.flat[0]
+        return f"{self.n_devices} x {dev.device_kind} ({dev.platform})"

@@ -218,6 +218,7 @@ def _not_evaluated(label, trials: int, n_booms: int) -> dict[str, np.ndarray]:
     return dict(outcome=full(Outcome.NOT_EVALUATED, np.int8), failed_step=full(-1, np.int8),
                 failed_boom=full(-1, np.int8), margin=full(np.nan, np.float64), log_p=full(-np.inf, np.float64),
                 p_success=full(0.0, np.float64), tension=np.full((trials, n_booms), np.nan),
-                tension_status=full(-1, np.int8), cone_violation=full(False, bool), cave=full(ci, np.int32), task=full(ti, np.int32),
+                tension_status=full(-1, np.int8), cone_violation=full(False, bool),
+                strength_slack=full(np.nan, np.float64), cave=full(ci, np.int32), task=full(ti, np.int32),
                 planner=full(pl, np.int32), morphology=full(mo, np.int32), family=full(fa, np.int32),
                 trial=np.arange(trials, dtype=np.int32))

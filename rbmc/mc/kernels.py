@@ -93,7 +93,9 @@ class Records(NamedTuple):
     """Per-trial results (N, ...): outcome int8; failed_step, failed_boom int8 (-1: none);
     margin (min over steps, N/Nm); log_p (planned log P(no grasp fails)); p_success;
     tension (N, n) max over steps, N; tension_status (worst TensionPlan.status); cone_violation
-    (bool: a boom left its cone at some sampled pose, one cause of geometric failure)."""
+    (bool: a boom left its cone at some sampled pose, one cause of geometric failure);
+    strength_slack: min over steps and booms of (sampled strength - planned tension), N (< 0 iff a
+    grasp fails; nan when geometrically infeasible)."""
 
     outcome: jax.Array
     failed_step: jax.Array
@@ -104,6 +106,7 @@ class Records(NamedTuple):
     tension: jax.Array
     tension_status: jax.Array
     cone_violation: jax.Array
+    strength_slack: jax.Array
 
 
 def sample(tasks: Tasks, task_index, trial_index, n_booms: int, dtype) -> Samples:
@@ -176,4 +179,5 @@ def tensions_and_outcomes(setup: StaticSetup, g: Geometry, s: Samples) -> Record
         log_p=jnp.where(geometric_ok, log_p, -jnp.inf), p_success=jnp.where(geometric_ok, jnp.exp(log_p), 0.0),
         tension=jnp.max(plan.t, axis=1), tension_status=jnp.max(plan.status, axis=-1).astype(jnp.int8),
         cone_violation=~jnp.all(g.cone_ok, axis=-1),
+        strength_slack=jnp.where(geometric_ok, -jnp.max(excess, axis=(1, 2)), jnp.nan),
     )
