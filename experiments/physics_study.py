@@ -66,6 +66,25 @@ def outcome_counts(codes: np.ndarray) -> dict:
     return {o.name.lower(): int(np.sum(codes == o)) for o in Outcome}
 
 
+def pooled(groups: list[dict]) -> list[dict]:
+    """Counts summed over caves per (planner, level), with the conditional rates."""
+    out = []
+    for level in LEVELS:
+        for name in ("optimal", "naive"):
+            gs = [g for g in groups if g["planner"] == name and g["level"] == level]
+            if not gs:
+                continue
+            n = sum(g["trials"] for g in gs)
+            ok = sum(g["static_success"] for g in gs)
+            dyn = {k: sum(g["dynamic"][k] for g in gs) for k in gs[0]["dynamic"]}
+            dok = {k: sum(g["dynamic_given_static_success"][k] for g in gs) for k in gs[0]["dynamic"]}
+            out.append({"planner": name, "level": level, "caves": len(gs), "trials": n, "static_success": ok,
+                        "static_success_rate": ok / n, "dynamic": dyn, "dynamic_given_static_success": dok,
+                        "lost_rate_given_static_success": dok["lost"] / ok if ok else None,
+                        "not_held_rate_given_static_success": (ok - dok["held"]) / ok if ok else None})
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--caves", type=int, default=1, help="number of caves (seeds 0..caves-1)")
@@ -164,7 +183,7 @@ def main(argv=None) -> int:
         "wall_s": round(time.perf_counter() - t_total, 1), "seed": args.seed, "sites": args.sites,
         "task": "hold at the origin, wrench var (1,1,1,.1,.1,.1), position var 0.01 m^2/axis, orientation 2 deg stdev",
         "physics": {k: v for k, v in options.__dict__.items() if k not in LEVELS["disturbed"]},
-        "levels": LEVELS, "groups": groups,
+        "levels": LEVELS, "pooled": pooled(groups), "groups": groups,
     }
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, "w") as f:
