@@ -123,17 +123,27 @@ class Evaluation(_Table):
 
 
 class Physics(_Table):
+    """The dynamic check (rbmc.sim), run on the first ``max_trials`` statically successful trials
+    of every group. Names follow rbmc.sim.PhysicsOptions (which validates the combination, e.g.
+    physics_hz / control_hz must be an integer)."""
+
     enabled: bool = False
-    duration: PositiveFloat = 5.0
-    physics_hz: Annotated[float, Field(gt=0, le=10_000)] = 240.0
-    control_hz: Annotated[float, Field(gt=0, le=10_000)] = 48.0
-    max_trials: Annotated[int, Field(gt=0)] = 1024  # physics runs on the first N geometric successes per group
-    impulse_force: NonNegFloat = 20.0
-    impulse_torque: NonNegFloat = 5.0
-    vibration_force_std: NonNegFloat = 1.0
-    vibration_torque_std: NonNegFloat = 0.1
-    position_tolerance: PositiveFloat = 0.05
-    orientation_tolerance_deg: PositiveFloat = 5.0
+    max_trials: Annotated[int, Field(gt=0, le=10_000_000)] = 1024
+    duration: Annotated[float, Field(gt=0, le=3600, allow_inf_nan=False)] = 10.0
+    physics_hz: Annotated[float, Field(gt=0, le=100_000, allow_inf_nan=False)] = 240.0
+    control_hz: Annotated[float, Field(gt=0, le=10_000, allow_inf_nan=False)] = 60.0
+    impulse_count: Annotated[int, Field(ge=0, le=1000)] = 2
+    impulse_force: NonNegFloat = 3.0  # linear impulse per push, N s (3 N s = 0.3 m/s on the 10 kg body)
+    impulse_torque: NonNegFloat = 0.3  # angular impulse per push, N m s
+    vibration_force_std: NonNegFloat = 1.0  # band-limited vibration, stationary stdev per axis, N
+    vibration_torque_std: NonNegFloat = 0.1  # Nm
+    vibration_bandwidth: PositiveFloat = 2.0  # Hz
+    position_tolerance: PositiveFloat = 0.05  # m
+    orientation_tolerance_deg: Annotated[float, Field(gt=0, le=180, allow_inf_nan=False)] = 5.0
+    settle_time: PositiveFloat = 2.0  # s
+    dwell_time: NonNegFloat = 1.0  # s at each pose of a multi-pose task
+    move_time: PositiveFloat = 4.0  # s between poses
+    chunk_size: Annotated[int, Field(gt=0, le=10_000_000)] = 4096
 
 
 class Config(_Table):

@@ -21,7 +21,7 @@ from rbmc.mc import kernels
 from rbmc.mc.devices import Placement
 from rbmc.mc.outcomes import Outcome
 from rbmc.mc.scenario import FAMILY_INDEX, build_caves, build_robot, build_tasks
-from rbmc.plan.stance import plan_stance
+from rbmc.plan.stance import StancePlan, plan_stance
 
 FAMILIES = list(FAMILY_INDEX)
 PLANNERS = ["naive", "optimal"]
@@ -71,11 +71,25 @@ def plan_stances(cfg: Config, caves, cache_dir: str | None):
             tasks[ci, family] = build_tasks(cfg, robot, family, ci)
             for ti, task in enumerate(tasks[ci, family]):
                 for planner in p.planners:
-                    plans[ci, family, ti, planner] = plan_stance(
-                        robot, cave, task, planner, formulation=p.formulation, quality=p.quality,
-                        confidence=p.confidence, solver=p.solver, time_limit=p.time_limit,
-                        cache_dir=cache_dir if p.cache else None)
+                    t0 = time.perf_counter()
+                    try:
+                        plans[ci, family, ti, planner] = plan_stance(
+                            robot, cave, task, planner, formulation=p.formulation, quality=p.quality,
+                            confidence=p.confidence, solver=p.solver, time_limit=p.time_limit,
+                            cache_dir=cache_dir if p.cache else None)
+                    except Exception as e:  # a crashed solve: status "error", its trials NOT_EVALUATED
+                        plans[ci, family, ti, planner] = _error_plan(robot.n_booms, planner, p, e, t0)
     return tasks, plans
+
+
+def _error_plan(n_booms: int, planner: str, p, exc: Exception, t0: float) -> StancePlan:
+    """The record of a stance solve that raised (never cached, so a re-run retries it)."""
+    none = np.full(n_booms, -1, np.int64)
+    return StancePlan(assignment=none, metric=-math.inf, status="error", gap=math.nan, bound=math.nan,
+                      solve_time_s=time.perf_counter() - t0, method=planner, formulation=p.formulation,
+                      solver=p.solver, incumbent_source="solver", quality=np.zeros(n_booms),
+                      upper=np.zeros(n_booms), quality_model=p.quality,
+                      details={"error": f"{type(exc).__name__}: {exc}"})
 
 
 def _task_arrays(cfg: Config, tasks_by_cave, family: str, dtype) -> tuple[kernels.Tasks, dict]:
@@ -163,7 +177,7 @@ def evaluate_cell(cfg: Config, *, cache_dir: str | None = None, progress: Callab
                 else:
                     skipped.append(label)
             for label in skipped:
-                chunks.append(_not_evaluated(label, trials, robot.n_booms))
+                chunks.append(_not_evaluated(label, trials, robot.n_booms, cfg.physics.enabled))
                 if progress:
                     progress(trials)
             if not entries:
@@ -175,6 +189,7 @@ def evaluate_cell(cfg: Config, *, cache_dir: str | None = None, progress: Callab
             total = len(entries) * trials
             group_of = np.repeat(np.arange(len(entries), dtype=np.int32), trials)
             trial_of = np.tile(np.arange(trials, dtype=np.int32), len(entries))
+            batch_chunks = []
             for start in range(0, total, per_chunk):
                 stop = min(start + per_chunk, total)
                 gi = np.zeros(per_chunk, np.int32)
@@ -188,11 +203,38 @@ def evaluate_cell(cfg: Config, *, cache_dir: str | None = None, progress: Callab
                 lab = np.asarray(labels, np.int32)[gi[: stop - start]]
                 rec.update(cave=lab[:, 0], task=lab[:, 1], planner=lab[:, 2], morphology=lab[:, 3], family=lab[:, 4],
                            trial=tj[: stop - start].copy())
-                chunks.append(rec)
+                batch_chunks.append(rec)
                 if progress:
                     progress(stop - start)
+            if cfg.physics.enabled:
+                t = time.perf_counter()
+                _physics_stage(cfg, robot, caves, stages, groups, tasks_dev, batch_chunks, group_of, dtype)
+                timings["physics"] = timings.get("physics", 0.0) + time.perf_counter() - t
+            chunks.extend(batch_chunks)
     records = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]} if chunks else {}
     return CellResult(records, stances, timings, dtype_name, placement.describe())
+
+
+def _physics_stage(cfg, robot, caves, stages, groups, tasks, batch_chunks, group_of, dtype) -> None:
+    """Add the physics columns to the batch's record chunks (in place)."""
+    from rbmc.mc import physics
+
+    rec = {k: np.concatenate([c[k] for c in batch_chunks]) for k in ("outcome", "cave", "trial")}
+    gidx = group_of[: rec["outcome"].size]
+    cols = physics.empty_columns(rec["outcome"].size)
+    chosen = physics.select(rec["outcome"], gidx, cfg.physics.max_trials)
+    for ci in np.unique(rec["cave"][chosen]):
+        idx = chosen[rec["cave"][chosen] == ci]
+        gi, tj = jnp.asarray(gidx[idx]), jnp.asarray(rec["trial"][idx])
+        samples = stages.sample(tasks, jnp.take(groups.task, gi), tj)
+        out = physics.rollouts(cfg, robot, caves[int(ci)], groups, tasks, gidx[idx], rec["trial"][idx], samples, dtype)
+        for k, v in out.items():
+            cols[k][idx] = v
+    start = 0
+    for c in batch_chunks:
+        n = c["outcome"].size
+        c.update({k: v[start:start + n] for k, v in cols.items()})
+        start += n
 
 
 def _run_chunk(stages: _Stages, groups, tasks, gi, tj, timings) -> kernels.Records:
@@ -212,13 +254,19 @@ def _run_chunk(stages: _Stages, groups, tasks, gi, tj, timings) -> kernels.Recor
     return timed("tensions", stages.finish, geo, samples)
 
 
-def _not_evaluated(label, trials: int, n_booms: int) -> dict[str, np.ndarray]:
+def _not_evaluated(label, trials: int, n_booms: int, with_physics: bool) -> dict[str, np.ndarray]:
     ci, ti, pl, mo, fa = label
     full = lambda v, dt: np.full(trials, v, dt)  # noqa: E731
     return dict(outcome=full(Outcome.NOT_EVALUATED, np.int8), failed_step=full(-1, np.int8),
                 failed_boom=full(-1, np.int8), margin=full(np.nan, np.float64), log_p=full(-np.inf, np.float64),
                 p_success=full(0.0, np.float64), tension=np.full((trials, n_booms), np.nan),
                 tension_status=full(-1, np.int8), cone_violation=full(False, bool),
-                strength_slack=full(np.nan, np.float64), cave=full(ci, np.int32), task=full(ti, np.int32),
+                strength_slack=full(np.nan, np.float64), **(_physics_empty(trials) if with_physics else {}), cave=full(ci, np.int32), task=full(ti, np.int32),
                 planner=full(pl, np.int32), morphology=full(mo, np.int32), family=full(fa, np.int32),
                 trial=np.arange(trials, dtype=np.int32))
+
+
+def _physics_empty(n: int) -> dict:
+    from rbmc.mc.physics import empty_columns
+
+    return empty_columns(n)

@@ -32,9 +32,21 @@ from rbmc.mc.evaluator import LABELS, evaluate_cell
 from rbmc.results import RESULTS_FORMAT, read_json, summarise, write_json, write_parquet
 
 
+#: Keys that only say where and how the trials are executed; the results do not depend on them
+#: (tests/reliability: same bytes across chunk sizes and sharding), so they are left out of the
+#: cell hash and a run resumed with another chunk size, device count or progress bar keeps its cells.
+EXECUTION_ONLY = ("output", "evaluation.chunk_size", "evaluation.shard", "evaluation.progress")
+
+
 def cell_hash(cell_cfg: Config) -> str:
-    payload = json.dumps({"config": cell_cfg.model_dump(mode="json"), "version": rbmc.__version__,
-                          "format": RESULTS_FORMAT}, sort_keys=True)
+    data = cell_cfg.model_dump(mode="json")
+    for dotted in EXECUTION_ONLY:
+        *parents, leaf = dotted.split(".")
+        node = data
+        for part in parents:
+            node = node[part]
+        node.pop(leaf)
+    payload = json.dumps({"config": data, "version": rbmc.__version__, "format": RESULTS_FORMAT}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
 
@@ -60,9 +72,21 @@ def _cell_done(cell_dir: str, digest: str) -> dict | None:
         return None  # unreadable: redo the cell
     if summary.get("format") != RESULTS_FORMAT or summary.get("hash") != digest or summary.get("status") != "done":
         return None
-    if not os.path.exists(os.path.join(cell_dir, "records.parquet")):
+    if not _records_ok(os.path.join(cell_dir, "records.parquet"), summary.get("n_trials")):
         return None
     return summary
+
+
+def _records_ok(path: str, n_trials) -> bool:
+    """records.parquet exists, is a whole Parquet file of this format with the summary's row count."""
+    import pyarrow.parquet as pq
+
+    try:
+        meta = pq.read_metadata(path)
+    except Exception:  # missing, truncated or not Parquet: redo the cell
+        return False
+    fmt = (meta.metadata or {}).get(b"rbmc.format")
+    return fmt == str(RESULTS_FORMAT).encode() and meta.num_rows == n_trials
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,6 +105,8 @@ class CellJob:
 def prepare(cfg: Config, output: str | None = None) -> tuple[str, list[CellJob]]:
     """Create the run directory, store the resolved config, and list the sweep's cells."""
     out = os.path.abspath(output or cfg.output)
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise ValueError(f"output {out!r}: exists and is not a directory")
     os.makedirs(out, exist_ok=True)
     _check_existing(out)
     write_json(os.path.join(out, "config.json"), cfg.model_dump(mode="json"))

@@ -115,3 +115,20 @@ def test_bad_toml_file(tmp_path, capsys):
     bad.write_text("[caves\n")
     assert main(["run", str(bad), "--output", str(tmp_path / "x")]) == 2
     assert "not valid TOML" in capsys.readouterr().err
+
+
+def test_physics_stage_joins_the_records(tmp_path):
+    # Without disturbances and with strong sites, statically successful hold trials must stay put
+    # dynamically (held); the physics columns exist only for the simulated (static-success) trials.
+    top, d = _run(tmp_path, "phys", [
+        "tasks.trials=24", "planning.planners=['optimal']", "robot.morphologies=['cable']",
+        "caves.priors.normal_force=[1000.0, 1.0]", "caves.priors.transverse_force=[900.0, 1.0]",
+        "tasks.wrench_std=[0.01,0.01,0.01,0.001,0.001,0.001]", "tasks.position_std=0.001", "tasks.orientation_std_deg=0.01",
+        "physics.enabled=true", "physics.max_trials=8", "physics.duration=1.0", "physics.impulse_count=0",
+        "physics.vibration_force_std=0.0", "physics.vibration_torque_std=0.0"])
+    (g,) = _groups(top).values()
+    assert g["physics"]["n_simulated"] == 8 and g["physics"]["held"]["count"] == 8, g["physics"]
+    rec = read_parquet(str(d / "cells/cell-0000/records.parquet"))
+    sim = rec["physics_outcome"] >= 0
+    assert sim.sum() == 8 and np.all(rec["outcome"][sim] == 0)
+    assert np.all(rec["physics_peak_position_error"][sim] < 0.01)
