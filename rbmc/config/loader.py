@@ -7,9 +7,11 @@ import itertools
 import json
 import os
 import tomllib
+import types
+import typing
 from typing import Any
 
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from rbmc.config.schema import Config
 
@@ -21,7 +23,7 @@ class ConfigError(ValueError):
 def _format_validation_error(err: ValidationError, source: str) -> str:
     lines = []
     for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"] if not isinstance(p, int) or True)
+        loc = ".".join(str(p) for p in e["loc"])
         msg = e["msg"]
         if e["type"] == "extra_forbidden":
             msg = "unknown key"
@@ -33,17 +35,31 @@ def _format_validation_error(err: ValidationError, source: str) -> str:
 
 def validate(data: dict, source: str = "config") -> Config:
     """Validate a config dict; raise ConfigError naming every bad key."""
+    _reject_bools(Config, data, source)
     try:
         cfg = Config.model_validate(data)
     except ValidationError as e:
         raise ConfigError(_format_validation_error(e, source)) from None
+    _check_files(cfg, source)
     for key, values in cfg.sweep.items():
         for v in values:
             try:
                 apply_overrides(cfg.model_dump(), {key: v}, source=f"{source}: sweep.{key}")
             except ConfigError as e:
                 raise ConfigError(str(e)) from None
+    _check_combinations(cfg, source)
     return cfg
+
+
+def _check_combinations(cfg: Config, source: str) -> None:
+    """Cross-field rules the per-key schema cannot express (checked before anything runs)."""
+    if cfg.physics.enabled:
+        from rbmc.sim.options import PhysicsOptions  # validates e.g. physics_hz / control_hz, settle_time
+
+        try:
+            PhysicsOptions.from_table(cfg.physics)
+        except ValueError as e:
+            raise ConfigError(f"{source}: {e}") from None
 
 
 def parse_value(text: str) -> Any:
@@ -82,10 +98,55 @@ def apply_overrides(data: dict, overrides: dict[str, Any], source: str = "--set"
             raise ConfigError(f"{source}: cannot sweep or override the sweep table itself ({k!r})")
         set_key(data, k, v, source)
     data["sweep"] = {}
+    _reject_bools(Config, data, source)
     try:
-        return Config.model_validate(data)
+        cfg = Config.model_validate(data)
     except ValidationError as e:
         raise ConfigError(_format_validation_error(e, source)) from None
+    _check_files(cfg, source)
+    return cfg
+
+
+def _numeric(t) -> bool:
+    """Does the annotation ``t`` hold numbers (int/float, possibly inside lists, tuples, unions)?"""
+    origin = typing.get_origin(t)
+    if origin is typing.Annotated:
+        return _numeric(typing.get_args(t)[0])
+    if t in (int, float):
+        return True
+    if origin in (list, tuple, typing.Union, types.UnionType):
+        return any(_numeric(a) for a in typing.get_args(t) if a is not type(None))
+    return False
+
+
+def _reject_bools(model, data, source: str, path: str = "") -> None:
+    """pydantic's lax mode reads true/false as 1/0; a boolean where a number belongs is a mistake."""
+    if not isinstance(data, dict):
+        return
+    for key, value in data.items():
+        field = model.model_fields.get(key)
+        if field is None:
+            continue
+        ann, dotted = field.annotation, f"{path}{key}"
+        if isinstance(ann, type) and issubclass(ann, BaseModel):
+            _reject_bools(ann, value, source, dotted + ".")
+        elif _numeric(ann) and (isinstance(value, bool) or (
+                isinstance(value, (list, tuple)) and any(isinstance(v, bool) for v in value))):
+            raise ConfigError(f"{source}: {dotted}: expected a number, got {value!r}")
+
+
+def _check_files(cfg: Config, source: str) -> None:
+    """A config's paths: the output is not empty; files it names load now, not hours later
+    inside a sweep cell."""
+    if not cfg.output.strip():
+        raise ConfigError(f"{source}: output: must be a non-empty path")
+    if cfg.caves.sites_file is not None:
+        from rbmc.models import Cave
+
+        try:
+            Cave.load(cfg.caves.sites_file, radius=cfg.caves.radius, length=cfg.caves.length)
+        except (OSError, ValueError) as e:
+            raise ConfigError(f"{source}: caves.sites_file: {e}") from None
 
 
 def load_config(path: str | os.PathLike | None = None, overrides: list[str] | None = None) -> Config:
@@ -108,23 +169,25 @@ def load_config(path: str | os.PathLike | None = None, overrides: list[str] | No
             raise ConfigError(f"config file {p!r}: not valid TOML ({e})") from None
         except UnicodeDecodeError:
             raise ConfigError(f"config file {p!r}: not a text file") from None
-    for item in overrides or []:
+    if not overrides:
+        return validate(data, source)
+    try:  # the file's own values, structurally valid, as a full dict to override
+        full = Config.model_validate({**data, "sweep": {}}).model_dump()
+    except ValidationError as e:
+        raise ConfigError(_format_validation_error(e, source)) from None
+    sweep = dict(data.get("sweep", {})) if isinstance(data.get("sweep", {}), dict) else data.get("sweep")
+    for item in overrides:
         if "=" not in item:
             raise ConfigError(f"--set {item!r}: expected key=value")
         key, text = item.split("=", 1)
         key = key.strip()
-        full = validate(data, source).model_dump()
-        sweep = dict(data.get("sweep", {}))
+        val = parse_value(text)
         if key.startswith("sweep."):
-            val = parse_value(text)
             sweep[key[len("sweep."):]] = val if isinstance(val, list) else [val]
-            data = {**data, "sweep": sweep}
-            continue
-        set_key(full, key, parse_value(text), f"--set {key}")
-        full["sweep"] = sweep
-        data = full
-    cfg = validate(data, source)
-    return cfg
+        else:
+            set_key(full, key, val, f"--set {key}")
+    full["sweep"] = sweep
+    return validate(full, f"{source} with --set overrides")
 
 
 def expand_sweep(cfg: Config) -> list[tuple[dict[str, Any], Config]]:

@@ -98,6 +98,7 @@ def test_records_have_one_row_per_trial(tmp_path):
     (["--set", "caves.radius=nan"], "caves.radius"),
     (["--set", "planning.planners=['genius']"], "planning.planners"),
     (["missing.toml"], "no such file"),
+    (["--set", "physics.enabled=true", "--set", "physics.control_hz=50"], "physics.control_rate"),
 ])
 def test_bad_configs_exit_2_with_one_line(tmp_path, capsys, args, needle):
     out = tmp_path / "never"
@@ -124,7 +125,8 @@ def test_physics_stage_joins_the_records(tmp_path):
         "tasks.trials=24", "planning.planners=['optimal']", "robot.morphologies=['cable']",
         "caves.priors.normal_force=[1000.0, 1.0]", "caves.priors.transverse_force=[900.0, 1.0]",
         "tasks.wrench_std=[0.01,0.01,0.01,0.001,0.001,0.001]", "tasks.position_std=0.001", "tasks.orientation_std_deg=0.01",
-        "physics.enabled=true", "physics.max_trials=8", "physics.duration=1.0", "physics.impulse_count=0",
+        "physics.enabled=true", "physics.max_trials=8", "physics.duration=1.0", "physics.settle_time=0.5",
+        "physics.impulse_count=0",
         "physics.vibration_force_std=0.0", "physics.vibration_torque_std=0.0"])
     (g,) = _groups(top).values()
     assert g["physics"]["n_simulated"] == 8 and g["physics"]["held"]["count"] == 8, g["physics"]
