@@ -1,11 +1,26 @@
-"""Exact depth-first branch-and-bound over boom assignments with closed-form bounds.
+"""Exact branch-and-bound over boom assignments with closed-form facet-cut bounds.
 
-Bounds come from a pool of facet cuts (see ``cuts.py``): for a cut q = (pose p, direction k,
-normal a) every stance x satisfies kappa(x) <= (sum_i C_q[i, s_i] - d_q) / beta_q with
-C_q[i, j] = u_ij max(0, a . g_pij), d_q = a . w_p, beta_q = a . E_k > 0, separable over booms.
-For a partial assignment, every free boom takes the largest C_q over its still-free sites, which
-bounds every completion. Leaves are scored exactly in closed form; a leaf whose score is below its
-bound contributes its exit facets to the pool, so the bounds tighten as the search runs.
+Cuts (``cuts.py``): the metric kappa(x) is the largest s with w_p + s T inside the wrench zonotope
+Z_p(x) at every pose p, T = conv{E_k} the task polytope. So for every direction a with
+h_T(a) = max_k a . E_k > 0,
+
+    kappa(x) <= r_q + sum_i C_q[s_i],  C_qe = u_e max(0, a . g_pe) / h_T(a),  r_q = -a . w_p / h_T(a),
+
+separable over booms, and exact at a stance whose exit facet a is. (Dividing by h_T(a) instead of
+a . E_k of the one direction the facet was found for is valid and never weaker.)
+
+Search. A node fixes some booms. It branches on the next two free booms jointly (the last block
+of ``block`` booms is enumerated jointly instead). Candidate tuples are bounded by
+
+    min over cuts q of  fixed_q + sum_{tuple booms} C_q[e] + sum_{other free booms b} max_{free j} C_q[b j],
+
+which is exact in the tuple's booms (the min over cuts is taken after their sites are chosen) and
+relaxed in the others. Tuples are built one boom at a time and filtered against a small "hot"
+subset of the pool (the cuts that most often decided a prune; any subset gives a valid, weaker
+bound), then the survivors against the whole pool. Leaves that survive are scored exactly in
+closed form (an LP for rank-deficient stances), best bound first; a leaf scoring below its bound
+adds its exit facets to the pool, so the bounds tighten where the search is. The search stops
+only when no tuple can beat the incumbent by more than ``eps`` (relative).
 """
 
 from __future__ import annotations
@@ -20,54 +35,62 @@ from rbmc.plan.stance.cuts import exact_metric, stance_facets
 from rbmc.plan.stance.problem import StanceProblem
 from rbmc.plan.stance.solve import MIP_REL_GAP
 
+_INF = math.inf
+
 
 class Pool:
-    """Cut pool as dense arrays: C (Q, n_booms, n_sites) (-inf on forbidden pairs), d, beta (Q,)."""
+    """Cut pool, stored per pair: CT (n_pairs, Q) coefficients, r (Q,) constants."""
 
     def __init__(self, prob: StanceProblem):
         self.prob = prob
-        self.C = np.zeros((0, prob.n_booms, prob.n_sites))
-        self.d = np.zeros(0)
-        self.beta = np.zeros(0)
-        self.dir = np.zeros(0, np.int64)  # p * n_basis + k of each cut
+        self.CT = np.zeros((prob.n_pairs, 0))
+        self.r = np.zeros(0)
         self._keys = set()
-        self._pending = []
+        self._pc, self._pr = [], []
 
-    def add(self, p: int, k: int, normal: np.ndarray) -> bool:
-        beta = float(normal @ self.prob.directions[k])
-        if beta <= 1e-12:
+    def add(self, p: int, normal: np.ndarray) -> bool:
+        prob = self.prob
+        nrm = float(np.linalg.norm(normal))
+        if not nrm > 0:
             return False
-        key = (p, k, tuple(np.round(normal, 9)))
+        a = normal / nrm
+        beta = float(np.max(prob.directions @ a))  # h_T(a)
+        if beta <= 1e-9:
+            return False
+        key = (p, tuple(np.round(a, 9)))
         if key in self._keys:
             return False
         self._keys.add(key)
-        prob = self.prob
-        c = np.full((prob.n_booms, prob.n_sites), -np.inf)
         # Outward margins: the bound must stay valid under round-off.
-        c[prob.boom_of, prob.site_of] = prob.upper * np.maximum(normal @ prob.g[p], 0.0) * (1 + 1e-12) + 1e-12
-        self._pending.append((c, float(normal @ prob.wrenches[p]) - 1e-9, beta, p * len(prob.directions) + k))
+        c = prob.upper * np.maximum(a @ prob.g[p], 0.0) / beta
+        aw = float(a @ prob.wrenches[p]) / beta
+        self._pc.append(c * (1 + 1e-12) + 1e-12)
+        self._pr.append(-aw + 1e-9 * (1.0 + abs(aw)))
         return True
 
-    def add_stance(self, f, ceiling: float = math.inf) -> int:
+    def add_stance(self, f, ceiling: float = _INF) -> int:
+        """Exit facets of a scored stance (``cuts.StanceFacets``) whose extent is below ``ceiling``."""
         n = 0
         P, K = f.extent.shape
         for p in range(P):
             for k in range(K):
                 if np.any(f.exit[p, k]) and (f.extent[p, k] < ceiling or not f.feasible[p, k]):
-                    n += self.add(p, k, f.exit[p, k])
+                    n += self.add(p, f.exit[p, k])
         return n
 
-    def flush(self):
-        if self._pending:
-            self.C = np.concatenate([self.C, np.stack([t[0] for t in self._pending])])
-            self.d = np.r_[self.d, [t[1] for t in self._pending]]
-            self.beta = np.r_[self.beta, [t[2] for t in self._pending]]
-            self.dir = np.r_[self.dir, [t[3] for t in self._pending]].astype(np.int64)
-            self._pending = []
+    @property
+    def pending(self) -> int:
+        return len(self._pc)
+
+    def flush(self) -> None:
+        if self._pc:
+            self.CT = np.concatenate([self.CT, np.stack(self._pc, axis=1)], axis=1)
+            self.r = np.r_[self.r, self._pr]
+            self._pc, self._pr = [], []
 
     @property
     def size(self) -> int:
-        return self.C.shape[0] + len(self._pending)
+        return self.r.size + len(self._pc)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,17 +105,25 @@ class BnbResult:
     cuts: int
     found_by: str
     time_s: float
+    tuples: int = 0
 
 
 def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps: float = MIP_REL_GAP / 2,
-                     pool_refresh: int = 64, order_rule: str = "fewest") -> BnbResult:
-    """Exact search (module docstring). ``incumbents``: (pairs, metric) from the local search."""
+                     block: int = 4, hot_size: int = 48, hot_refresh: int = 64, look: int = 0) -> BnbResult:
+    """Exact search (module docstring). ``incumbents``: (pairs, metric) from the local search.
+
+    block: booms enumerated jointly at the bottom of the tree; hot_size, hot_refresh: size of the
+    cut subset used for the first filter and how many nodes between its re-selections; look: extra
+    booms enumerated (hot-filtered) below a branching pair to bound it by its best extension (off
+    by default: fewer nodes, more work per node, slower overall on the benchmark caves)."""
     t0 = time.perf_counter()
     nb, ns = prob.n_booms, prob.n_sites
-    pidx = prob.pair_index()
-    allowed = pidx >= 0
+    boom_of, site_of = prob.boom_of, prob.site_of
     pool = Pool(prob)
-    best, lb, found_by = None, -math.inf, "heuristic"
+    for p in range(prob.n_poses):  # trivial cuts a = E_k keep every bound finite
+        for k in range(prob.directions.shape[0]):
+            pool.add(p, prob.directions[k].copy())
+    best, lb, found_by = None, -_INF, "heuristic"
     for pairs, metric in incumbents:
         pairs = np.asarray(pairs, np.int64)
         pool.add_stance(stance_facets(prob, pairs))
@@ -100,99 +131,144 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
             best, lb = pairs, float(metric)
     pool.flush()
     # Branch on the booms with the fewest allowed sites first.
-    order = np.argsort(allowed.sum(1) * (1 if order_rule == "fewest" else -1), kind="stable")
-    nodes = leaves = 0
-    timed_out = False
-    # Best bound among pruned-by-time subtrees: for an honest gap when the limit hits.
-    open_bound = -math.inf
+    order = [int(b) for b in np.argsort(np.bincount(boom_of, minlength=nb), kind="stable")]
+    cand_all = [np.flatnonzero(boom_of == i) for i in range(nb)]
+    st = {"nodes": 0, "leaves": 0, "tuples": 0, "timed_out": False, "open": -_INF, "since": hot_refresh}
+    hot = {"H": np.arange(0), "CT": np.zeros((prob.n_pairs, 0)), "hits": np.zeros(0)}
 
     def target():
-        # Prune what cannot beat the incumbent; with none yet, what cannot be feasible at all
-        # (a feasible stance has metric >= 0, so a negative bound proves infeasibility).
         return lb + eps * max(abs(lb), 1e-9) if math.isfinite(lb) else -1e-9
 
-    def child_bounds(C, d, beta, fixed, i, sites, free, used):
-        """Bounds of each child site for cuts (C (Q, nb, ns), d, beta, fixed (Q,)) -> (Q, S)."""
-        base = fixed[:, None] + C[:, i, sites]
-        if free.size:
-            avail = allowed[free] & ~used[None, :]
-            Cf = np.where(avail[None], C[:, free, :], -np.inf)  # (Q, F, ns)
-            top2 = np.partition(Cf, ns - 2, axis=-1)[..., -2:]
-            first, second = top2[..., 1], top2[..., 0]
-            arg = np.argmax(Cf, axis=-1)
-            hit = arg[:, :, None] == sites[None, None, :]
-            loss = np.where(hit, (first - second)[:, :, None], 0.0).sum(1)
-            base = base + first.sum(-1)[:, None] - loss
-        return (base - d[:, None]) / beta[:, None]
+    def refresh_hot():
+        q = pool.r.size
+        hits = np.r_[hot["hits"], np.zeros(q - hot["hits"].size)]
+        if q <= hot_size:
+            H = np.arange(q)
+        else:
+            H = np.sort(np.argsort(-hits, kind="stable")[:hot_size])
+        hot["hits"] = hits * 0.5
+        hot["H"], hot["CT"] = H, pool.CT[:, H]
+        st["since"] = 0
 
-    def bound_children(depth, fixed, used):
-        """Bounds of assigning boom order[depth] to each free allowed site -> (sites, bounds):
-        per cut, every free boom takes its best still-free site; the bound is the tightest cut."""
-        i = order[depth]
-        sites = np.flatnonzero(allowed[i] & ~used)
-        if sites.size == 0 or pool.C.shape[0] == 0:
-            return sites, np.full(sites.size, np.inf)
-        free = order[depth + 1:]
-        per = child_bounds(pool.C, pool.d, pool.beta, fixed, i, sites, free, used)  # (Q, S)
-        b = np.min(per, axis=0)
-        return sites, b
+    def count_hits(vals_full, pruned):
+        """Credit the cuts that decided full-pool prunes (argmin over the pool)."""
+        if not np.any(pruned):
+            return
+        am = np.argmin(vals_full[pruned], axis=-1)
+        h = hot["hits"]
+        if h.size < pool.r.size:
+            h = np.r_[h, np.zeros(pool.r.size - h.size)]
+        hot["hits"] = h + np.bincount(am, minlength=h.size)
 
-    def dfs(depth, fixed, used, chosen):
-        nonlocal best, lb, found_by, nodes, leaves, timed_out, open_bound
-        nodes += 1
-        if fixed.shape[0] != pool.C.shape[0]:
-            fixed = _refix(pool, order, depth, chosen)
-        if timed_out or time.perf_counter() - t0 > time_limit:
-            timed_out = True
-            return math.inf
-        sites, bnds = bound_children(depth, fixed, used)
-        i = order[depth]
-        for s in np.argsort(-bnds):
-            if bnds[s] <= target():
-                break
-            j = sites[s]
-            e = pidx[i, j]
-            if depth == nb - 1:
-                leaves += 1
-                pairs = np.array(sorted(chosen + [e], key=lambda q: prob.boom_of[q]), np.int64)
-                f = stance_facets(prob, pairs)
-                metric = float(np.min(f.extent))
-                if f.degenerate:
-                    metric = exact_metric(prob, pairs)
-                if metric > lb:
-                    best, lb, found_by = pairs, metric, "search"
-                if pool.add_stance(f, ceiling=bnds[s]):
-                    if len(pool._pending) >= pool_refresh or not math.isfinite(lb):
-                        pool.flush()
+    def score_leaf(pairs, ceiling):
+        nonlocal best, lb, found_by
+        st["leaves"] += 1
+        f = stance_facets(prob, pairs)
+        metric = float(np.min(f.extent))
+        if f.degenerate:
+            metric = exact_metric(prob, pairs)
+        if metric > lb:
+            best, lb, found_by = pairs, metric, "search"
+        pool.add_stance(f, ceiling=ceiling)
+
+    def refix(fixed, chosen):
+        """Extend a node's fixed vector to cuts added since it was made."""
+        q0 = fixed.size
+        if q0 == pool.r.size:
+            return fixed
+        extra = pool.r[q0:] + (pool.CT[chosen, q0:].sum(0) if chosen else 0.0)
+        return np.r_[fixed, extra]
+
+    def tuples_of(fixed, cands, g):
+        """Tuples over the first g candidate lists that survive the hot and the full filter:
+        (pair ids (T, g), bounds (T,)), bounds in decreasing order."""
+        H, CH = hot["H"], hot["CT"]
+        relax_h = [CH[c].max(axis=0) for c in cands]  # (|H|,) per boom
+        tail_h = np.zeros((len(cands) + 1, H.size))
+        for d in range(len(cands) - 1, -1, -1):
+            tail_h[d] = tail_h[d + 1] + relax_h[d]
+        ids = np.zeros((1, 0), np.int64)
+        base = fixed[H][None, :]  # (T, |H|)
+        for d in range(g):
+            c = cands[d]
+            ext = base[:, None, :] + CH[c][None, :, :]  # (T, S, |H|)
+            v = np.min(ext + tail_h[d + 1], axis=-1)  # (T, S)
+            if d:
+                used = site_of[ids]  # (T, d)
+                v[np.any(used[:, :, None] == site_of[c][None, None, :], axis=1)] = -_INF
+            ti, si = np.nonzero(v > target())
+            st["tuples"] += v.size
+            if ti.size == 0:
+                return np.zeros((0, g), np.int64), np.zeros(0)
+            ids = np.concatenate([ids[ti], c[si][:, None]], axis=1)
+            base = ext[ti, si]
+        # full pool
+        relax_f = sum((pool.CT[c].max(axis=0) for c in cands[g:]), np.zeros(pool.r.size))
+        vals = fixed[None, :] + relax_f[None, :] + pool.CT[ids].sum(1)  # (T, Q)
+        b = np.min(vals, axis=-1)
+        keep = b > target()
+        count_hits(vals, ~keep)
+        ids, b = ids[keep], b[keep]
+        o = np.argsort(-b, kind="stable")
+        return ids[o], b[o]
+
+    def node(fixed, chosen, free, free_site):
+        st["nodes"] += 1
+        if time.perf_counter() - t0 > time_limit:
+            st["timed_out"] = True
+            return
+        pool.flush()
+        fixed = refix(fixed, chosen)
+        if st["since"] >= hot_refresh or hot["CT"].shape[1] == 0:
+            refresh_hot()
+        st["since"] += 1
+        cands = [c[free_site[site_of[c]]] for c in (cand_all[b] for b in free)]
+        if any(c.size == 0 for c in cands):
+            return
+        g = len(free) if len(free) <= block else min(2, len(free))
+        leaves = g == len(free)
+        if leaves or look <= 0:
+            ids, bnds = tuples_of(fixed, cands, g)
+        else:
+            # Look ahead: filter deeper tuples, a child's bound is the best of its extensions.
+            deep, db = tuples_of(fixed, cands, min(len(free), g + look))
+            if deep.shape[0] == 0:
+                return
+            ids, inv = np.unique(deep[:, :g], axis=0, return_inverse=True)
+            bnds = np.full(ids.shape[0], -_INF)
+            np.maximum.at(bnds, inv.ravel(), db)
+            o = np.argsort(-bnds, kind="stable")
+            ids, bnds = ids[o], bnds[o]
+        q_seen = pool.r.size
+        for es, b in zip(ids.tolist(), bnds.tolist()):
+            if b <= target():
                 continue
-            used[j] = True
+            if leaves:
+                if pool.r.size + pool.pending != q_seen:  # tighten with the cuts added since
+                    pool.flush()
+                    fixed = refix(fixed, chosen)
+                    b = min(b, float(np.min(fixed[q_seen:] + pool.CT[es, q_seen:].sum(0))))
+                    if b <= target():
+                        continue
+                score_leaf(np.array(sorted(chosen + es, key=lambda q: boom_of[q]), np.int64), b)
+                continue
+            for e in es:
+                free_site[site_of[e]] = False
             pool.flush()
-            if fixed.shape[0] != pool.C.shape[0]:
-                fixed = _refix(pool, order, depth, chosen)
-            dfs(depth + 1, fixed + pool.C[:, i, j], used, chosen + [e])
-            used[j] = False
-            if timed_out:
-                open_bound = max(open_bound, float(bnds[s]))
-                return math.inf
-        return 0.0
+            fixed = refix(fixed, chosen)
+            node(fixed + pool.CT[es].sum(0), chosen + es, free[g:], free_site)
+            for e in es:
+                free_site[site_of[e]] = True
+            if st["timed_out"]:
+                st["open"] = max(st["open"], float(b))
+                return
 
-    pool.flush()
-    dfs(0, np.zeros(pool.C.shape[0]), np.zeros(ns, bool), [])
-    if timed_out:
-        ub = max(open_bound, lb)
-        status = "time_limit"
+    node(pool.r.copy(), [], order, np.ones(ns, bool))
+    if st["timed_out"]:
+        ub, status = max(st["open"], lb), "time_limit"
     else:
         ub = target()
         status = "optimal" if math.isfinite(lb) else "infeasible"
     gap = (ub - lb) / max(abs(lb), 1e-12) if math.isfinite(lb) and math.isfinite(ub) else math.inf
-    return BnbResult(best, lb, status, ub, max(gap, 0.0), nodes, leaves, pool.size, found_by, time.perf_counter() - t0)
-
-
-def _refix(pool: Pool, order, depth, chosen_pairs):
-    """Fixed part of every cut for the chosen pairs (after the pool grew)."""
-    prob = pool.prob
-    tot = np.zeros(pool.C.shape[0])
-    for e in chosen_pairs:
-        tot += pool.C[:, prob.boom_of[e], prob.site_of[e]]
-    return tot
-
+    return BnbResult(best, lb, status, ub, max(gap, 0.0), st["nodes"], st["leaves"], pool.size, found_by,
+                     time.perf_counter() - t0, st["tuples"])

@@ -38,7 +38,7 @@ def solve(prob: StanceProblem, *, time_limit: float = 300.0, seed: int = 0, n_st
                "heuristic_time_s": inc.solve_time_s, "heuristic_evaluations": inc.evaluations}
     starts = [(np.array(k), v) for k, v in inc.local_optima if v > -1e5]
     res = branch_and_bound(prob, starts, time_limit=max(time_limit - (time.perf_counter() - t0), 1e-3))
-    details.update(nodes=res.nodes, leaves=res.leaves, cuts=res.cuts, search_time_s=res.time_s)
+    details.update(nodes=res.nodes, leaves=res.leaves, cuts=res.cuts, tuples=res.tuples, search_time_s=res.time_s)
     if res.pairs is None:
         return FastResult(None, res.status, math.nan, math.inf, "search", details)
     source = "heuristic" if res.found_by == "heuristic" else "solver"
