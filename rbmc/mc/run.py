@@ -70,6 +70,8 @@ def _cell_done(cell_dir: str, digest: str) -> dict | None:
         summary = read_json(path)
     except (OSError, ValueError):
         return None  # unreadable: redo the cell
+    if not isinstance(summary, dict):
+        return None
     if summary.get("format") != RESULTS_FORMAT or summary.get("hash") != digest or summary.get("status") != "done":
         return None
     if not _records_ok(os.path.join(cell_dir, "records.parquet"), summary.get("n_trials")):
@@ -150,9 +152,10 @@ def _check_existing(out: str) -> None:
     path = os.path.join(out, "summary.json")
     if os.path.exists(path):
         try:
-            fmt = read_json(path).get("format")
+            top = read_json(path)
         except (OSError, ValueError):
             return
+        fmt = top.get("format") if isinstance(top, dict) else None
         if fmt != RESULTS_FORMAT:
             raise ValueError(f"output {out!r}: holds results of format {fmt!r} (this rbmc writes format "
                              f"{RESULTS_FORMAT}); choose another output folder")
