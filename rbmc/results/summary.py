@@ -42,7 +42,7 @@ def group_summary(rec: dict[str, np.ndarray]) -> dict:
     k_st = int((rec["outcome"] == Outcome.STOCHASTIC_FAILURE).sum())
     out["stochastic_given_geometric_ok"] = {
         "count": k_st, "n": n_ok, "rate": (k_st / n_ok) if n_ok else None, "ci95": list(wilson(k_st, n_ok)),
-        "predicted_rate": float(1.0 - rec["p_success"][geo_ok].mean()) if n_ok else None,
+        "predicted_rate": _sig(1.0 - rec["p_success"][geo_ok].mean()) if n_ok else None,
     }
     ev = rec["outcome"] != Outcome.NOT_EVALUATED
     # Honesty counters: trials whose tension solve stopped on its iteration budget (status 3:
@@ -61,13 +61,22 @@ def group_summary(rec: dict[str, np.ndarray]) -> dict:
     return out
 
 
+SIGNIFICANT = 10  # digits of the continuous statistics in summary.json
+
+
+def _sig(x: float) -> float:
+    """x to SIGNIFICANT digits: XLA's rounding depends on the batch shape (chunk size, device
+    count) at the 1e-15 level, and summary.json must not: the same config gives the same bytes."""
+    return float(f"{x:.{SIGNIFICANT}g}")
+
+
 def _stats(x: np.ndarray) -> dict:
     x = np.asarray(x, float)
     x = x[np.isfinite(x)]
     if x.size == 0:
         return {"n": 0, "mean": None, "p05": None, "median": None, "p95": None}
     q = np.quantile(x, [0.05, 0.5, 0.95])
-    return {"n": int(x.size), "mean": float(x.mean()), "p05": float(q[0]), "median": float(q[1]), "p95": float(q[2])}
+    return {"n": int(x.size), "mean": _sig(x.mean()), "p05": _sig(q[0]), "median": _sig(q[1]), "p95": _sig(q[2])}
 
 
 def summarise(rec: dict[str, np.ndarray], labels: dict[str, list[str]]) -> list[dict]:
