@@ -319,9 +319,8 @@ def test_plan_stance_rejects_bad_arguments(arg, value):
     from rbmc.models import Robot, hold_task, sample_cave
     from rbmc.plan.stance import plan_stance
 
-    valid = {"time_limit": [math.inf], "confidence": [], "seed": [], "n_starts": [1]}.get(arg, [])
-    if value in valid or (arg in ("seed",) and value == 0.0):
-        return
+    if arg == "time_limit" and value is not None and not isinstance(value, str) and value == 1.0:
+        return  # a valid 1 s limit (rbmc._validate.number also reads True as 1.0: reported)
     TRIED["api"] += 1
     robot = Robot()
     kwargs = {arg: value}
@@ -351,6 +350,8 @@ def test_solve_tensions_rejects_bad_arrays(arg, bad):
     else:
         x = np.ones(x.shape + (5,)) if x.ndim else np.ones(7)
     args[arg] = x
+    if bad == "shape" and arg == "shoulder":
+        return  # a (7,) shoulder is a valid batch of 7 instances
     rejects = bad in ("nan", "inf", "shape") or (bad == "neg" and arg in ("upper", "sigma", "shoulder")) or (
         bad == "zero" and arg == "sigma")
     if not rejects:

@@ -1,0 +1,226 @@
+"""Numerical edge cases of the kernels, property-based: degenerate stances (coplanar or coincident
+sites, a site at an attachment point, colinear booms), extreme wrenches and strengths, float32
+and float64. No NaN/Inf, flags right, agreement with the LP / reference solver where decided.
+
+Shapes are fixed (8 booms, fixed batch) so each kernel compiles once per dtype."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+jax.config.update("jax_enable_x64", True)
+
+from rbmc.models import cube_corners  # noqa: E402
+from rbmc.plan.tension import solve_tensions, solve_tensions_reference, wrench_margin_reference  # noqa: E402
+from rbmc.wrench import contains, default_tol, facets, is_degenerate, signed_distance, unit_wrenches  # noqa: E402
+from scipy.optimize import lsq_linear  # noqa: E402
+
+N, B = 8, 8
+ATT = cube_corners(1.0)
+KINDS = ["random", "coplanar", "coincident", "pairs-coincide", "site-at-attachment", "colinear", "all-parallel"]
+COUNT = {"instances": 0}
+
+
+def _stance(rng, kind):
+    """Sites (N, 3) for the body at the origin, identity orientation."""
+    theta = rng.uniform(0, 2 * np.pi, N)
+    x = rng.uniform(-8, 8, N)
+    sites = np.stack([x, 10 * np.sin(theta), -10 * np.cos(theta)], 1)
+    if kind == "coplanar":
+        sites[:, 2] = -10.0  # every site on the floor plane z = -10
+    elif kind == "coincident":
+        sites[:] = sites[0]
+    elif kind == "pairs-coincide":
+        sites[1::2] = sites[0::2]
+    elif kind == "site-at-attachment":
+        j = rng.integers(N)
+        sites[j] = ATT[j]  # zero-length boom: no direction
+    elif kind == "colinear":
+        # booms 0 and 4 ((+,+,+) and (-,+,+)) on one line along x, as do 1 and 5
+        sites[0], sites[4] = ATT[0] + [9.0, 0, 0], ATT[4] - [9.0, 0, 0]
+        sites[1], sites[5] = ATT[1] + [5.0, 0, 0], ATT[5] + [7.0, 0, 0]
+    elif kind == "all-parallel":
+        sites = ATT + np.array([0.0, 0.0, -10.0])
+    return sites
+
+
+def _batch(seed, kinds, scale_w, upper_lo, upper_hi):
+    rng = np.random.default_rng(seed)
+    G, w, up = [], [], []
+    for b in range(B):
+        sites = _stance(rng, kinds[b % len(kinds)])
+        g, _, _ = unit_wrenches(jnp.asarray(ATT), jnp.asarray(sites), jnp.zeros(3), jnp.array([1.0, 0, 0, 0]))
+        g = np.asarray(g)
+        u = rng.uniform(upper_lo, upper_hi, N)
+        if b % 3 == 0:  # a wrench that is inside by construction ...
+        # ... or a random direction at a random scale (often outside)
+            ww = g @ (u * rng.uniform(0.05, 0.95, N))
+        else:
+            ww = rng.normal(size=6) * scale_w * rng.choice([1e-3, 1.0, 10.0])
+        G.append(g), w.append(ww), up.append(u)
+    return np.stack(G), np.stack(w), np.stack(up)
+
+
+batches = st.tuples(st.integers(0, 2**31 - 1), st.lists(st.sampled_from(KINDS), min_size=1, max_size=4),
+                    st.sampled_from([1.0, 40.0, 1e4]), st.sampled_from([(0.1, 30.0), (1e-6, 1e-3), (1e3, 1e6)]))
+
+_membership = {c: jax.jit(lambda G, u, w, c=c: (lambda f: (contains(f, w), signed_distance(f, w), f))(
+    facets(G * u[:, None, :], complete=c))) for c in (False, True)}
+
+
+# The evaluator's cable check uses complete=False in either dtype; the stance scorer uses
+# complete=True (rank-deficient stances) in float64 only.
+@pytest.mark.parametrize("dtype, complete", [("float64", False), ("float32", False), ("float64", True)])
+@settings(max_examples=12)
+@given(batch=batches)
+def test_membership_matches_the_lp_on_degenerate_stances(dtype, complete, batch):
+    seed, kinds, scale, (lo, hi) = batch
+    if dtype == "float32" and hi >= 1e6:
+        return  # bounds spread over > 1e3 in float32: the strict xfail below
+    G, w, up = _batch(seed, kinds, scale, lo, hi)
+    dt = jnp.dtype(dtype)
+    inside, sd, f = _membership[complete](jnp.asarray(G, dt), jnp.asarray(up, dt), jnp.asarray(w, dt))
+    inside, sd = np.asarray(inside), np.asarray(sd)
+    valid = np.asarray(f.valid)
+    assert np.all(np.isfinite(np.asarray(f.normals))) and not np.any(np.isnan(sd))
+    assert np.all(np.isfinite(np.asarray(f.hi)[valid])) and np.all(np.isfinite(np.asarray(f.lo)[valid]))
+    # Decided cases only (the documented contract of ``contains``: exact up to default_tol, 64
+    # machine epsilons of the wrench-space size): robustly inside by the LP margin (uniform slack
+    # of the tension bounds), robustly outside by the Euclidean distance to Z (bounded least squares).
+    eps = np.finfo(dtype).eps
+    tol = np.asarray(default_tol(f))
+    # complete=False is documented for generators spanning R^6 only (rank-deficient ones: all
+    # facets invalid, distance +inf); the evaluator ANDs it with the tension planner's phase 1.
+    flat = np.asarray(is_degenerate(jnp.asarray(G * up[:, None, :]))) if not complete else np.zeros(B, bool)
+    for b in range(B):
+        COUNT["instances"] += 1
+        if flat[b]:
+            continue
+        m, _ = wrench_margin_reference(G[b], w[b], up[b])
+        dist = np.linalg.norm(G[b] @ lsq_linear(G[b], w[b], bounds=(0, up[b])).x - w[b])
+        if m > 1e4 * eps * up[b].max():
+            assert inside[b], (b, kinds, m, sd[b])
+        elif dist > 4 * tol[b]:
+            assert not inside[b], (b, kinds, dist, sd[b], tol[b])
+
+
+_tension = {}
+
+
+def _solver(dtype, boom):
+    key = (dtype, boom)
+    if key not in _tension:
+        if boom:
+            _tension[key] = jax.jit(lambda G, w, u, mu, s: solve_tensions(G, w, u, mu, s, jnp.asarray(8.0, G.dtype)))
+        else:
+            _tension[key] = jax.jit(lambda G, w, u, mu, s: solve_tensions(G, w, u, mu, s))
+    return _tension[key]
+
+
+@pytest.mark.parametrize("dtype, boom", [("float64", False), ("float64", True), ("float32", False)])
+@settings(max_examples=8)
+@given(batch=batches, strength=st.sampled_from([(30.0, 6.0), (1e6, 1.0), (1.0, 1e-3), (0.5, 50.0)]))
+def test_tensions_finite_flagged_and_match_the_reference(dtype, boom, batch, strength):
+    seed, kinds, scale, (lo, hi) = batch
+    G, w, up = _batch(seed, kinds, scale, lo, hi)
+    mu = np.full((B, N), strength[0])
+    sig = np.full((B, N), strength[1])
+    dt = jnp.dtype(dtype)
+    plan = _solver(dtype, boom)(*(jnp.asarray(x, dt) for x in (G, w, up, mu, sig)))
+    t, log_p, feas, margin = (np.asarray(plan.t), np.asarray(plan.log_p), np.asarray(plan.feasible),
+                              np.asarray(plan.margin))
+    status = np.asarray(plan.status)
+    assert np.all(np.isfinite(t)) and np.all(np.isfinite(log_p)) and np.all(np.isfinite(margin))
+    assert np.all(feas == (margin > 0))
+    assert np.all(np.isin(status[feas], [0, 3])) and np.all(np.isin(status[~feas], [1, 2, 4]))
+    COUNT["undecided"] = COUNT.get("undecided", 0) + int(np.sum(status == 4))
+    tol = 1e-6 if dtype == "float64" else 2e-3
+    for b in range(B):
+        COUNT["instances"] += 1
+        ref = solve_tensions_reference(G[b], w[b], up[b], mu[b], sig[b], 8.0 if boom else None)
+        T = up[b].max()
+        # UNDECIDED (phase 1 out of iterations) is flagged infeasible, a fail-safe non-answer:
+        # not compared here; see the strict xfail below for a case where it is wrong.
+        if ref.feasible:
+            decided = ref.margin > 10 * tol * T * (1 + np.abs(w[b]).max() / T)
+        else:  # infeasible or out of span: decided when w is clearly away from what t can produce
+            rows = slice(0, 3) if boom else slice(0, 6)
+            fit = lsq_linear(G[b][rows], w[b][rows], bounds=(0, up[b])).x
+            decided = boom or np.linalg.norm(G[b][rows] @ fit - w[b][rows]) > 10 * tol * (T + np.abs(w[b]).max())
+        decided = decided and status[b] != 4
+        if decided:
+            assert bool(feas[b]) == bool(ref.feasible), (b, kinds, ref.margin, margin[b], status[b])
+        if feas[b]:
+            assert np.all(t[b] >= -tol * T) and np.all(t[b] <= up[b] + tol * T)
+            rows = slice(0, 3) if boom else slice(0, 6)
+            res = np.abs(G[b][rows] @ t[b] - w[b][rows]).max()
+            assert res <= 1e3 * tol * (T + np.abs(w[b]).max()), (b, res)
+            if boom:
+                assert np.linalg.norm(w[b][3:] - G[b][3:] @ t[b]) <= 8.0 * (1 + 1e2 * tol)
+            if ref.feasible and decided and status[b] == 0:
+                # The interior point is at least as good as SLSQP, up to tolerance.
+                assert log_p[b] >= ref.log_p - 1e2 * tol * (1 + abs(ref.log_p)), (b, log_p[b], ref.log_p)
+
+
+@pytest.mark.parametrize("complete", [False, True])
+@pytest.mark.xfail(strict=True, reason="rbmc.wrench.facets in float32 on a badly scaled stance (boom bounds "
+                   "1e3-1e6 N, so generator norms span 1e3): a wrench 860 N outside the wrench space gets signed "
+                   "distance 0.0 and counts as inside (float64: -863). The float32 (GPU) cable check is exposed "
+                   "when qualities spread over 1e3; the evaluator also ANDs the tension planner's phase 1.")
+def test_float32_facets_on_a_badly_scaled_stance(complete):
+    G, w, up = _batch(0, ["random"], 40.0, 1e3, 1e6)
+    dist = np.linalg.norm(G[4] @ lsq_linear(G[4], w[4], bounds=(0, up[4])).x - w[4])
+    assert dist > 800
+    inside, _, _ = _membership[complete](jnp.asarray(G, jnp.float32), jnp.asarray(up, jnp.float32),
+                                     jnp.asarray(w, jnp.float32))
+    assert not bool(inside[4])
+
+
+@pytest.mark.xfail(strict=True, reason="rbmc.plan.tension: boom phase 1 returns UNDECIDED (flagged infeasible, "
+                   "margin ~ -6e10) on a clearly feasible instance when upper/shoulder ~ 1e5 (upper 1e3-1e6 N, "
+                   "shoulder 8 Nm): the reference SOCP margin is 1.5e4 N")
+def test_boom_phase1_decides_feasibility_at_large_tension_to_shoulder_ratio():
+    G, w, up = _batch(0, ["random"], 1.0, 1e3, 1e6)
+    mu, sig = np.full(N, 30.0), np.full(N, 6.0)
+    ref = solve_tensions_reference(G[0], w[0], up[0], mu, sig, 8.0)
+    assert ref.feasible and ref.margin > 1e-2 * up[0].max()
+    plan = _solver("float64", True)(*(jnp.asarray(x) for x in (G, w, up, np.tile(mu, (B, 1)), np.tile(sig, (B, 1)))))
+    assert int(plan.status[0]) != 4 and bool(plan.feasible[0])
+
+
+@pytest.mark.slow
+def test_short_rollout_batch_with_detached_booms_and_broken_grasps_stays_finite():
+    """One 0.5 s physics batch of the seed-0 optimal stance: (0) nominal, (1) three booms detached
+    at the start, (2) every grasp 10 sigma weak (all fail at once), (3) a site at 1e-3 m strength
+    margin. No NaN anywhere; flags consistent; the nominal trial is held."""
+    import math
+    import os
+
+    from rbmc.models import Cave, Robot, hold_task
+    from rbmc.sim import Outcome, PhysicsOptions, make_sim_model, make_trials, rollout_batch
+
+    cave = Cave.load(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data",
+                                  "original-seed0-20-sites.json"))
+    robot = Robot()
+    opts = PhysicsOptions(duration=0.5, settle_time=0.1)
+    model = make_sim_model(robot, cave, dtype=jnp.float64)
+    attached = np.ones((4, 8), bool)
+    attached[1, [0, 3, 5]] = False
+    z = np.zeros((4, 8))
+    z[2] = -10.0
+    z[3] = -4.0
+    trials = make_trials(model, opts, cave, np.array([4, 9, 12, 7, 15, 11, 14, 0]), hold_task(robot, wrench_var=np.zeros(6)),
+                         4, jax.random.PRNGKey(0), sample_task=False, attached=attached, strength_z=jnp.asarray(z))
+    out = rollout_batch(model, opts, trials).to_numpy()
+    for k, v in out.items():
+        assert not np.any(np.isnan(v)), k
+    assert set(out["outcome"].tolist()) <= {int(o) for o in Outcome}
+    assert out["outcome"][0] == Outcome.HELD and out["n_detached"][0] == 0 and out["infeasible_replans"][0] == 0
+    assert np.all(out["detached"][1, [0, 3, 5]])
+    assert out["n_detached"][2] >= 1 and np.isfinite(out["first_detach_time"][2])
+    assert out["outcome"][2] != Outcome.HELD
+    assert np.all(np.isfinite(out["peak_tension"])) and np.all(out["peak_tension"] <= robot.t_max * (1 + 1e-6))
+    assert math.isfinite(float(out["peak_position_error"].max()))
