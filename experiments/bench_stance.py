@@ -7,8 +7,11 @@ single-pose hold (robot defaults, t_max 30 N) and the original's 4-pose pick-and
 it stops), plus the local-search heuristic alone with its ratio to the proven optimum. Writes
 median / max wall time, statuses, gaps and metrics to results/bench/stance.json.
 
-    python experiments/bench_stance.py                      # default, bounded run
-    python experiments/bench_stance.py --sizes 10 20 --caves 5 --paper-time-limit 60
+    python experiments/bench_stance.py     # default, bounded (~20 min on the shared 2-core machine):
+        # sizes 10 20 30 50, 5 caves, fast limit 20 s; paper at 10 and 20 sites, 2 caves, 60 s
+    python experiments/bench_stance.py --sizes 10 20 --caves 5 --paper-caves 5 --paper-time-limit 300
+
+Rows carry the fast search's node / leaf / tuple counts (``details``): a load-independent measure.
 """
 
 from __future__ import annotations
@@ -48,10 +51,10 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[10, 20, 30, 50])
     ap.add_argument("--caves", type=int, default=5)
     ap.add_argument("--tasks", nargs="+", default=["hold", "pick_and_place"])
-    ap.add_argument("--fast-time-limit", type=float, default=120.0)
-    ap.add_argument("--paper-sizes", type=int, nargs="*", default=[10, 20, 30])
+    ap.add_argument("--fast-time-limit", type=float, default=20.0)
+    ap.add_argument("--paper-sizes", type=int, nargs="*", default=[10, 20])
     ap.add_argument("--paper-caves", type=int, default=2)
-    ap.add_argument("--paper-time-limit", type=float, default=300.0)
+    ap.add_argument("--paper-time-limit", type=float, default=60.0)
     ap.add_argument("--out", default="results/bench/stance.json")
     args = ap.parse_args(argv)
 
