@@ -12,7 +12,7 @@ formula ``x + lambda`` cancels catastrophically there (both terms ~ -x). We ther
   lambda(-z) = z + c(z), c(z) = 1/(z + 2/(z + 3/(z + ...))), 20 terms (relative error < 1e-15
   for z >= 6, checked against mpmath in the tests); elsewhere directly (cancellation <= 36 eps).
 
-``log_ndtr`` and ``inverse_mills`` carry custom JVPs built from these, so jax.grad / jax.hessian of
+``log_ndtr`` (value from erfcx: log(erfcx(-x/sqrt 2)/2) - x^2/2 for x < 0) and ``inverse_mills`` carry custom JVPs built from these, so jax.grad / jax.hessian of
 ``log_ndtr`` are stable too. Inputs below ``-sqrt(finfo.max) / 4`` are clamped there (x^2 would
 overflow); that is ~1e153 in float64 and ~5e18 in float32, far beyond any physical tension.
 """
@@ -24,7 +24,6 @@ import math
 import jax
 import jax.numpy as jnp
 from jax.scipy.special import erfcx
-from jax.scipy.special import log_ndtr as _jax_log_ndtr
 
 _SQRT_2_OVER_PI = math.sqrt(2.0 / math.pi)
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
@@ -53,21 +52,30 @@ def _cf_tail(z):
 
 
 def _mills_and_xplus(x):
-    """(lambda(x), x + lambda(x)), both stable for all finite x."""
+    """(lambda(x), x + lambda(x)), both stable for all finite x; one erfcx and one exp.
+
+    With y = |x|/sqrt(2) and E = erfcx(y): lambda = sqrt(2/pi) / E for x < 0, and for x >= 0
+    lambda = phi(x) / (1 - E exp(-x^2/2) / 2) (Phi = 1 - erfc(y)/2 >= 1/2, no cancellation).
+    """
     x = _clamp(x)
     neg = x < 0
-    # Safe arguments for each branch so that the unselected branch never overflows.
-    x_neg = jnp.where(neg, x, -1.0)
-    x_pos = jnp.where(neg, 1.0, x)
-    lam_neg = _SQRT_2_OVER_PI / erfcx(-x_neg / math.sqrt(2.0))
-    lam_pos = jnp.exp(-0.5 * x_pos * x_pos - _LOG_SQRT_2PI - _jax_log_ndtr(x_pos))
+    E = erfcx(jnp.abs(x) / math.sqrt(2.0))
+    g = jnp.exp(-0.5 * x * x)
+    lam_neg = _SQRT_2_OVER_PI / E
+    lam_pos = g * (1.0 / math.sqrt(2.0 * math.pi)) / (1.0 - 0.5 * E * g)
     lam = jnp.where(neg, lam_neg, lam_pos)
-    z = jnp.where(x < -_CF_SWITCH, -x, _CF_SWITCH + 1.0)
-    c = _cf_tail(z)
     far = x < -_CF_SWITCH
+    z = jnp.where(far, -x, _CF_SWITCH + 1.0)
+    c = _cf_tail(z)
     lam = jnp.where(far, z + c, lam)
     xplus = jnp.where(far, c, x + lam)
     return lam, xplus
+
+
+def mills_and_xplus(x):
+    """(lambda(x), x + lambda(x)) elementwise: d/dx log Phi and the factor of its 2nd derivative,
+    d2/dx2 log Phi = -lambda (x + lambda)."""
+    return _mills_and_xplus(_as_float(x))
 
 
 @jax.custom_jvp
@@ -83,15 +91,22 @@ def _inverse_mills_jvp(primals, tangents):
     return lam, -lam * xplus * dx
 
 
+def _log_ndtr(x):
+    # x < 0: Phi = erfcx(y) exp(-y^2) / 2 with y = -x/sqrt(2): log Phi = log(erfcx(y)/2) - x^2/2,
+    # exact to rounding for every x < 0 (jax's log_ndtr is ~1e-11 relative off near x = -20).
+    # x >= 0: log Phi = log1p(-erfc(x/sqrt 2)/2), no cancellation since Phi >= 1/2.
+    x = _clamp(x)
+    E = erfcx(jnp.abs(x) / math.sqrt(2.0))
+    neg = jnp.log(0.5 * E) - 0.5 * x * x
+    pos = jnp.log1p(-0.5 * E * jnp.exp(-0.5 * x * x))
+    return jnp.where(x < 0, neg, pos)
+
+
 @jax.custom_jvp
 def log_ndtr(x):
-    """Exact log Phi(x), elementwise; derivative lambda(x) = phi/Phi via a custom JVP.
-
-    Values come from ``jax.scipy.special.log_ndtr`` (asymptotic series in the far tail, no
-    -inf for finite x after clamping); derivatives of any order are stable (see module doc).
-    """
-    x = _as_float(x)
-    return _jax_log_ndtr(_clamp(x))
+    """Exact log Phi(x), elementwise, via erfcx (see `_log_ndtr`); derivative lambda(x) =
+    phi/Phi via a custom JVP, so derivatives of any order are stable (see module doc)."""
+    return _log_ndtr(_as_float(x))
 
 
 @log_ndtr.defjvp
@@ -104,4 +119,4 @@ def log_ndtr_derivatives(x):
     """(log Phi(x), d/dx, d2/dx2) elementwise, with d2 = -lambda (x + lambda) <= 0."""
     x = _as_float(x)
     lam, xplus = _mills_and_xplus(x)
-    return _jax_log_ndtr(_clamp(x)), lam, -lam * xplus
+    return _log_ndtr(x), lam, -lam * xplus

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 
 import numpy as np
 import scipy.optimize
@@ -108,7 +109,11 @@ def wrench_margin_reference(G, w, upper, shoulder=None):
     P["u"].value, P["act"].value = upper * act, act.astype(np.float64)
     P["s"].value, P["cap"].value = shoulder, cap
     P["kap"].value = shoulder / (2.0 * cap)
-    prob.solve(solver="CLARABEL", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
+    with warnings.catch_warnings():
+        # "Solution may be inaccurate" is cvxpy relaying OPTIMAL_INACCURATE, which we accept
+        # (its 1e-10 tolerances are far inside the 1e-7 feasibility band the tests use).
+        warnings.simplefilter("ignore", UserWarning)
+        prob.solve(solver="CLARABEL", tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
     if prob.status in ("infeasible", "infeasible_inaccurate"):
         return -math.inf, None
     if prob.status not in ("optimal", "optimal_inaccurate"):
@@ -116,7 +121,7 @@ def wrench_margin_reference(G, w, upper, shoulder=None):
     return float(m.value), np.asarray(t.value)
 
 
-def solve_tensions_reference(G, w, upper, mu, sigma, shoulder=None, *, ftol: float = 1e-15,
+def solve_tensions_reference(G, w, upper, mu, sigma, shoulder=None, *, ftol: float = 1e-13,
                              maxiter: int = 1000) -> TensionPlan:
     """Eq. 10-12 for ONE instance (G (6, n), w (6,), upper/mu/sigma (n,) or scalar, shoulder
     None or scalar), float64 numpy; arguments and result fields as in `solve_tensions`.

@@ -35,9 +35,10 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import jax.scipy.linalg
 import numpy as np
 
-from rbmc.plan.tension.log_phi import log_ndtr, log_ndtr_derivatives
+from rbmc.plan.tension.log_phi import log_ndtr, mills_and_xplus
 
 
 _REFINE = 1  # iterative-refinement steps per Newton solve
@@ -100,61 +101,59 @@ jax.tree_util.register_dataclass(
 class _Tol(NamedTuple):
     mu: float  # barrier parameter (scaled complementarity per constraint)
     mu_cone: float  # same with the torque cone: NT-scaled directions lose digits below this
-    res: float  # primal / dual residuals, relative
+    res: float  # dual residual, relative to 1 + |grad phi|
+    rp: float  # equality residual, scaled wrench units (N / max upper)
     span: float  # w outside the span of the attached booms
     reg: float  # Cholesky pivot floor / Schur regularisation, relative
     prox: float  # static primal regularisation of the Newton matrix (scaled units)
+    accept: float  # final scaled KKT residual accepted as converged
+    ball: float  # |tau| within this relative distance of the shoulder bound: ball active
 
 
 def _tolerances(dtype) -> _Tol:
     if dtype == jnp.float64:
-        return _Tol(mu=1e-12, mu_cone=1e-10, res=1e-12, span=1e-7, reg=1e-15, prox=0.0)
+        return _Tol(mu=1e-11, mu_cone=1e-10, res=1e-10, rp=1e-12, span=1e-10, reg=1e-15, prox=1e-12, accept=1e-9, ball=1e-6)
     # float32: resolution of a 30 N tension is ~4e-6 N; ask for what float32 can certify.
-    return _Tol(mu=1e-6, mu_cone=1e-6, res=2e-5, span=3e-3, reg=1e-7, prox=1e-5)
+    return _Tol(mu=1e-6, mu_cone=1e-6, res=2e-5, rp=1e-5, span=3e-3, reg=1e-7, prox=1e-5, accept=1e-4, ball=1e-3)
+
+
+# Small products, one place to tune them: on XLA:CPU a batched dot_general is ~4x faster than
+# broadcast-multiply-and-reduce for these shapes (measured, batch 2e4, (6, 12) blocks).
+
+
+def _mv(A, x):
+    """A @ x for a small (k, n) A."""
+    return A @ x
+
+
+def _mtv(A, y):
+    """A.T @ y for a small (k, n) A."""
+    return y @ A
+
+
+def _dot(x, y):
+    return jnp.dot(x, y)
+
+
+def _gram(B, dinv):
+    """B diag(dinv) B^T."""
+    return (B * dinv[None, :]) @ B.T
 
 
 # ----------------------------------------------------------------------------------------------
-# Small dense linear algebra, unrolled at trace time (K <= 7): under vmap every line becomes one
-# elementwise op over the batch, which XLA fuses; batched LAPACK calls would dominate run time.
+# Small dense linear algebra (K <= 7).
 
 
 def _cholesky(M, rel_floor):
-    K = M.shape[0]
-    L = [[None] * K for _ in range(K)]
+    """Cholesky factor of M + rel_floor diag(M) (+ tiny): the floor keeps a rank-deficient Schur
+    complement (w outside the span, degenerate vertex) finite and regularised rather than NaN."""
     tiny = jnp.finfo(M.dtype).tiny
-    for j in range(K):
-        d = M[j, j]
-        for k in range(j):
-            d = d - L[j][k] * L[j][k]
-        # Pivot floor relative to the pivot's own diagonal entry (the blocks of M have very
-        # different scales): a rank-deficient Schur complement (w outside the span, degenerate
-        # vertex) must give a finite, regularised step rather than NaN.
-        ljj = jnp.sqrt(jnp.maximum(d, rel_floor * jnp.abs(M[j, j]) + tiny))
-        L[j][j] = ljj
-        inv = 1.0 / ljj
-        for i in range(j + 1, K):
-            s = M[i, j]
-            for k in range(j):
-                s = s - L[i][k] * L[j][k]
-            L[i][j] = s * inv
-    return L
+    Mr = M + jnp.diag(rel_floor * jnp.abs(jnp.diagonal(M)) + tiny)
+    return jnp.linalg.cholesky(Mr)
 
 
 def _chol_solve(L, b):
-    K = len(L)
-    y = [None] * K
-    for i in range(K):
-        s = b[i]
-        for k in range(i):
-            s = s - L[i][k] * y[k]
-        y[i] = s / L[i][i]
-    x = [None] * K
-    for i in reversed(range(K)):
-        s = y[i]
-        for k in range(i + 1, K):
-            s = s - L[k][i] * x[k]
-        x[i] = s / L[i][i]
-    return jnp.stack(x)
+    return jax.scipy.linalg.cho_solve((L, True), b)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -190,7 +189,8 @@ class _State(NamedTuple):
     kkt: jax.Array
     best_t: jax.Array  # iterate with the smallest KKT residual so far (returned at the end)
     best_m: jax.Array
-    best_kkt: jax.Array
+    best_kkt: jax.Array  # its convergence score (see residuals)
+    best_res: jax.Array  # its KKT residual
 
 
 def _objective_terms(d: _Data, t, phase1: bool):
@@ -199,7 +199,8 @@ def _objective_terms(d: _Data, t, phase1: bool):
         z = jnp.zeros_like(t)
         return z, z
     x = (d.mu - t) / d.sig
-    _, d1, d2 = log_ndtr_derivatives(x)
+    d1, xplus = mills_and_xplus(x)
+    d2 = -d1 * xplus
     return d.act * d1 / d.sig, -d.act * d2 / (d.sig * d.sig)
 
 
@@ -208,7 +209,7 @@ def _slacks(d: _Data, t, m, boom: bool):
     sl = jnp.where(d.act > 0, t - m, 1.0)
     su = jnp.where(d.act > 0, d.u - t - m, 1.0)
     sc = d.m_cap - m
-    v = jnp.concatenate([(d.s - d.kap * m)[None], d.wt - d.Gt @ t]) if boom else None
+    v = jnp.concatenate([(d.s - d.kap * m)[None], d.wt - _mv(d.Gt, t)]) if boom else None
     return sl, su, sc, v
 
 
@@ -218,17 +219,17 @@ _J = np.array([1.0, -1.0, -1.0, -1.0])
 
 
 def _jdet(x):
-    return x[0] * x[0] - jnp.dot(x[1:], x[1:])
+    return x[0] * x[0] - _dot(x[1:], x[1:])
 
 
 def _jprod(x, y):
-    return jnp.concatenate([jnp.dot(x, y)[None], x[0] * y[1:] + y[0] * x[1:]])
+    return jnp.concatenate([_dot(x, y)[None], x[0] * y[1:] + y[0] * x[1:]])
 
 
 def _arw_solve(lam, c):
     """xi with lam o xi = c."""
     det = _jdet(lam)
-    xi0 = (lam[0] * c[0] - jnp.dot(lam[1:], c[1:])) / det
+    xi0 = (lam[0] * c[0] - _dot(lam[1:], c[1:])) / det
     return jnp.concatenate([xi0[None], (c[1:] - lam[1:] * xi0) / lam[0]])
 
 
@@ -238,23 +239,24 @@ def _nt_scaling(v, z):
     vn = jnp.sqrt(jnp.maximum(_jdet(v), tiny))
     zn = jnp.sqrt(jnp.maximum(_jdet(z), tiny))
     vb, zb = v / vn, z / zn
-    gam = jnp.sqrt(jnp.maximum((1.0 + jnp.dot(zb, vb)) / 2.0, tiny))
-    wb = (vb + _J * zb) / (2.0 * gam)
+    gam = jnp.sqrt(jnp.maximum((1.0 + _dot(zb, vb)) / 2.0, tiny))
+    Jv = jnp.asarray(_J, v.dtype)
+    wb = (vb + Jv * zb) / (2.0 * gam)
     eta = jnp.sqrt(vn / zn)
     vv = (wb + jnp.eye(4, dtype=v.dtype)[0]) / jnp.sqrt(2.0 * (wb[0] + 1.0))
     Jm = jnp.diag(jnp.asarray(_J, v.dtype))
     W = eta * (2.0 * jnp.outer(vv, vv) - Jm)
-    Jvv = _J * vv
+    Jvv = Jv * vv
     Winv = (2.0 * jnp.outer(Jvv, Jvv) - Jm) / eta
     W2 = eta * eta * (2.0 * jnp.outer(wb, wb) - Jm)
-    return W, Winv, W2, W @ z
+    return W, Winv, W2, _mv(W, z)
 
 
 def _cone_step(x, dx):
     """Largest al in (0, inf] with x + al dx in Q, for x in int Q: smallest positive root of
     q(al) = det(x + al dx), written to avoid cancellation."""
     q0 = _jdet(x)
-    q1 = x[0] * dx[0] - jnp.dot(x[1:], dx[1:])
+    q1 = x[0] * dx[0] - _dot(x[1:], dx[1:])
     q2 = _jdet(dx)
     disc = q1 * q1 - q0 * q2
     den = -q1 + jnp.sqrt(jnp.maximum(disc, 0.0))
@@ -283,27 +285,35 @@ def _ipm(d: _Data, st: _State, *, phase1: bool, boom: bool, max_iter: int, tol: 
     def residuals(st):
         sl, su, sc, v = _slacks(d, st.t, st.m, boom)
         g, hd = _objective_terms(d, st.t, phase1)
-        rt = g - d.act * st.ll + d.act * st.lu - d.A.T @ st.y
+        rt = g - d.act * st.ll + d.act * st.lu - _mtv(d.A, st.y)
         rm = -one + jnp.sum(d.act * (st.ll + st.lu)) + st.lc if phase1 else None
         if boom:
-            rt = rt - L_t.T @ st.z
+            rt = rt - _mtv(L_t, st.z)
             if phase1:
-                rm = rm - jnp.dot(L_m, st.z)
-        rp = d.A @ st.t - d.b
+                rm = rm - _dot(L_m, st.z)
+        rp = _mv(d.A, st.t) - d.b
         comp = jnp.sum(d.act * (sl * st.ll + su * st.lu))
         if phase1:
             comp = comp + sc * st.lc
         if boom:
-            comp = comp + jnp.dot(v, st.z)
+            comp = comp + _dot(v, st.z)
         mu = comp / nu
         gscale = 1.0 + jnp.max(jnp.abs(g))
         rd = jnp.max(jnp.abs(rt)) / gscale
         if phase1:
             rd = jnp.maximum(rd, jnp.abs(rm))
-        rpn = jnp.max(jnp.abs(rp)) / (1.0 + jnp.max(jnp.abs(d.b)))
+        rpn = jnp.max(jnp.abs(rp))  # scaled wrench units (tensions / T)
         kkt = jnp.maximum(jnp.maximum(rd, rpn), mu)
-        done = (mu <= (tol.mu_cone if boom else tol.mu)) & (rd <= tol.res) & (rpn <= tol.res)
-        return dict(sl=sl, su=su, sc=sc, v=v, g=g, hd=hd, rp=rp, mu=mu, kkt=kkt, done=done)
+        tmu = tol.mu_cone if boom else tol.mu
+        done = (mu <= tmu) & (rd <= tol.res) & (rpn <= tol.rp)
+        # Score for the best-iterate guard and the final label: <= 1 means converged, with the
+        # dual residual allowed up to `accept` (rank-deficient equality rows, e.g. w exactly in
+        # the span of 5 cables, stall just above `res`).
+        score = jnp.maximum(jnp.maximum(rd / tol.accept, rpn / tol.rp), mu / tmu)
+        score = jnp.where(jnp.isnan(score), jnp.inf, score)  # a NaN state is never "best"
+        kkt = jnp.where(jnp.isnan(kkt), jnp.inf, kkt)
+        return dict(sl=sl, su=su, sc=sc, v=v, g=g, hd=hd, rp=rp, mu=mu, kkt=kkt, done=done,
+                    score=score)
 
     def step(st: _State) -> _State:
         R = residuals(st)
@@ -331,13 +341,13 @@ def _ipm(d: _Data, st: _State, *, phase1: bool, boom: bool, max_iter: int, tol: 
         # these scaled rows (forming W^2 or W^-2 instead loses the cone's small eigenvalues).
         if boom:
             W, Winv, W2, lam = _nt_scaling(v, st.z)
-            B_t = jnp.concatenate([Winv @ L_t, d.A], axis=0)
-            B_m = jnp.concatenate([Winv @ L_m, jnp.zeros((p,), dtype)])
+            B_t = jnp.concatenate([jnp.sum(Winv[:, :, None] * L_t[None, :, :], axis=1), d.A], axis=0)
+            B_m = jnp.concatenate([_mv(Winv, L_m), jnp.zeros((p,), dtype)])
         else:
             B_t, B_m = B_t0, B_m0
-        M = (B_t * Dinv[None, :]) @ B_t.T
+        M = _gram(B_t, Dinv)
         if phase1:
-            vv = B_t @ e - B_m
+            vv = _mv(B_t, e) - B_m
             M = M + jnp.outer(vv, vv) / ssch
         if boom:
             M = M.at[:4, :4].add(jnp.eye(4, dtype=dtype))
@@ -345,52 +355,52 @@ def _ipm(d: _Data, st: _State, *, phase1: bool, boom: bool, max_iter: int, tol: 
 
         def h0_solve(rt, rm):
             if phase1:
-                xm = (rm - jnp.dot(e, rt)) / ssch
+                xm = (rm - _dot(e, rt)) / ssch
                 return Dinv * rt - e * xm, xm
             return Dinv * rt, None
 
         def kkt_solve(rt, rm, rp):
             # Solves H dx - A^T dy = -r, A dx = -rp through M (H = H0 + L^T W^-2 L).
             ht, hm = h0_solve(rt, rm)
-            rhs = -(B_t @ ht + (B_m * hm if phase1 else 0.0))
+            rhs = -(_mv(B_t, ht) + (B_m * hm if phase1 else 0.0))
             rhs = rhs.at[kq:].add(rp)
             zz = _chol_solve(Lc, rhs)
-            bt = B_t.T @ zz
-            bm = jnp.dot(B_m, zz) if phase1 else None
+            bt = _mtv(B_t, zz)
+            bm = _dot(B_m, zz) if phase1 else None
             dt, dm = h0_solve(-rt - bt, (-rm - bm) if phase1 else None)
             return dt, dm, -zz[kq:]
 
         def kkt_apply(dt, dm, dy):
             # (H dx - A^T dy, its m-row, A dx) with the exact H.
             Dex = jnp.where(d.act > 0, R["hd"] + wl + wu, 1.0)
-            ht = Dex * dt - d.A.T @ dy
+            ht = Dex * dt - _mtv(d.A, dy)
             hm = None
             if phase1:
                 ht = ht + c * dm
-                hm = jnp.dot(c, dt) + (jnp.sum(d.act * (wl + wu)) + wc) * dm
+                hm = _dot(c, dt) + (jnp.sum(d.act * (wl + wu)) + wc) * dm
             if boom:
-                q = B_t[:4] @ dt + (B_m[:4] * dm if phase1 else 0.0)
-                ht = ht + B_t[:4].T @ q
+                q = _mv(B_t[:4], dt) + (B_m[:4] * dm if phase1 else 0.0)
+                ht = ht + _mtv(B_t[:4], q)
                 if phase1:
-                    hm = hm + jnp.dot(B_m[:4], q)
-            return ht, hm, d.A @ dt
+                    hm = hm + _dot(B_m[:4], q)
+            return ht, hm, _mv(d.A, dt)
 
         def newton(sigma_mu, corr_l, corr_u, corr_c, corr_z):
             # Orthant: lambda + dlambda = (sigma mu - corr)/s - (lambda/s) ds; cone (NT):
             # W^-1 dv + W dz = xi, lam o xi = sigma mu e - lam o lam - corr.
             pl = d.act * (sigma_mu - corr_l) / sl
             pu = d.act * (sigma_mu - corr_u) / su
-            rt = R["g"] - d.A.T @ st.y - pl + pu
+            rt = R["g"] - _mtv(d.A, st.y) - pl + pu
             rm = None
             if phase1:
                 pc = (sigma_mu - corr_c) / sc
                 rm = -one + jnp.sum(pl + pu) + pc
             if boom:
                 xi = _arw_solve(lam, sigma_mu * e0 - _jprod(lam, lam) - corr_z)
-                zt = st.z + Winv @ xi
-                rt = rt - L_t.T @ zt
+                zt = st.z + _mv(Winv, xi)
+                rt = rt - _mtv(L_t, zt)
                 if phase1:
-                    rm = rm - jnp.dot(L_m, zt)
+                    rm = rm - _dot(L_m, zt)
             dt, dm, dy = kkt_solve(rt, rm, R["rp"])
             # Iterative refinement against the exact (unregularised) operator: the reduced
             # system loses digits as the box weights spread over 1e+-12 near the optimum, and
@@ -412,8 +422,8 @@ def _ipm(d: _Data, st: _State, *, phase1: bool, boom: bool, max_iter: int, tol: 
             else:
                 dsc = dlc = jnp.zeros((), dtype)
             if boom:
-                dv = L_t @ dt + L_m * dm
-                dz = Winv @ (xi - Winv @ dv)
+                dv = _mv(L_t, dt) + L_m * dm
+                dz = _mv(Winv, xi - _mv(Winv, dv))
             else:
                 dv = dz = jnp.zeros((4,), dtype)
             return dt, dm, dy, dsl, dsu, dsc, dv, dll, dlu, dlc, dz
@@ -448,8 +458,8 @@ def _ipm(d: _Data, st: _State, *, phase1: bool, boom: bool, max_iter: int, tol: 
         if phase1:
             comp_aff = comp_aff + (sc + al * dsc) * (st.lc + al * dlc)
         if boom:
-            comp_aff = comp_aff + jnp.dot(v + al * dv, st.z + al * dz)
-            corr_z = _jprod(Winv @ dv, W @ dz)
+            comp_aff = comp_aff + _dot(v + al * dv, st.z + al * dz)
+            corr_z = _jprod(_mv(Winv, dv), _mv(W, dz))
         else:
             corr_z = z4
         mu = R["mu"]
@@ -472,7 +482,7 @@ def _ipm(d: _Data, st: _State, *, phase1: bool, boom: bool, max_iter: int, tol: 
         al = jnp.where(R["done"] | ~finite, 0.0, al)
         # Guard against the late loss of accuracy of ill-conditioned Newton systems: remember the
         # best iterate (primal point; slacks are exact functions of it, so it stays feasible).
-        better = R["kkt"] < st.best_kkt
+        better = R["score"] < st.best_kkt
         return _State(
             t=st.t + al * dt,
             m=st.m + al * dm,
@@ -486,7 +496,8 @@ def _ipm(d: _Data, st: _State, *, phase1: bool, boom: bool, max_iter: int, tol: 
             kkt=R["kkt"],
             best_t=jnp.where(better, st.t, st.best_t),
             best_m=jnp.where(better, st.m, st.best_m),
-            best_kkt=jnp.where(better, R["kkt"], st.best_kkt),
+            best_kkt=jnp.where(better, R["score"], st.best_kkt),
+            best_res=jnp.where(better, R["kkt"], st.best_res),
         )
 
     def cond(st):
@@ -494,11 +505,15 @@ def _ipm(d: _Data, st: _State, *, phase1: bool, boom: bool, max_iter: int, tol: 
 
     st = jax.lax.while_loop(cond, step, st)
     R = residuals(st)
-    better = R["kkt"] < st.best_kkt
+    better = R["score"] < st.best_kkt
     t = jnp.where(better, st.t, st.best_t)
     m = jnp.where(better, st.m, st.best_m)
-    kkt = jnp.minimum(R["kkt"], st.best_kkt)
-    done = R["done"] | (kkt <= jnp.maximum(tol.mu_cone if boom else tol.mu, tol.res))
+    score = jnp.where(better, R["score"], st.best_kkt)
+    kkt = jnp.where(better, R["kkt"], st.best_res)
+    kkt = jnp.where(jnp.isfinite(kkt), kkt, jnp.finfo(dtype).max)
+    # Final label: converged if the best iterate's scaled KKT residual is below `accept` (rank-
+    # deficient equality rows, e.g. w exactly in the span of 5 cables, stall just above `res`).
+    done = R["done"] | (score <= 1.0)
     return st._replace(t=t, m=m, done=done, kkt=kkt)
 
 
@@ -512,7 +527,7 @@ def _init_duals(d: _Data, t, m, mu0, *, phase1: bool, boom: bool):
     if boom:
         det = _jdet(v)
         inner = det > 1e-6 * v[0] * v[0]
-        z = jnp.where(inner, mu0 * _J * v / jnp.where(inner, det, 1.0),
+        z = jnp.where(inner, mu0 * jnp.asarray(_J, v.dtype) * v / jnp.where(inner, det, 1.0),
                       mu0 * jnp.eye(4, dtype=v.dtype)[0] / v[0])
     else:
         z = jnp.zeros((4,), t.dtype)
@@ -551,22 +566,22 @@ def _solve_one(G, w, upper, mu, sigma, shoulder, *, boom: bool, max_iter: tuple[
 
     # Starting point: the point of {A t = b} nearest the box centre (regularised normal equations,
     # two refinement steps). Its residual tells whether w is in the span of the attached booms.
-    AAt = A @ A.T
+    AAt = _gram(A, jnp.ones((n,), dtype))
     reg = (jnp.trace(AAt) / p + jnp.finfo(dtype).tiny) * (1e-12 if dtype == jnp.float64 else 1e-6)
     AAr = AAt + reg * jnp.eye(p, dtype=dtype)
     Lc = _cholesky(AAr, tol.reg)
     t0 = u / 2
     for _ in range(3):
-        t0 = t0 + A.T @ _chol_solve(Lc, b - A @ t0)
-    r0 = b - A @ t0
+        t0 = t0 + _mtv(A, _chol_solve(Lc, b - _mv(A, t0)))
+    r0 = b - _mv(A, t0)
     in_span = jnp.max(jnp.abs(r0)) <= tol.span * (1.0 + jnp.max(jnp.abs(b)))
-    d1 = d._replace(b=A @ t0)  # consistent right-hand side for phase 1
+    d1 = d._replace(b=_mv(A, t0))  # consistent right-hand side for phase 1
 
     sl, su, sc, v = _slacks(d1, t0, jnp.zeros((), dtype), boom)
     big = jnp.asarray(jnp.finfo(dtype).max / 4, dtype)
     smin = jnp.minimum(jnp.min(jnp.where(act_b, sl, big)), jnp.min(jnp.where(act_b, su, big)))
     if boom:
-        smin = jnp.minimum(smin, (s - jnp.linalg.norm(v[1:])) / d.kap)
+        smin = jnp.minimum(smin, (s - jnp.sqrt(_dot(v[1:], v[1:]))) / d.kap)
     m0 = jnp.minimum(smin, m_cap - 1.0) - 1.0
     sl, su, sc, v = _slacks(d1, t0, m0, boom)
     inv_sum = jnp.sum(act / sl) + jnp.sum(act / su) + 1.0 / sc
@@ -577,11 +592,11 @@ def _solve_one(G, w, upper, mu, sigma, shoulder, *, boom: bool, max_iter: tuple[
     zi = jnp.zeros((), jnp.int32)
     st1 = _State(t=t0, m=m0, ll=ll, lu=lu, lc=lc, z=z, y=jnp.zeros((p,), dtype), it=zi,
                  done=jnp.zeros((), bool), kkt=jnp.zeros((), dtype), best_t=t0, best_m=m0,
-                 best_kkt=jnp.asarray(jnp.inf, dtype))
+                 best_kkt=jnp.asarray(jnp.inf, dtype), best_res=jnp.asarray(jnp.inf, dtype))
     st1 = _ipm(d1, st1, phase1=True, boom=boom, max_iter=max_iter[0], tol=tol)
     m1 = st1.m
     feasible = in_span & (m1 > 0)
-    margin = jnp.where(in_span, m1, jnp.minimum(m1, -jnp.linalg.norm(r0))) * T
+    margin = jnp.where(in_span, m1, jnp.minimum(m1, -jnp.sqrt(_dot(r0, r0)))) * T
     t1 = st1.t
 
     if not phase2:
@@ -592,8 +607,8 @@ def _solve_one(G, w, upper, mu, sigma, shoulder, *, boom: bool, max_iter: tuple[
     # result is discarded below.
     tc = u / 2
     d2 = d._replace(
-        b=jnp.where(feasible, d.b, A @ tc),
-        wt=jnp.where(feasible, d.wt, Gt @ tc),
+        b=jnp.where(feasible, d.b, _mv(A, tc)),
+        wt=jnp.where(feasible, d.wt, _mv(Gt, tc)),
         s=jnp.where(feasible, d.s, jnp.maximum(d.s, 1.0)),
     )
     t2 = jnp.where(feasible, t1, tc)
@@ -605,21 +620,46 @@ def _solve_one(G, w, upper, mu, sigma, shoulder, *, boom: bool, max_iter: tuple[
     ll, lu, lc, z = _init_duals(d2, t2, zero, mu0, phase1=False, boom=boom)
     st2 = _State(t=t2, m=zero, ll=ll, lu=lu, lc=lc, z=z, y=jnp.zeros((p,), dtype), it=zi,
                  done=jnp.zeros((), bool), kkt=zero, best_t=t2, best_m=zero,
-                 best_kkt=jnp.asarray(jnp.inf, dtype))
+                 best_kkt=jnp.asarray(jnp.inf, dtype), best_res=jnp.asarray(jnp.inf, dtype))
     st2 = _ipm(d2, st2, phase1=False, boom=boom, max_iter=max_iter[1], tol=tol)
+    t_opt, done2, kkt2, it2 = st2.t, st2.done, st2.kkt, st2.it
 
-    t = jnp.where(feasible, st2.t, t1) * act * T
-    tau_out = (w[3:] - G[3:] @ t) if boom else jnp.zeros((3,), dtype)
+    if boom:
+        # Polish. The NT-scaled cone directions lose digits close to the optimum (objective
+        # ~1e-7 off in float64), so fix the torque at phase 2's value -- projected onto the
+        # ball's surface when the ball is active, which leaves only a second-order error (the
+        # torque multiplier is normal to the ball) -- and re-solve the remaining cable-type
+        # problem, whose diagonal Newton systems are accurate to rounding. Kept only if it
+        # converged and is not worse.
+        tau_h = d2.wt - _mv(Gt, t_opt)
+        nt = jnp.sqrt(_dot(tau_h, tau_h))
+        on_ball = nt > d2.s * (1.0 - tol.ball)
+        tau_h = jnp.where(on_ball, tau_h * (d2.s / jnp.maximum(nt, jnp.finfo(dtype).tiny)), tau_h)
+        d3 = d2._replace(A=Ga, b=jnp.concatenate([d2.b, d2.wt - tau_h]))
+        ll, lu, lc, z = _init_duals(d3, t_opt, zero, mu0, phase1=False, boom=False)
+        st3 = _State(t=t_opt, m=zero, ll=ll, lu=lu, lc=lc, z=z, y=jnp.zeros((6,), dtype), it=zi,
+                     done=jnp.zeros((), bool), kkt=zero, best_t=t_opt, best_m=zero,
+                     best_kkt=jnp.asarray(jnp.inf, dtype), best_res=jnp.asarray(jnp.inf, dtype))
+        st3 = _ipm(d3, st3, phase1=False, boom=False, max_iter=max_iter[1], tol=tol)
+        phi = lambda t: -jnp.sum(act * log_ndtr((d.mu - t) / d.sig))  # noqa: E731
+        use3 = st3.done & (phi(st3.t) <= phi(t_opt) + 1e-12 * (1.0 + jnp.abs(phi(t_opt))))
+        t_opt = jnp.where(use3, st3.t, t_opt)
+        done2 = done2 | use3
+        kkt2 = jnp.where(use3, st3.kkt, kkt2)
+        it2 = it2 + st3.it
+
+    t = jnp.where(feasible, t_opt, t1) * act * T
+    tau_out = (w[3:] - _mv(G[3:], t)) if boom else jnp.zeros((3,), dtype)
     x = (mu - t) / sigma
     log_p = jnp.sum(act * log_ndtr(x))
     status = jnp.where(
         ~in_span, TensionStatus.OUT_OF_SPAN,
         jnp.where(feasible,
-                  jnp.where(st2.done, TensionStatus.OPTIMAL, TensionStatus.MAX_ITERATIONS),
+                  jnp.where(done2, TensionStatus.OPTIMAL, TensionStatus.MAX_ITERATIONS),
                   jnp.where(st1.done, TensionStatus.INFEASIBLE, TensionStatus.UNDECIDED)),
     ).astype(jnp.int32)
-    kkt = jnp.where(feasible, st2.kkt, st1.kkt)
-    iters = st1.it + jnp.where(feasible, st2.it, 0)
+    kkt = jnp.where(feasible, kkt2, st1.kkt)
+    iters = st1.it + jnp.where(feasible, it2, 0)
     return TensionPlan(t=t, tau=tau_out, log_p=log_p, feasible=feasible, margin=margin,
                        status=status, kkt_residual=kkt, iterations=iters.astype(jnp.int32))
 
@@ -687,7 +727,7 @@ def _prepare(G, w, upper, mu, sigma, shoulder, need_objective: bool):
 
 
 def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: int = 40,
-                   max_iter_phase2: int = 40) -> TensionPlan:
+                   max_iter_phase2: int = 60) -> TensionPlan:
     """Tensions maximising P(no grasp fails) for a fixed stance: paper eq. 10-12, batched.
 
     Main arguments (batch axes `...` broadcast; all world frame, SI units):
