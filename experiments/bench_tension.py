@@ -1,0 +1,150 @@
+"""Tension planner throughput: batched JAX solver vs the one-at-a-time cvxpy/scipy references.
+
+    python experiments/bench_tension.py [--sizes 1000 10000 100000] [--dtypes float32 float64]
+        [--ref-count 200] [--chunk 100000] [--out results/bench/tension.json]
+
+Device-agnostic (runs on whatever jax.devices()[0] is). Compile time is measured apart from run
+time (lower/compile, then block_until_ready on a second, timed call). Instances: random 8-boom
+stances of the 1 m cube in the radius-10 cave, feasible wrenches, cables and booms. Batches
+larger than --chunk are solved chunk by chunk (same compiled function).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import jax
+import numpy as np
+
+CORNERS = np.array([[sx, sy, sz] for sx in (0.5, -0.5) for sy in (0.5, -0.5) for sz in (0.5, -0.5)])
+
+
+def make_instances(rng, count, n=8):
+    """G (count, 6, n), w (count, 6), upper/mu/sigma (count, n), shoulder (count,)."""
+    ang = rng.uniform(0, 2 * np.pi, size=(count, n))
+    p = np.stack([rng.uniform(-10, 10, count), *rng.uniform(-3, 3, (2, count))], 1)
+    sites = np.stack([p[:, :1] + rng.uniform(-15, 15, (count, n)), 10 * np.cos(ang),
+                      10 * np.sin(ang)], -1)
+    r = np.broadcast_to(CORNERS, (count, n, 3))
+    d = sites - (p[:, None, :] + r)
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    G = np.concatenate([np.swapaxes(d, 1, 2), np.swapaxes(np.cross(r, d), 1, 2)], axis=1)
+    upper = 30.0 * rng.uniform(0.5, 1.0, (count, n))
+    w = np.einsum("bij,bj->bi", G, upper * rng.uniform(0.1, 0.9, (count, n)))
+    return dict(G=G, w=w, upper=upper, mu=rng.uniform(20, 45, (count, n)),
+                sigma=rng.uniform(2, 10, (count, n)), shoulder=np.full(count, 1.0 * n))
+
+
+def bench_jax(inst, dtype, size, chunk, boom):
+    from rbmc.plan.tension import solve_tensions
+
+    reps = int(np.ceil(size / len(inst["G"])))
+    data = {k: np.concatenate([v] * reps)[:size].astype(dtype) for k, v in inst.items()}
+    c = min(chunk, size)
+    fn = jax.jit(lambda G, w, u, m, s, sh: solve_tensions(G, w, u, m, s, sh if boom else None))
+    args0 = [jax.device_put(data[k][:c]) for k in ("G", "w", "upper", "mu", "sigma", "shoulder")]
+    t0 = time.perf_counter()
+    compiled = fn.lower(*args0).compile()
+    t_compile = time.perf_counter() - t0
+    jax.block_until_ready(compiled(*args0))  # warm-up
+    chunks = [[jax.device_put(data[k][i:i + c]) for k in ("G", "w", "upper", "mu", "sigma",
+                                                          "shoulder")]
+              for i in range(0, size - c + 1, c)]
+    t0 = time.perf_counter()
+    outs = [compiled(*a) for a in chunks]
+    jax.block_until_ready(outs)
+    t_run = time.perf_counter() - t0
+    solved = c * len(chunks)
+    st = np.concatenate([np.asarray(o.status) for o in outs])
+    return dict(batch=size, chunk=c, compile_s=t_compile, run_s=t_run, solves_per_s=solved / t_run,
+                optimal_share=float(np.mean(st == 0)),
+                max_iterations=int(max(int(np.asarray(o.iterations).max()) for o in outs)))
+
+
+def bench_reference(inst, count, boom):
+    from rbmc.plan.tension import solve_tensions_reference
+
+    t0 = time.perf_counter()
+    for i in range(count):
+        solve_tensions_reference(inst["G"][i], inst["w"][i], inst["upper"][i], inst["mu"][i],
+                                 inst["sigma"][i], inst["shoulder"][i] if boom else None)
+    dt = time.perf_counter() - t0
+    return dict(count=count, s_per_solve=dt / count, solves_per_s=count / dt)
+
+
+def bench_paper_baseline(inst, count):
+    """The paper's formulation: cvxpy log_normcdf (quadratic approximation), DPP, re-solved."""
+    import cvxpy as cp
+
+    n = inst["G"].shape[-1]
+    G, w, u = cp.Parameter((6, n)), cp.Parameter(6), cp.Parameter(n, nonneg=True)
+    mu_s, inv_sig = cp.Parameter(n), cp.Parameter(n, nonneg=True)  # mu/sigma, 1/sigma (DPP)
+    t = cp.Variable(n)
+    prob = cp.Problem(cp.Maximize(cp.sum(cp.log_normcdf(mu_s - cp.multiply(inv_sig, t)))),
+                      [t >= 0, t <= u, G @ t == w])
+    assert prob.is_dcp(dpp=True)
+    G.value, w.value, u.value = inst["G"][0], inst["w"][0], inst["upper"][0]
+    mu_s.value, inv_sig.value = inst["mu"][0] / inst["sigma"][0], 1 / inst["sigma"][0]
+    prob.solve(solver="CLARABEL")  # first solve compiles the problem
+    t0 = time.perf_counter()
+    for i in range(count):
+        G.value, w.value, u.value = inst["G"][i], inst["w"][i], inst["upper"][i]
+        mu_s.value, inv_sig.value = inst["mu"][i] / inst["sigma"][i], 1 / inst["sigma"][i]
+        prob.solve(solver="CLARABEL")
+    dt = time.perf_counter() - t0
+    return dict(count=count, solver="CLARABEL", s_per_solve=dt / count, solves_per_s=count / dt)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 10000, 100000])
+    ap.add_argument("--dtypes", nargs="+", default=["float32", "float64"])
+    ap.add_argument("--morphologies", nargs="+", default=["cable", "boom"])
+    ap.add_argument("--ref-count", type=int, default=200)
+    ap.add_argument("--chunk", type=int, default=100000)
+    ap.add_argument("--out", default="results/bench/tension.json")
+    args = ap.parse_args(argv)
+    if "float64" in args.dtypes:
+        jax.config.update("jax_enable_x64", True)  # the benchmark's choice, not the library's
+    rng = np.random.default_rng(0)
+    inst = make_instances(rng, 4096)
+    dev = jax.devices()[0]
+    result = dict(
+        machine=dict(platform=platform.platform(), processor=platform.processor(),
+                     cpu_count=os.cpu_count(), python=platform.python_version()),
+        device=dict(platform=dev.platform, device_kind=dev.device_kind,
+                    count=len(jax.devices())),
+        jax_version=jax.__version__, n_booms=8, jax={}, reference={}, paper_baseline=None)
+    for morph in args.morphologies:
+        boom = morph == "boom"
+        for dt in args.dtypes:
+            rows = []
+            for size in args.sizes:
+                r = bench_jax(inst, np.dtype(dt), size, args.chunk, boom)
+                rows.append(r)
+                print(f"jax {morph:5s} {dt} batch {size:>8d}: compile {r['compile_s']:.1f} s, "
+                      f"{r['solves_per_s']:.3g} solves/s ({r['optimal_share']:.3f} optimal)",
+                      flush=True)
+            result["jax"][f"{morph}/{dt}"] = rows
+        ref = bench_reference(inst, args.ref_count, boom)
+        result["reference"][morph] = ref
+        print(f"reference {morph}: {ref['s_per_solve'] * 1e3:.2f} ms/solve", flush=True)
+    result["paper_baseline"] = bench_paper_baseline(inst, args.ref_count)
+    print(f"paper baseline (cvxpy log_normcdf DPP, Clarabel): "
+          f"{result['paper_baseline']['s_per_solve'] * 1e3:.2f} ms/solve")
+    best = max(r["solves_per_s"] for rows in result["jax"].values() for r in rows)
+    result["headline"] = dict(best_jax_solves_per_s=best,
+                              speedup_vs_paper_baseline=best * result["paper_baseline"]["s_per_solve"])
+    print(f"headline: {best:.3g} solves/s, {result['headline']['speedup_vs_paper_baseline']:.0f}x "
+          "the paper-style cvxpy re-solve")
+    os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
+    with open(args.out, "w") as f:
+        json.dump(result, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
