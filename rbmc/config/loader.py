@@ -33,14 +33,20 @@ def _format_validation_error(err: ValidationError, source: str) -> str:
     return f"{source}: " + "; ".join(lines)
 
 
-def validate(data: dict, source: str = "config") -> Config:
-    """Validate a config dict; raise ConfigError naming every bad key."""
+def _model(data: dict, source: str) -> Config:
+    """The schema check of one config dict (types, ranges, unknown keys, files)."""
     _reject_bools(Config, data, source)
     try:
         cfg = Config.model_validate(data)
     except ValidationError as e:
         raise ConfigError(_format_validation_error(e, source)) from None
     _check_files(cfg, source)
+    return cfg
+
+
+def validate(data: dict, source: str = "config") -> Config:
+    """Validate a config dict; raise ConfigError naming every bad key."""
+    cfg = _model(data, source)
     for key, values in cfg.sweep.items():
         for v in values:
             try:
@@ -98,12 +104,7 @@ def apply_overrides(data: dict, overrides: dict[str, Any], source: str = "--set"
             raise ConfigError(f"{source}: cannot sweep or override the sweep table itself ({k!r})")
         set_key(data, k, v, source)
     data["sweep"] = {}
-    _reject_bools(Config, data, source)
-    try:
-        cfg = Config.model_validate(data)
-    except ValidationError as e:
-        raise ConfigError(_format_validation_error(e, source)) from None
-    _check_files(cfg, source)
+    cfg = _model(data, source)
     return cfg
 
 

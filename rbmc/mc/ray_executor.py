@@ -60,19 +60,9 @@ def _visible(out: str, token: str) -> bool:
 
 
 def _write_bytes(path: str, data: bytes) -> None:
-    folder = os.path.dirname(path)
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    from rbmc.results.io import write_bytes
+
+    write_bytes(path, data)
 
 
 def _read_folder(folder: str) -> dict[str, bytes]:

@@ -28,6 +28,11 @@ def _atomic(path: str, write) -> None:
         raise
 
 
+def write_bytes(path: str, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (the folder is created if needed)."""
+    _atomic(path, lambda f: f.write(data))
+
+
 def _jsonable(x: Any):
     if isinstance(x, dict):
         return {str(k): _jsonable(v) for k, v in x.items()}
