@@ -35,11 +35,7 @@ class _Built:
         assert self.problem.is_dcp(dpp=True)
 
     def set(self, prob: StanceProblem) -> None:
-        n = prob.n_pairs
-        inc_b = np.zeros((prob.n_booms, n))
-        inc_b[prob.boom_of, np.arange(n)] = 1.0
-        inc_s = np.zeros((prob.n_sites, n))
-        inc_s[prob.site_of, np.arange(n)] = 1.0
+        inc_b, inc_s = prob.incidence()
         self.boom_inc.value, self.site_inc.value = inc_b, inc_s
         self.upper.value, self.cos.value = prob.upper, prob.cone_cos
         self.g.value, self.w.value = prob.g[0], prob.wrenches[0]

@@ -115,6 +115,15 @@ class StanceProblem:
             raise ValueError("assignment: uses a (boom, site) pair outside its cone")
         return self.g[:, :, idx] * self.upper[idx]
 
+    def incidence(self) -> tuple[np.ndarray, np.ndarray]:
+        """Boom-by-pair (n_booms, n_pairs) and site-by-pair (n_sites, n_pairs) 0/1 matrices."""
+        n = self.n_pairs
+        inc_b = np.zeros((self.n_booms, n))
+        inc_b[self.boom_of, np.arange(n)] = 1.0
+        inc_s = np.zeros((self.n_sites, n))
+        inc_s[self.site_of, np.arange(n)] = 1.0
+        return inc_b, inc_s
+
 
 def is_symmetric(directions: np.ndarray, tol: float = 1e-12) -> bool:
     """True when -E_k is among the directions for every k."""
