@@ -6,12 +6,18 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
 PositiveInt = Annotated[int, Field(gt=0)]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 Vec3 = Annotated[list[Annotated[float, Field(allow_inf_nan=False)]], Field(min_length=3, max_length=3)]
+
+
+def _distinct(v: list) -> list:
+    if len(set(v)) != len(v):
+        raise ValueError("list entries must be unique")
+    return v
 
 
 class _Table(BaseModel):
@@ -45,7 +51,7 @@ class Caves(_Table):
 
 
 class RobotConfig(_Table):
-    morphologies: Annotated[list[Literal["cable", "boom"]], Field(min_length=1)] = ["cable", "boom"]
+    morphologies: Annotated[list[Literal["cable", "boom"]], Field(min_length=1), AfterValidator(_distinct)] = ["cable", "boom"]
     n_booms: Annotated[int, Field(ge=1, le=8)] = 8  # the first n cube corners in the original order
     cone_half_angle_deg: Annotated[float, Field(gt=0, le=180, allow_inf_nan=False)] = 90.0
     t_max: PositiveFloat = 30.0
@@ -53,13 +59,6 @@ class RobotConfig(_Table):
     mass: PositiveFloat = 10.0
     gravity: NonNegFloat = 3.71
     body_size: PositiveFloat = 1.0
-
-    @field_validator("morphologies")
-    @classmethod
-    def _unique(cls, v):
-        if len(set(v)) != len(v):
-            raise ValueError("list entries must be unique")
-        return v
 
 
 class SinglePose(_Table):
@@ -75,7 +74,7 @@ class PickAndPlace(_Table):
 
 
 class Tasks(_Table):
-    families: Annotated[list[Literal["single_pose", "pick_and_place"]], Field(min_length=1)] = [
+    families: Annotated[list[Literal["single_pose", "pick_and_place"]], Field(min_length=1), AfterValidator(_distinct)] = [
         "single_pose", "pick_and_place"]
     count: Annotated[int, Field(gt=0, le=100_000)] = 1  # nominal tasks per (cave, family); each gets its stances
     trials: Annotated[int, Field(gt=0, le=100_000_000)] = 1000  # sampled realisations per nominal task
@@ -88,29 +87,15 @@ class Tasks(_Table):
     single_pose: SinglePose = SinglePose()
     pick_and_place: PickAndPlace = PickAndPlace()
 
-    @field_validator("families")
-    @classmethod
-    def _unique(cls, v):
-        if len(set(v)) != len(v):
-            raise ValueError("list entries must be unique")
-        return v
-
 
 class Planning(_Table):
-    planners: Annotated[list[Literal["naive", "optimal"]], Field(min_length=1)] = ["naive", "optimal"]
+    planners: Annotated[list[Literal["naive", "optimal"]], Field(min_length=1), AfterValidator(_distinct)] = ["naive", "optimal"]
     formulation: Literal["fast", "paper"] = "fast"
     quality: Literal["unit", "limit-surface"] = "unit"
     confidence: Annotated[float, Field(gt=0.5, lt=1.0)] = 0.95
     solver: Literal["highs", "scip"] = "highs"
     time_limit: Annotated[float, Field(gt=0, le=86_400, allow_inf_nan=False)] = 120.0
     cache: bool = True
-
-    @field_validator("planners")
-    @classmethod
-    def _unique(cls, v):
-        if len(set(v)) != len(v):
-            raise ValueError("list entries must be unique")
-        return v
 
 
 class Evaluation(_Table):
