@@ -9,18 +9,21 @@ h_T(a) = max_k a . E_k > 0,
 separable over booms, and exact at a stance whose exit facet a is. (Dividing by h_T(a) instead of
 a . E_k of the one direction the facet was found for is valid and never weaker.)
 
-Search. A node fixes some booms. It branches on the next two free booms jointly (the last block
-of ``block`` booms is enumerated jointly instead). Candidate tuples are bounded by
+Search. Booms are assigned in a fixed order (fewest allowed sites first). A partial assignment
+("item") of the first d booms is bounded by
 
-    min over cuts q of  fixed_q + sum_{tuple booms} C_q[e] + sum_{other free booms b} max_{free j} C_q[b j],
+    min over cuts q of  r_q + sum_{assigned} C_q[e] + sum_{later levels l} max_{e of boom l} C_q[e],
 
-which is exact in the tuple's booms (the min over cuts is taken after their sites are chosen) and
-relaxed in the others. Tuples are built one boom at a time and filtered against a small "hot"
-subset of the pool (the cuts that most often decided a prune; any subset gives a valid, weaker
-bound), then the survivors against the whole pool. Leaves that survive are scored exactly in
-closed form (an LP for rank-deficient stances), best bound first; a leaf scoring below its bound
-adds its exit facets to the pool, so the bounds tighten where the search is. The search stops
-only when no tuple can beat the incumbent by more than ``eps`` (relative).
+exact in the assigned booms, relaxed in the rest (any subset of the pool gives a valid, weaker
+bound). Items are kept in batches, sorted by bound, on a depth-first stack; a batch is popped in
+chunks and extended level by level in vectorised numpy: every (item, site) extension is filtered
+first against the ``h1`` hottest cuts (those that most often decided a prune), then against the
+``hot_size`` hottest, and at the stop depths ``stops`` against the ``warm`` hottest (all of the
+pool at the leaves). Leaves that survive are scored exactly in closed form (an LP for
+rank-deficient stances), best bound first; a leaf scoring below its bound adds its exit facets to
+the pool, so the bounds tighten where the search is. The search stops only when no item can beat
+the incumbent by more than ``eps`` (relative); on the time limit the bound reported is the best
+bound of the items still on the stack.
 """
 
 from __future__ import annotations
@@ -109,18 +112,18 @@ class BnbResult:
 
 
 def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps: float = MIP_REL_GAP / 2,
-                     block: int = 4, hot_size: int = 48, hot_refresh: int = 64, look: int = 0) -> BnbResult:
+                     stops=(2, 4, 6), h1: int = 12, hot_size: int = 96, warm: int = 256, hot_every: int = 16,
+                     chunk: int = 64, max_elems: int = 1 << 22) -> BnbResult:
     """Exact search (module docstring). ``incumbents``: (pairs, metric) from the local search.
 
-    block: booms enumerated jointly at the bottom of the tree; hot_size, hot_refresh: size of the
-    cut subset used for the first filter and how many nodes between its re-selections; look: extra
-    booms enumerated (hot-filtered) below a branching pair to bound it by its best extension (off
-    by default: fewer nodes, more work per node, slower overall on the benchmark caves)."""
+    stops: depths at which items are filtered against the warm set and pushed on the stack;
+    h1, hot_size, warm: sizes of the three cut subsets; hot_every: chunks between their
+    re-selections; chunk: items extended together; max_elems: cap on one filter array."""
     t0 = time.perf_counter()
     nb, ns = prob.n_booms, prob.n_sites
     boom_of, site_of = prob.boom_of, prob.site_of
     pool = Pool(prob)
-    for p in range(prob.n_poses):  # trivial cuts a = E_k keep every bound finite
+    for p in range(prob.n_poses):
         for k in range(prob.directions.shape[0]):
             pool.add(p, prob.directions[k].copy())
     best, lb, found_by = None, -_INF, "heuristic"
@@ -130,39 +133,111 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
         if metric > lb:
             best, lb = pairs, float(metric)
     pool.flush()
-    # Branch on the booms with the fewest allowed sites first.
     order = [int(b) for b in np.argsort(np.bincount(boom_of, minlength=nb), kind="stable")]
-    cand_all = [np.flatnonzero(boom_of == i) for i in range(nb)]
-    st = {"nodes": 0, "leaves": 0, "tuples": 0, "timed_out": False, "open": -_INF, "since": hot_refresh}
-    hot = {"H": np.arange(0), "CT": np.zeros((prob.n_pairs, 0)), "hits": np.zeros(0)}
+    cands = [np.flatnonzero(boom_of == b) for b in order]
+    csite = [site_of[c] for c in cands]
+    stops = sorted({s for s in stops if 0 < s < nb} | {nb})
+    st = {"nodes": 0, "leaves": 0, "tuples": 0, "exp": 0}
+    hot = {"H": None, "hits": np.zeros(0), "q": -1}
 
     def target():
         return lb + eps * max(abs(lb), 1e-9) if math.isfinite(lb) else -1e-9
 
+    def tails(C):
+        """tail[l] = sum over levels >= l of max over candidates (l = 0..nb)."""
+        rel = np.stack([C[c].max(axis=0) for c in cands])  # (nb, m)
+        t = np.zeros((nb + 1, C.shape[1]))
+        t[:nb] = np.cumsum(rel[::-1], axis=0)[::-1]
+        return t
+
     def refresh_hot():
+        pool.flush()
         q = pool.r.size
         hits = np.r_[hot["hits"], np.zeros(q - hot["hits"].size)]
-        if q <= hot_size:
-            H = np.arange(q)
-        else:
-            H = np.sort(np.argsort(-hits, kind="stable")[:hot_size])
+        H = np.argsort(-hits, kind="stable")[:hot_size]
         hot["hits"] = hits * 0.5
-        hot["H"], hot["CT"] = H, pool.CT[:, H]
-        st["since"] = 0
+        CH = pool.CT[:, H]
+        hot["H"], hot["rH"] = H, pool.r[H]
+        tail = tails(CH)
+        # per level: coefficients, and coefficients plus the relaxation of the later levels
+        hot["lev"] = [(np.ascontiguousarray(CH[c]), np.ascontiguousarray(CH[c] + tail[l + 1]))
+                      for l, c in enumerate(cands)]
+        hot["q"] = q
+        hot["full_tail"] = tails(pool.CT)
+        if warm:
+            hot["W"] = np.argsort(-hits, kind="stable")[:warm]
+            hot["CW"] = np.ascontiguousarray(pool.CT[:, hot["W"]])
 
-    def count_hits(vals_full, pruned):
-        """Credit the cuts that decided full-pool prunes (argmin over the pool)."""
-        if not np.any(pruned):
-            return
-        am = np.argmin(vals_full[pruned], axis=-1)
-        h = hot["hits"]
-        if h.size < pool.r.size:
-            h = np.r_[h, np.zeros(pool.r.size - h.size)]
-        hot["hits"] = h + np.bincount(am, minlength=h.size)
+    def full_filter(ids, d):
+        pool.flush()
+        if hot["full_tail"].shape[1] != pool.r.size:
+            hot["full_tail"] = tails(pool.CT)
+        if warm and d < nb and pool.r.size > warm:
+            W = hot["W"]
+            vals = pool.r[W][None, :] + hot["CW"][ids].sum(1) + hot["full_tail"][d][W][None, :]
+        else:
+            W = None
+            vals = pool.r[None, :] + pool.CT[ids].sum(1) + hot["full_tail"][d][None, :]
+        b = np.min(vals, axis=-1)
+        keep = b > target()
+        if np.any(~keep):
+            am = np.argmin(vals[~keep], axis=-1)
+            if W is not None:
+                am = W[am]
+            h = hot["hits"]
+            if h.size < pool.r.size:
+                h = np.r_[h, np.zeros(pool.r.size - h.size)]
+            hot["hits"] = h + np.bincount(am, minlength=h.size)
+        ids, b = ids[keep], b[keep]
+        o = np.argsort(-b, kind="stable")
+        return ids[o], b[o]
 
-    def score_leaf(pairs, ceiling):
+    def expand(ids, d, d2):
+        """Extend partial assignments ids (N, d) over levels d..d2-1 with the hot filter (a small
+        first subset of h1 cuts, then the rest on the survivors), then the full pool filter at d2."""
+        H, rH, lev = hot["H"], hot["rH"], hot["lev"]
+        N = ids.shape[0]
+        k1 = min(h1, H.size)
+        base = rH[None, :] + (pool.CT[:, H][ids].sum(1) if d else 0.0)
+        base = np.ascontiguousarray(np.broadcast_to(base, (N, H.size)))
+        used = np.zeros((N, ns), bool)
+        if d:
+            used[np.arange(N)[:, None], site_of[ids]] = True
+        for l in range(d, d2):
+            c, cs = cands[l], csite[l]
+            C, Ct = lev[l]
+            C1t, C2t = Ct[:, :k1], Ct[:, k1:]
+            tgt = target()
+            step = max(1, max_elems // (c.size * k1))
+            TI, SI = [], []
+            for s0 in range(0, base.shape[0], step):
+                b1 = base[s0:s0 + step, :k1]
+                v = np.min(b1[:, None, :] + C1t[None], axis=-1)
+                v[used[s0:s0 + step][:, cs]] = -_INF
+                st["tuples"] += v.size
+                ti, si = np.nonzero(v > tgt)
+                if ti.size:
+                    TI.append(ti + s0); SI.append(si)
+            if not TI:
+                return np.zeros((0, d2), np.int64), np.zeros(0)
+            ti, si = np.concatenate(TI), np.concatenate(SI)
+            if C2t.shape[1]:
+                v2 = np.min(base[ti, k1:] + C2t[si], axis=-1)
+                k = v2 > tgt
+                ti, si = ti[k], si[k]
+                if ti.size == 0:
+                    return np.zeros((0, d2), np.int64), np.zeros(0)
+            base = base[ti] + C[si]
+            ids = np.concatenate([ids[ti], c[si][:, None]], axis=1)
+            used = used[ti]
+            used[np.arange(ti.size), cs[si]] = True
+        return full_filter(ids, d2)
+
+    def score_leaf(ids, ceiling):
         nonlocal best, lb, found_by
         st["leaves"] += 1
+        pairs = np.empty(nb, np.int64)
+        pairs[order] = ids
         f = stance_facets(prob, pairs)
         metric = float(np.min(f.extent))
         if f.degenerate:
@@ -171,101 +246,44 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
             best, lb, found_by = pairs, metric, "search"
         pool.add_stance(f, ceiling=ceiling)
 
-    def refix(fixed, chosen):
-        """Extend a node's fixed vector to cuts added since it was made."""
-        q0 = fixed.size
-        if q0 == pool.r.size:
-            return fixed
-        extra = pool.r[q0:] + (pool.CT[chosen, q0:].sum(0) if chosen else 0.0)
-        return np.r_[fixed, extra]
-
-    def tuples_of(fixed, cands, g):
-        """Tuples over the first g candidate lists that survive the hot and the full filter:
-        (pair ids (T, g), bounds (T,)), bounds in decreasing order."""
-        H, CH = hot["H"], hot["CT"]
-        relax_h = [CH[c].max(axis=0) for c in cands]  # (|H|,) per boom
-        tail_h = np.zeros((len(cands) + 1, H.size))
-        for d in range(len(cands) - 1, -1, -1):
-            tail_h[d] = tail_h[d + 1] + relax_h[d]
-        ids = np.zeros((1, 0), np.int64)
-        base = fixed[H][None, :]  # (T, |H|)
-        for d in range(g):
-            c = cands[d]
-            ext = base[:, None, :] + CH[c][None, :, :]  # (T, S, |H|)
-            v = np.min(ext + tail_h[d + 1], axis=-1)  # (T, S)
-            if d:
-                used = site_of[ids]  # (T, d)
-                v[np.any(used[:, :, None] == site_of[c][None, None, :], axis=1)] = -_INF
-            ti, si = np.nonzero(v > target())
-            st["tuples"] += v.size
-            if ti.size == 0:
-                return np.zeros((0, g), np.int64), np.zeros(0)
-            ids = np.concatenate([ids[ti], c[si][:, None]], axis=1)
-            base = ext[ti, si]
-        # full pool
-        relax_f = sum((pool.CT[c].max(axis=0) for c in cands[g:]), np.zeros(pool.r.size))
-        vals = fixed[None, :] + relax_f[None, :] + pool.CT[ids].sum(1)  # (T, Q)
-        b = np.min(vals, axis=-1)
-        keep = b > target()
-        count_hits(vals, ~keep)
-        ids, b = ids[keep], b[keep]
-        o = np.argsort(-b, kind="stable")
-        return ids[o], b[o]
-
-    def node(fixed, chosen, free, free_site):
-        st["nodes"] += 1
+    refresh_hot()
+    stack = [(np.zeros((1, 0), np.int64), np.array([_INF]), 0)]
+    timed_out = False
+    while stack:
         if time.perf_counter() - t0 > time_limit:
-            st["timed_out"] = True
-            return
-        pool.flush()
-        fixed = refix(fixed, chosen)
-        if st["since"] >= hot_refresh or hot["CT"].shape[1] == 0:
+            timed_out = True
+            break
+        ids, bnds, d = stack.pop()
+        keep = bnds > target()
+        ids, bnds = ids[keep], bnds[keep]
+        if ids.shape[0] == 0:
+            continue
+        if ids.shape[0] > chunk:
+            stack.append((ids[chunk:], bnds[chunk:], d))
+            ids, bnds = ids[:chunk], bnds[:chunk]
+        st["exp"] += 1
+        st["nodes"] += ids.shape[0]
+        if st["exp"] % hot_every == 0 or pool.size - hot["q"] > 64:
             refresh_hot()
-        st["since"] += 1
-        cands = [c[free_site[site_of[c]]] for c in (cand_all[b] for b in free)]
-        if any(c.size == 0 for c in cands):
-            return
-        g = len(free) if len(free) <= block else min(2, len(free))
-        leaves = g == len(free)
-        if leaves or look <= 0:
-            ids, bnds = tuples_of(fixed, cands, g)
-        else:
-            # Look ahead: filter deeper tuples, a child's bound is the best of its extensions.
-            deep, db = tuples_of(fixed, cands, min(len(free), g + look))
-            if deep.shape[0] == 0:
-                return
-            ids, inv = np.unique(deep[:, :g], axis=0, return_inverse=True)
-            bnds = np.full(ids.shape[0], -_INF)
-            np.maximum.at(bnds, inv.ravel(), db)
-            o = np.argsort(-bnds, kind="stable")
-            ids, bnds = ids[o], bnds[o]
+        d2 = next(s for s in stops if s > d)
+        nids, nb_ = expand(ids, d, d2)
+        if d2 < nb:
+            if nids.shape[0]:
+                stack.append((nids, nb_, d2))
+            continue
         q_seen = pool.r.size
-        for es, b in zip(ids.tolist(), bnds.tolist()):
+        for row, b in zip(nids, nb_.tolist()):
             if b <= target():
-                continue
-            if leaves:
-                if pool.r.size + pool.pending != q_seen:  # tighten with the cuts added since
-                    pool.flush()
-                    fixed = refix(fixed, chosen)
-                    b = min(b, float(np.min(fixed[q_seen:] + pool.CT[es, q_seen:].sum(0))))
-                    if b <= target():
-                        continue
-                score_leaf(np.array(sorted(chosen + es, key=lambda q: boom_of[q]), np.int64), b)
-                continue
-            for e in es:
-                free_site[site_of[e]] = False
-            pool.flush()
-            fixed = refix(fixed, chosen)
-            node(fixed + pool.CT[es].sum(0), chosen + es, free[g:], free_site)
-            for e in es:
-                free_site[site_of[e]] = True
-            if st["timed_out"]:
-                st["open"] = max(st["open"], float(b))
-                return
-
-    node(pool.r.copy(), [], order, np.ones(ns, bool))
-    if st["timed_out"]:
-        ub, status = max(st["open"], lb), "time_limit"
+                break  # sorted decreasing
+            if pool.size != q_seen:
+                pool.flush()
+                b = min(b, float(np.min(pool.r[q_seen:] + pool.CT[row, q_seen:].sum(0))))
+                if b <= target():
+                    continue
+            score_leaf(row, b)
+    if timed_out:
+        open_b = max([float(b[0]) for _, b, _ in stack if b.size] + [lb])
+        ub, status = open_b, "time_limit"
     else:
         ub = target()
         status = "optimal" if math.isfinite(lb) else "infeasible"

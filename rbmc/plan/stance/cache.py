@@ -10,7 +10,7 @@ import tempfile
 import numpy as np
 
 #: Bump when a change to the planners can change a plan for the same inputs.
-CODE_VERSION = "stance-2"  # 2: pair-branching search with hot-cut filters (ties may resolve differently)
+CODE_VERSION = "stance-3"  # 3: batched level-by-level search with three cut subsets (ties may resolve differently)
 
 
 def _canon(obj):
