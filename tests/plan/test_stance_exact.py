@@ -102,3 +102,34 @@ def test_heuristic_never_beats_optimal_and_reports_no_proof():
         opt = plan_stance(robot, cave, task, "optimal")
         assert h.status in ("feasible", "infeasible") and math.isnan(h.gap)
         assert h.metric <= opt.metric * (1 + 1e-9)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["hold", "pick"])
+def test_search_settings_do_not_change_the_optimum(kind):
+    # The cut subsets (h1 / hot / warm), the stop depths and the chunk size only change how much
+    # work the search does, never its answer: every setting proves the same optimum, which the
+    # paper MILP (HiGHS) confirms. A tiny time limit reports "time_limit" with a bound that is
+    # never below the optimum.
+    from rbmc.plan.stance import heuristic
+    from rbmc.plan.stance.bnb import branch_and_bound
+
+    robot = Robot()
+    cave = sample_cave(14, 7)
+    task = _task(kind, robot)
+    prob = build_problem(robot, cave, task, site_qualities(robot, cave, task, "unit"))
+    starts = [(np.array(k), v) for k, v in heuristic.search(prob, n_starts=2).local_optima if v > -1e5]
+    settings = [{}, dict(h1=1, hot_size=2, warm=3), dict(stops=(), warm_stops=()),
+                dict(stops=(1, 2, 3, 4, 5, 6, 7), warm_stops=(3, 5), chunk=1), dict(h1=50, hot_size=400, warm=1000)]
+    metrics = []
+    for kw in settings:
+        res = branch_and_bound(prob, starts, time_limit=300, **kw)
+        assert res.status == "optimal" and res.gap <= 1e-6
+        metrics.append(res.metric)
+    np.testing.assert_allclose(metrics, metrics[0], rtol=1e-12)
+    paper = plan_stance(robot, cave, task, "optimal", formulation="paper", time_limit=300)
+    assert paper.status == "optimal"
+    np.testing.assert_allclose(metrics[0], paper.metric, rtol=RTOL)
+    assert metrics[0] <= paper.metric * (1 + RTOL)
+    res = branch_and_bound(prob, [], time_limit=1e-4)
+    assert res.status == "time_limit" and res.bound >= metrics[0] * (1 - 1e-9)

@@ -112,11 +112,13 @@ class BnbResult:
 
 
 def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps: float = MIP_REL_GAP / 2,
-                     stops=(2, 4, 6), h1: int = 12, hot_size: int = 96, warm: int = 256, hot_every: int = 16,
-                     chunk: int = 64, max_elems: int = 1 << 22) -> BnbResult:
+                     stops=(2, 4, 6), warm_stops=(6,), h1: int = 12, hot_size: int = 96, warm: int = 256,
+                     hot_every: int = 16, chunk: int = 64, max_elems: int = 1 << 22) -> BnbResult:
     """Exact search (module docstring). ``incumbents``: (pairs, metric) from the local search.
 
-    stops: depths at which items are filtered against the warm set and pushed on the stack;
+    stops: depths at which items are pushed on the stack; warm_stops: those of them where they are
+    also filtered against the warm set (elsewhere their bound is the hot set's; leaves always meet
+    the whole pool);
     h1, hot_size, warm: sizes of the three cut subsets; hot_every: chunks between their
     re-selections; chunk: items extended together; max_elems: cap on one filter array."""
     t0 = time.perf_counter()
@@ -143,11 +145,29 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
     def target():
         return lb + eps * max(abs(lb), 1e-9) if math.isfinite(lb) else -1e-9
 
-    def tails(C):
-        """tail[l] = sum over levels >= l of max over candidates (l = 0..nb)."""
-        rel = np.stack([C[c].max(axis=0) for c in cands])  # (nb, m)
-        t = np.zeros((nb + 1, C.shape[1]))
-        t[:nb] = np.cumsum(rel[::-1], axis=0)[::-1]
+    def top2(C):
+        """Per level: best value over the level's candidates per cut, its site, and the second best
+        (the relaxation of a later level given the sites already used: the best if its site is
+        free, else the second best, which is >= the best over the free sites)."""
+        out = []
+        for c in cands:
+            M = C[c]
+            if c.size == 1:
+                out.append((M[0], np.full(M.shape[1], site_of[c[0]]), np.full(M.shape[1], -1e30)))
+                continue
+            i2 = np.argpartition(-M, 1, axis=0)[:2]  # (2, m): the two largest, unordered
+            cols = np.arange(M.shape[1])
+            va, vb = M[i2[0], cols], M[i2[1], cols]
+            first = va >= vb
+            i1 = np.where(first, i2[0], i2[1])
+            out.append((np.maximum(va, vb), site_of[c][i1], np.minimum(va, vb)))
+        return out
+
+    def used_tail(used, t2, l0):
+        """Relaxation of levels l0.. for items with used sites ``used`` (N, n_sites) -> (N, m)."""
+        t = np.zeros((used.shape[0], t2[0][0].size))
+        for v1, s1, v2 in t2[l0:]:
+            t += np.where(used[:, s1], v2, v1)
         return t
 
     def refresh_hot():
@@ -158,26 +178,28 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
         hot["hits"] = hits * 0.5
         CH = pool.CT[:, H]
         hot["H"], hot["rH"] = H, pool.r[H]
-        tail = tails(CH)
-        # per level: coefficients, and coefficients plus the relaxation of the later levels
-        hot["lev"] = [(np.ascontiguousarray(CH[c]), np.ascontiguousarray(CH[c] + tail[l + 1]))
-                      for l, c in enumerate(cands)]
+        # per level: the candidates' coefficients on the hot cuts
+        hot["lev"] = [np.ascontiguousarray(CH[c]) for c in cands]
+        hot["t2"] = top2(CH)
         hot["q"] = q
-        hot["full_tail"] = tails(pool.CT)
+        hot["full_t2"] = top2(pool.CT)
         if warm:
             hot["W"] = np.argsort(-hits, kind="stable")[:warm]
             hot["CW"] = np.ascontiguousarray(pool.CT[:, hot["W"]])
+            hot["warm_t2"] = top2(hot["CW"])
 
     def full_filter(ids, d):
         pool.flush()
-        if hot["full_tail"].shape[1] != pool.r.size:
-            hot["full_tail"] = tails(pool.CT)
+        used = np.zeros((ids.shape[0], ns), bool)
+        used[np.arange(ids.shape[0])[:, None], site_of[ids]] = True
         if warm and d < nb and pool.r.size > warm:
             W = hot["W"]
-            vals = pool.r[W][None, :] + hot["CW"][ids].sum(1) + hot["full_tail"][d][W][None, :]
+            vals = pool.r[W][None, :] + hot["CW"][ids].sum(1) + used_tail(used, hot["warm_t2"], d)
         else:
             W = None
-            vals = pool.r[None, :] + pool.CT[ids].sum(1) + hot["full_tail"][d][None, :]
+            if d < nb and hot["full_t2"][0][0].size != pool.r.size:
+                hot["full_t2"] = top2(pool.CT)
+            vals = pool.r[None, :] + pool.CT[ids].sum(1) + (used_tail(used, hot["full_t2"], d) if d < nb else 0.0)
         b = np.min(vals, axis=-1)
         keep = b > target()
         if np.any(~keep):
@@ -205,33 +227,38 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
             used[np.arange(N)[:, None], site_of[ids]] = True
         for l in range(d, d2):
             c, cs = cands[l], csite[l]
-            C, Ct = lev[l]
-            C1t, C2t = Ct[:, :k1], Ct[:, k1:]
+            C = lev[l]
+            C1, C2 = C[:, :k1], C[:, k1:]
+            bt = base + used_tail(used, hot["t2"], l + 1)
             tgt = target()
             step = max(1, max_elems // (c.size * k1))
-            TI, SI = [], []
+            TI, SI, V = [], [], []
             for s0 in range(0, base.shape[0], step):
-                b1 = base[s0:s0 + step, :k1]
-                v = np.min(b1[:, None, :] + C1t[None], axis=-1)
+                b1 = bt[s0:s0 + step, :k1]
+                v = np.min(b1[:, None, :] + C1[None], axis=-1)
                 v[used[s0:s0 + step][:, cs]] = -_INF
                 st["tuples"] += v.size
                 ti, si = np.nonzero(v > tgt)
                 if ti.size:
-                    TI.append(ti + s0); SI.append(si)
+                    TI.append(ti + s0); SI.append(si); V.append(v[ti, si])
             if not TI:
                 return np.zeros((0, d2), np.int64), np.zeros(0)
-            ti, si = np.concatenate(TI), np.concatenate(SI)
-            if C2t.shape[1]:
-                v2 = np.min(base[ti, k1:] + C2t[si], axis=-1)
-                k = v2 > tgt
-                ti, si = ti[k], si[k]
+            ti, si, v = np.concatenate(TI), np.concatenate(SI), np.concatenate(V)
+            if C2.shape[1]:
+                v2 = np.min(bt[ti, k1:] + C2[si], axis=-1)
+                v = np.minimum(v, v2)
+                k = v > tgt
+                ti, si, v = ti[k], si[k], v[k]
                 if ti.size == 0:
                     return np.zeros((0, d2), np.int64), np.zeros(0)
             base = base[ti] + C[si]
             ids = np.concatenate([ids[ti], c[si][:, None]], axis=1)
             used = used[ti]
             used[np.arange(ti.size), cs[si]] = True
-        return full_filter(ids, d2)
+        if d2 == nb or d2 in warm_stops:
+            return full_filter(ids, d2)
+        o = np.argsort(-v, kind="stable")  # the hot set's bound
+        return ids[o], v[o]
 
     def score_leaf(ids, ceiling):
         nonlocal best, lb, found_by
