@@ -9,7 +9,9 @@ h_T(a) = max_k a . E_k > 0,
 separable over booms, and exact at a stance whose exit facet a is. (Dividing by h_T(a) instead of
 a . E_k of the one direction the facet was found for is valid and never weaker.)
 
-Search. Booms are assigned in a fixed order (fewest allowed sites first). A partial assignment
+Search. Booms are assigned in a fixed order: loosest relaxation first (largest mean slack
+max_j C_q[b j] - C_q[b e] of a boom b over its candidates e and the starting cuts q; on the
+benchmark caves 2-3x fewer items than fewest-sites-first). A partial assignment
 ("item") of the first d booms is bounded by
 
     min over cuts q of  r_q + sum_{assigned} C_q[e] + sum_{later levels l} max_{e of boom l} C_q[e],
@@ -124,6 +126,8 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
     t0 = time.perf_counter()
     nb, ns = prob.n_booms, prob.n_sites
     boom_of, site_of = prob.boom_of, prob.site_of
+    if np.any(np.bincount(boom_of, minlength=nb) == 0):  # a boom with no allowed site
+        return BnbResult(None, -_INF, "infeasible", -_INF, math.inf, 0, 0, 0, "search", time.perf_counter() - t0)
     pool = Pool(prob)
     for p in range(prob.n_poses):
         for k in range(prob.directions.shape[0]):
@@ -135,7 +139,10 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
         if metric > lb:
             best, lb = pairs, float(metric)
     pool.flush()
-    order = [int(b) for b in np.argsort(np.bincount(boom_of, minlength=nb), kind="stable")]
+    # Assign first the booms whose relaxation is loosest: largest mean slack max_j C_q[b j] - C_q[b e]
+    # over their candidates e and the starting cuts (fixing them tightens the bounds most).
+    slack = [float(np.mean(pool.CT[boom_of == b].max(0) - pool.CT[boom_of == b])) for b in range(nb)]
+    order = [int(b) for b in np.argsort(-np.array(slack), kind="stable")]
     cands = [np.flatnonzero(boom_of == b) for b in order]
     csite = [site_of[c] for c in cands]
     stops = sorted({s for s in stops if 0 < s < nb} | {nb})
