@@ -7,9 +7,9 @@ single-pose hold (robot defaults, t_max 30 N) and the original's 4-pose pick-and
 it stops), plus the local-search heuristic alone with its ratio to the proven optimum. Writes
 median / max wall time, statuses, gaps and metrics to results/bench/stance.json.
 
-    python experiments/bench_stance.py     # default, bounded (~20 min on the shared 2-core machine):
-        # sizes 10 20 30 50, 5 caves, fast limit 20 s; paper at 10 and 20 sites, 2 caves, 60 s
-    python experiments/bench_stance.py --sizes 10 20 --caves 5 --paper-caves 5 --paper-time-limit 300
+    python experiments/bench_stance.py     # default, bounded (~30 min on the shared 2-core machine):
+        # sizes 10 20 30 50, 5 caves, fast limit 30 s; paper at 10 and 20 sites, 5 caves, 120 s
+    python experiments/bench_stance.py --paper-sizes 10 20 30 --paper-time-limit 300   # the paper at 300 s
 
 Rows carry the fast search's node / leaf / tuple counts (``details``): a load-independent measure.
 """
@@ -35,7 +35,8 @@ def _machine():
     return {"platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count(),
             "python": sys.version.split()[0], "numpy": np.__version__, "jax": jax.__version__,
             "cvxpy": cvxpy.__version__, "highspy": getattr(highspy, "__version__", "1.16"),
-            "note": "shared 2-core CPU machine (other jobs running): wall times are indicative and noisy"}
+            "note": "shared 2-core CPU machine (other jobs running): wall times are indicative and noisy",
+            "load_avg_1_5_15": list(os.getloadavg())}
 
 
 def _summary(rows):
@@ -51,10 +52,10 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[10, 20, 30, 50])
     ap.add_argument("--caves", type=int, default=5)
     ap.add_argument("--tasks", nargs="+", default=["hold", "pick_and_place"])
-    ap.add_argument("--fast-time-limit", type=float, default=20.0)
+    ap.add_argument("--fast-time-limit", type=float, default=30.0)
     ap.add_argument("--paper-sizes", type=int, nargs="*", default=[10, 20])
-    ap.add_argument("--paper-caves", type=int, default=2)
-    ap.add_argument("--paper-time-limit", type=float, default=60.0)
+    ap.add_argument("--paper-caves", type=int, default=5)
+    ap.add_argument("--paper-time-limit", type=float, default=120.0)
     ap.add_argument("--out", default="results/bench/stance.json")
     args = ap.parse_args(argv)
 
@@ -64,6 +65,7 @@ def main(argv=None) -> int:
     robots = {"hold": Robot(), "pick_and_place": Robot(t_max=100.0)}
     tasks = {"hold": hold_task(robots["hold"]), "pick_and_place": pick_and_place_task(robots["pick_and_place"])}
     rows = []
+    machine = _machine()  # load average at the start
     t_start = time.perf_counter()
     for n in args.sizes:
         for seed in range(args.caves):
@@ -112,7 +114,7 @@ def main(argv=None) -> int:
             f = best.get((r["n_sites"], r["seed"], r["task"]))
             if f is not None:
                 agree.append(abs(f - r["metric"]) / max(abs(r["metric"]), 1e-12))
-    out = {"benchmark": "stance", "machine": _machine(), "args": vars(args),
+    out = {"benchmark": "stance", "machine": machine, "load_avg_end_1_5_15": list(os.getloadavg()), "args": vars(args),
            "total_time_s": time.perf_counter() - t_start, "summary": summary,
            "fast_vs_paper_max_rel_diff": max(agree) if agree else None, "rows": rows}
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
