@@ -100,14 +100,12 @@ def instances(seed: int, count: int, boom: bool, n_detached_max: int = 0):
 DATA = os.path.join(os.path.dirname(__file__), "..", "data")
 
 # Named tolerances, with the reason for each.
-OBJ_TOL_CABLE = 1e-8  # float64 IPM and SLSQP both converge to ~1e-12 on the exact objective
-# Booms: the NT-scaled cone steps lose digits near the optimum; even after the fixed-torque
-# polish the float64 objective is only within ~2e-5 of the reference (worst case; median 2e-12) (short of the issue's 1e-8
-# goal: known limitation, see the issue note).
-OBJ_TOL_BOOM = 2e-5
+OBJ_TOL_CABLE = 1e-8  # the issue's goal; IPM and SLSQP both reach ~1e-12 on the exact objective
+OBJ_TOL_BOOM = 1e-8  # same for booms (the torque ball is a smooth barrier constraint)
 MAX_ITER_OBJ_TOL = {False: 1e-2, True: 1e-2}  # budget-capped plans (cables, booms): feasible,
-# objective within this of the optimum (worst measured 5.6e-3: a known weakness, see the note)
-MAX_ITER_SHARE = {False: 0.06, True: 0.35}  # share of budget-capped plans (measured ~4.5%, ~27%)
+# objective within this of the optimum
+MAX_ITER_SHARE = {False: 0.02, True: 0.05}  # share of budget-capped plans (measured 0.9 %, 3 %:
+# slivers with margins ~1e-5 N, where the dual residual stalls at rounding level)
 CONSTRAINT_TOL = 1e-9
 CONSTRAINT_TOL_CAPPED = 2e-8  # equality residual of a budget-capped plan (rank-deficient rows)  # N / Nm: equality residual and bound violations of a feasible plan
 FLAG_BAND = 1e-7  # N: feasibility flags must agree with the LP/SOCP wherever |margin| > band
@@ -284,8 +282,8 @@ def test_boom_feasibility_margin_matches_socp():
     ref = np.array([wrench_margin_reference(c["G"][i], c["w"][i], c["upper"][i],
                                             c["shoulder"][i])[0] for i in range(60)])
     np.testing.assert_array_equal(np.asarray(feas), ref > 0)
-    # margin itself: 1e-4 N (the phase-1 cone stalls at ~1e-6 relative; see the issue note)
-    np.testing.assert_allclose(np.asarray(margin), ref, atol=1e-4)
+    # margin itself: to the 1e-7 N band of the feasibility flags
+    np.testing.assert_allclose(np.asarray(margin), ref, atol=1e-7)
 
 
 @pytest.mark.parametrize("boom", [False, True])
@@ -349,6 +347,19 @@ def test_log_ndtr_and_derivatives_match_mpmath():
     for dt in (jnp.float32, jnp.float64):
         out = log_ndtr_derivatives(jnp.asarray([-1e18, -1e6, -40.0, 0.0, 40.0], dt))
         assert all(np.all(np.isfinite(np.asarray(o))) for o in out)
+
+
+@pytest.mark.parametrize("dtype, rtol", [(jnp.float64, 1e-13), (jnp.float32, 1e-6)])
+def test_log_ndtr_dense_far_tail_matches_scipy(dtype, rtol):
+    # Regression: jax's erfcx returns 0 on narrow bands (float64 26.54-26.64, float32 9.19-9.42),
+    # which made log Phi -inf near x = -37.6; a dense grid over the tail catches any such band.
+    import scipy.special
+
+    x = -np.linspace(0.0, 300.0, 600001)
+    got = np.asarray(log_ndtr(jnp.asarray(x, dtype)), np.float64)
+    ref = scipy.special.log_ndtr(x)
+    assert np.all(np.isfinite(got))
+    assert np.max(np.abs(got - ref) / np.maximum(np.abs(ref), 1e-30)) <= rtol
 
 
 def test_batch_shapes_scalars_and_pytree():

@@ -135,7 +135,8 @@ def test_tensions_finite_flagged_and_match_the_reference(dtype, boom, batch, str
     status = np.asarray(plan.status)
     assert np.all(np.isfinite(t)) and np.all(np.isfinite(log_p)) and np.all(np.isfinite(margin))
     assert np.all(feas == (margin > 0))
-    assert np.all(np.isin(status[feas], [0, 3])) and np.all(np.isin(status[~feas], [1, 2, 4]))
+    # 5 = DEGENERATE: rank-deficient attached geometry (e.g. coincident booms), w in its span.
+    assert np.all(np.isin(status[feas], [0, 3, 5])) and np.all(np.isin(status[~feas], [1, 2, 4, 5]))
     COUNT["undecided"] = COUNT.get("undecided", 0) + int(np.sum(status == 4))
     tol = 1e-6 if dtype == "float64" else 2e-3
     for b in range(B):
@@ -143,14 +144,16 @@ def test_tensions_finite_flagged_and_match_the_reference(dtype, boom, batch, str
         ref = solve_tensions_reference(G[b], w[b], up[b], mu[b], sig[b], 8.0 if boom else None)
         T = up[b].max()
         # UNDECIDED (phase 1 out of iterations) is flagged infeasible, a fail-safe non-answer:
-        # not compared here; see the strict xfail below for a case where it is wrong.
+        # not compared here.
         if ref.feasible:
             decided = ref.margin > 10 * tol * T * (1 + np.abs(w[b]).max() / T)
         else:  # infeasible or out of span: decided when w is clearly away from what t can produce
             rows = slice(0, 3) if boom else slice(0, 6)
             fit = lsq_linear(G[b][rows], w[b][rows], bounds=(0, up[b])).x
             decided = boom or np.linalg.norm(G[b][rows] @ fit - w[b][rows]) > 10 * tol * (T + np.abs(w[b]).max())
-        decided = decided and status[b] != 4
+        # DEGENERATE (5: rank-deficient attached geometry, searched over a subspace) is, like
+        # UNDECIDED, a flagged non-answer when infeasible; a feasible one is checked below.
+        decided = decided and (status[b] != 4) and not (status[b] == 5 and not feas[b])
         if decided:
             assert bool(feas[b]) == bool(ref.feasible), (b, kinds, ref.margin, margin[b], status[b])
         if feas[b]:
@@ -179,9 +182,8 @@ def test_float32_facets_on_a_badly_scaled_stance(complete):
     assert not bool(inside[4])
 
 
-@pytest.mark.xfail(strict=True, reason="rbmc.plan.tension: boom phase 1 returns UNDECIDED (flagged infeasible, "
-                   "margin ~ -6e10) on a clearly feasible instance when upper/shoulder ~ 1e5 (upper 1e3-1e6 N, "
-                   "shoulder 8 Nm): the reference SOCP margin is 1.5e4 N")
+# Formerly a strict xfail (the full-space phase 1 returned UNDECIDED here, margin ~ -6e10); the
+# reduced-space interior point decides it, and its margin matches the SOCP.
 def test_boom_phase1_decides_feasibility_at_large_tension_to_shoulder_ratio():
     G, w, up = _batch(0, ["random"], 1.0, 1e3, 1e6)
     mu, sig = np.full(N, 30.0), np.full(N, 6.0)
@@ -189,6 +191,7 @@ def test_boom_phase1_decides_feasibility_at_large_tension_to_shoulder_ratio():
     assert ref.feasible and ref.margin > 1e-2 * up[0].max()
     plan = _solver("float64", True)(*(jnp.asarray(x) for x in (G, w, up, np.tile(mu, (B, 1)), np.tile(sig, (B, 1)))))
     assert int(plan.status[0]) != 4 and bool(plan.feasible[0])
+    np.testing.assert_allclose(float(plan.margin[0]), ref.margin, rtol=1e-6)
 
 
 @pytest.mark.slow

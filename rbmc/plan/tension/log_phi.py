@@ -8,7 +8,8 @@ formula ``x + lambda`` cancels catastrophically there (both terms ~ -x). We ther
 
 - lambda(x) = sqrt(2/pi) / erfcx(-x/sqrt(2)) for x < 0 (no under/overflow for any x), and
   phi(x)/Phi(x) for x >= 0 (Phi >= 1/2);
-- x + lambda(x) for x < -6 from Laplace's continued fraction of the Mills ratio,
+- x + lambda(x) for x < -6 from Laplace's continued fraction of the Mills ratio (also used for
+  the value there: jax's erfcx returns 0 on narrow bands of large arguments),
   lambda(-z) = z + c(z), c(z) = 1/(z + 2/(z + 3/(z + ...))), 20 terms (relative error < 1e-15
   for z >= 6, checked against mpmath in the tests); elsewhere directly (cancellation <= 36 eps).
 
@@ -97,6 +98,12 @@ def _log_ndtr(x):
     # x >= 0: log Phi = log1p(-erfc(x/sqrt 2)/2), no cancellation since Phi >= 1/2.
     x = _clamp(x)
     E = erfcx(jnp.abs(x) / math.sqrt(2.0))
+    # Far tail: erfcx(z / sqrt 2) = sqrt(2/pi) / lambda(-z) from the continued fraction, because
+    # jax.scipy.special.erfcx returns 0 on bands of its argument (measured, jax 0.10: 26.54-26.64
+    # in float64, 9.19-9.42 in float32), which made log Phi -inf at x ~ -37.6 (float64).
+    far = x < -_CF_SWITCH
+    z = jnp.where(far, -x, _CF_SWITCH + 1.0)
+    E = jnp.where(far, _SQRT_2_OVER_PI / (z + _cf_tail(z)), E)
     neg = jnp.log(0.5 * E) - 0.5 * x * x
     pos = jnp.log1p(-0.5 * E * jnp.exp(-0.5 * x * x))
     return jnp.where(x < 0, neg, pos)

@@ -151,11 +151,15 @@ def solve_tensions_reference(G, w, upper, mu, sigma, shoulder=None, *, ftol: flo
     if margin <= 0:
         return finish(t0, False, TensionStatus.INFEASIBLE, 0)
 
+    # SLSQP's ftol is absolute: a flat objective (every grasp far from its strength, gradient
+    # ~1e-6) is scaled to a unit gradient at the start, else it stops short (measured ~1e-7).
+    fscale = 1.0 / min(1.0, max(float(np.max(np.abs(act * _mills((mu - t0) / sigma) / sigma))), 1e-12))
+
     def f(t):
-        return -float(np.sum(act * scipy.special.log_ndtr((mu - t) / sigma)))
+        return -fscale * float(np.sum(act * scipy.special.log_ndtr((mu - t) / sigma)))
 
     def grad(t):
-        return act * _mills((mu - t) / sigma) / sigma
+        return fscale * act * _mills((mu - t) / sigma) / sigma
 
     cons = [{"type": "eq", "fun": lambda t: Aeq @ t - beq, "jac": lambda t: Aeq}]
     if boom:
@@ -165,6 +169,6 @@ def solve_tensions_reference(G, w, upper, mu, sigma, shoulder=None, *, ftol: flo
     bounds = [(0.0, float(ui)) for ui in upper]
     res = scipy.optimize.minimize(f, t0, jac=grad, bounds=bounds, constraints=cons,
                                   method="SLSQP", options={"ftol": ftol, "maxiter": maxiter})
-    t = np.clip(res.x, 0.0, upper)
-    status = TensionStatus.OPTIMAL if res.success else TensionStatus.MAX_ITERATIONS
-    return finish(t, True, status, int(res.nit))
+    t, nit, success = np.clip(res.x, 0.0, upper), int(res.nit), res.success
+    status = TensionStatus.OPTIMAL if success else TensionStatus.MAX_ITERATIONS
+    return finish(t, True, status, nit)
