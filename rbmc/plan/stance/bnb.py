@@ -11,21 +11,23 @@ a . E_k of the one direction the facet was found for is valid and never weaker.)
 
 Search. Booms are assigned in a fixed order: loosest relaxation first (largest mean slack
 max_j C_q[b j] - C_q[b e] of a boom b over its candidates e and the starting cuts q; on the
-benchmark caves 2-3x fewer items than fewest-sites-first). A partial assignment
-("item") of the first d booms is bounded by
+benchmark caves 2-3x fewer items than fewest-sites-first). A partial assignment ("item") of the
+first d booms is bounded by
 
-    min over cuts q of  r_q + sum_{assigned} C_q[e] + sum_{later levels l} max_{e of boom l} C_q[e],
+    min over cuts q of  r_q + sum_{assigned} C_q[e] + sum_{later levels l} R_ql,
 
-exact in the assigned booms, relaxed in the rest (any subset of the pool gives a valid, weaker
-bound). Items are kept in batches, sorted by bound, on a depth-first stack; a batch is popped in
-chunks and extended level by level in vectorised numpy: every (item, site) extension is filtered
-first against the ``h1`` hottest cuts (those that most often decided a prune), then against the
-``hot_size`` hottest, and at the stop depths ``stops`` against the ``warm`` hottest (all of the
-pool at the leaves). Leaves that survive are scored exactly in closed form (an LP for
-rank-deficient stances), best bound first; a leaf scoring below its bound adds its exit facets to
-the pool, so the bounds tighten where the search is. The search stops only when no item can beat
-the incumbent by more than ``eps`` (relative); on the time limit the bound reported is the best
-bound of the items still on the stack.
+R_ql the best C_q of boom l over its candidates, or the second best when the best one's site is
+taken (>= the best over the free sites). Exact in the assigned booms, relaxed in the rest; any
+subset of the pool gives a valid, weaker bound. Items are kept in batches, sorted by bound, on a
+depth-first stack; a batch is popped in chunks and extended level by level in vectorised numpy:
+every (item, site) extension is filtered first against the ``h1`` hottest cuts (those that most
+often decided a prune) plus the item's own tightest hot cut, then against the ``hot_size``
+hottest, and at the depths ``warm_stops`` against the ``warm`` hottest (at the leaves against the
+whole pool). Leaves that survive are scored exactly in closed form (an LP for rank-deficient
+stances), best bound first; a leaf scoring below its bound adds its exit facets to the pool, so
+the bounds tighten where the search is. The search stops only when no item can beat the
+incumbent by more than ``eps`` (relative); on the time limit the bound reported is the best bound
+of the items still on the stack.
 """
 
 from __future__ import annotations
@@ -115,13 +117,14 @@ class BnbResult:
 
 def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps: float = MIP_REL_GAP / 2,
                      stops=(2, 4, 6), warm_stops=(6,), h1: int = 12, hot_size: int = 96, warm: int = 256,
-                     hot_every: int = 16, chunk: int = 64, max_elems: int = 1 << 22) -> BnbResult:
+                     hot_every: int = 16, chunk: int = 64, max_elems: int = 1 << 22, pin: bool = True) -> BnbResult:
     """Exact search (module docstring). ``incumbents``: (pairs, metric) from the local search.
 
     stops: depths at which items are pushed on the stack; warm_stops: those of them where they are
     also filtered against the warm set (elsewhere their bound is the hot set's; leaves always meet
     the whole pool);
-    h1, hot_size, warm: sizes of the three cut subsets; hot_every: chunks between their
+    h1, hot_size, warm: sizes of the three cut subsets; pin: add each item's own tightest hot
+    cut to its first filter; hot_every: chunks between their
     re-selections; chunk: items extended together; max_elems: cap on one filter array."""
     t0 = time.perf_counter()
     nb, ns = prob.n_booms, prob.n_sites
@@ -238,11 +241,18 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
             C1, C2 = C[:, :k1], C[:, k1:]
             bt = base + used_tail(used, hot["t2"], l + 1)
             tgt = target()
+            # each item's own tightest hot cut beyond the first h1 joins its first filter
+            if pin and C2.shape[1]:
+                pc = k1 + np.argmin(bt[:, k1:], axis=1)
+                pv = bt[np.arange(bt.shape[0]), pc]
+                CT1 = C.T
             step = max(1, max_elems // (c.size * k1))
             TI, SI, V = [], [], []
             for s0 in range(0, base.shape[0], step):
                 b1 = bt[s0:s0 + step, :k1]
                 v = np.min(b1[:, None, :] + C1[None], axis=-1)
+                if pin and C2.shape[1]:
+                    v = np.minimum(v, pv[s0:s0 + step, None] + CT1[pc[s0:s0 + step]])
                 v[used[s0:s0 + step][:, cs]] = -_INF
                 st["tuples"] += v.size
                 ti, si = np.nonzero(v > tgt)
