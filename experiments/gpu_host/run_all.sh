@@ -1,21 +1,26 @@
 #!/usr/bin/env bash
-# Every GPU measurement of issue 9 in one go (one device call). Usage, on the GPU host:
-#   bash experiments/gpu_host/run_all.sh OUT_DIR [STANCE_CACHE]
+# Every GPU measurement of issue 9 (one or two device calls). Usage, on the GPU host:
+#   STEPS="wrench tension mc agree workspace sim" bash experiments/gpu_host/run_all.sh OUT_DIR [STANCE_CACHE]
 # Each step is time-boxed and writes its JSON into OUT_DIR even if a later step fails.
 set -u
 out="${1:?OUT_DIR}"; cache="${2:-runs/fig7/stance-cache}"
+steps=" ${STEPS:-wrench tension mc agree workspace sim} "
 source experiments/gpu_host/install_wheels.sh .whl
 export RBMC_JAX_CACHE=/tmp/rbmc-jax-cache XLA_PYTHON_CLIENT_PREALLOCATE=false
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$out/gpu.txt"
-step() { local t="$1"; shift; echo "== $*"; timeout "$t" "$@" 2>&1 | tail -25; }
-step 90 python3 experiments/bench_wrench.py --sizes 1e5 1e6 4e6 --dtypes float32 float64
-cp results/bench/wrench-*.json "$out/" 2>/dev/null
-if [ -f experiments/bench_tension.py ]; then
-  step 150 python3 experiments/bench_tension.py --sizes 1000 10000 100000 1000000 --out "$out/tension-gpu.json"
+step() { local t="$1"; shift; echo "== $* ($(date +%T))"; timeout "$t" "$@" 2>&1 | tail -25; }
+want() { [[ "$steps" == *" $1 "* ]]; }
+if want wrench; then
+  step 90 python3 experiments/bench_wrench.py --sizes 1e5 1e6 4e6 --dtypes float32 float64
+  cp results/bench/wrench-*.json "$out/" 2>/dev/null
 fi
-step 200 python3 experiments/bench_mc.py --trials-total 1e6 --cache-dir "$cache" --skip-uncached \
+want tension && step 170 python3 experiments/bench_tension.py --sizes 1000 10000 100000 1000000 --out "$out/tension-gpu.json"
+want mc && step 200 python3 experiments/bench_mc.py --trials-total 1e6 --cache-dir "$cache" --skip-uncached \
   --set evaluation.chunk_size=262144 --out "$out/mc-gpu.json"
-step 150 python3 experiments/gpu_agreement.py --trials 250 --cache-dir "$cache"
-cp results/bench/agreement-*.json "$out/" 2>/dev/null
-step 60 python3 experiments/bench_workspace.py --out "$out/workspace-gpu.json"
+if want agree; then
+  step 150 python3 experiments/gpu_agreement.py --trials 250 --cache-dir "$cache"
+  cp results/bench/agreement-*.json "$out/" 2>/dev/null
+fi
+want workspace && step 90 python3 experiments/bench_workspace.py --out "$out/workspace-gpu.json"
+want sim && step 150 python3 experiments/bench_sim.py --out "$out/sim-gpu.json"
 ls -la "$out"

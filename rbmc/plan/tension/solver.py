@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -264,8 +263,26 @@ def _prepare(G, w, upper, mu, sigma, shoulder, need_objective: bool):
     return G, w, upper, mu, sigma, sh, boom, batch
 
 
+CPU_CHUNK = 64
+"""Instances per vmapped block on the CPU (`chunk_size="auto"`): small enough that a block's
+arrays stay in cache and its while-loop stops at the block's slowest instance, not the batch's
+(measured on 2 cores, batch 2e4: 64 beats 128, 256, 512; whole-batch vmap is 2-3x slower)."""
+
+
+def _batched(fn, args, chunk_size):
+    """vmap `fn` over the leading axis of `args`, in blocks of `chunk_size` (lax.map) if given."""
+    B = args[0].shape[0]
+    if chunk_size == "auto":
+        chunk_size = CPU_CHUNK if jax.default_backend() == "cpu" else None
+    if chunk_size is not None and (not isinstance(chunk_size, int) or chunk_size < 1):
+        raise ValueError(f"chunk_size: expected a positive int, 'auto' or None, got {chunk_size!r}")
+    if chunk_size is None or B <= chunk_size:
+        return jax.vmap(fn)(*args)
+    return jax.lax.map(lambda a: fn(*a), args, batch_size=chunk_size)
+
+
 def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: int = 40,
-                   max_iter_phase2: int = 60) -> TensionPlan:
+                   max_iter_phase2: int = 60, chunk_size="auto") -> TensionPlan:
     """Tensions maximising P(no grasp fails) for a fixed stance: paper eq. 10-12, batched.
 
     Main arguments (batch axes `...` broadcast; all world frame, SI units):
@@ -285,7 +302,12 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
 
     Other arguments:
         max_iter_phase1, max_iter_phase2: fixed interior-point budgets (per-instance masks stop
-            converged instances; the batch runs until all are done or the budget is spent).
+            converged instances; a block runs until all are done or the budget is spent).
+        chunk_size: instances per vmapped block: "auto" (default) is `CPU_CHUNK` on the CPU and
+            the whole batch on accelerators; None is always the whole batch; an int forces it.
+            Each instance is solved on its own, but XLA's rounding differs between block
+            shapes, so results agree across chunkings to rounding (labels of instances at the
+            convergence threshold may differ).
 
     Returns:
         `TensionPlan` with batch shape `...` (see its field docs). Infeasible instances are
@@ -302,11 +324,11 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
         return _solve_one(G, w, upper, mu, sigma, sh, boom=boom,
                           max_iter=(max_iter_phase1, max_iter_phase2))
 
-    plan = jax.vmap(one)(G, w, upper, mu, sigma, sh)
+    plan = _batched(one, (G, w, upper, mu, sigma, sh), chunk_size)
     return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), plan)
 
 
-def wrench_feasible(G, w, upper, shoulder=None, *, max_iter: int = 40):
+def wrench_feasible(G, w, upper, shoulder=None, *, max_iter: int = 40, chunk_size="auto"):
     """Phase 1 only: (feasible (...) bool, margin (...) N/Nm) for cables (shoulder None) or booms.
 
     margin is the largest uniform slack m, N, such that some t with G t + [0; tau] = w satisfies
@@ -327,12 +349,12 @@ def wrench_feasible(G, w, upper, shoulder=None, *, max_iter: int = 40):
         return _solve_one(G, w, upper, ones, ones, sh, boom=boom, max_iter=(max_iter, 0),
                           phase2=False)
 
-    feasible, margin = jax.vmap(one)(G, w, upper, sh)
+    feasible, margin = _batched(one, (G, w, upper, sh), chunk_size)
     return feasible.reshape(batch), margin.reshape(batch)
 
 
-def boom_wrench_feasible(G, w, upper, shoulder, *, max_iter: int = 40):
+def boom_wrench_feasible(G, w, upper, shoulder, *, max_iter: int = 40, chunk_size="auto"):
     """Geometric check for booms: `wrench_feasible` with the torque ball |tau| <= shoulder."""
     if shoulder is None:
         raise ValueError("shoulder: required for booms (use wrench_feasible for cables)")
-    return wrench_feasible(G, w, upper, shoulder, max_iter=max_iter)
+    return wrench_feasible(G, w, upper, shoulder, max_iter=max_iter, chunk_size=chunk_size)
