@@ -198,13 +198,24 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
             hot["CW"] = np.ascontiguousarray(pool.CT[:, hot["W"]])
             hot["warm_t2"] = top2(hot["CW"])
 
-    def full_filter(ids, d):
+    def use_warm(d):
+        return warm and d < nb and pool.r.size + pool.pending > warm
+
+    def full_filter(ids, d, used=None, part=None):
+        """Filter items ids (N, d) against the warm set (all of the pool at the leaves); ``part``
+        (root (N,), FW0, d0): the items extend the rows of FW0 (warm-set values at depth d0)."""
         pool.flush()
-        used = np.zeros((ids.shape[0], ns), bool)
-        used[np.arange(ids.shape[0])[:, None], site_of[ids]] = True
-        if warm and d < nb and pool.r.size > warm:
+        if used is None:
+            used = np.zeros((ids.shape[0], ns), bool)
+            used[np.arange(ids.shape[0])[:, None], site_of[ids]] = True
+        if use_warm(d):
             W = hot["W"]
-            vals = pool.r[W][None, :] + hot["CW"][ids].sum(1) + used_tail(used, hot["warm_t2"], d)
+            if part is not None:
+                root, FW0, d0 = part
+                fw = FW0[root] + hot["CW"][ids[:, d0:]].sum(1)
+            else:
+                fw = pool.r[W][None, :] + hot["CW"][ids].sum(1)
+            vals = fw + used_tail(used, hot["warm_t2"], d)
         else:
             W = None
             if d < nb and hot["full_t2"][0][0].size != pool.r.size:
@@ -235,6 +246,10 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
         used = np.zeros((N, ns), bool)
         if d:
             used[np.arange(N)[:, None], site_of[ids]] = True
+        part = None
+        if d2 in warm_stops and use_warm(d2):
+            pool.flush()
+            part = [np.arange(N), pool.r[hot["W"]][None, :] + hot["CW"][ids].sum(1), d]
         for l in range(d, d2):
             c, cs = cands[l], csite[l]
             C = lev[l]
@@ -272,8 +287,10 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
             ids = np.concatenate([ids[ti], c[si][:, None]], axis=1)
             used = used[ti]
             used[np.arange(ti.size), cs[si]] = True
+            if part is not None:
+                part[0] = part[0][ti]
         if d2 == nb or d2 in warm_stops:
-            return full_filter(ids, d2)
+            return full_filter(ids, d2, used, part)
         o = np.argsort(-v, kind="stable")  # the hot set's bound
         return ids[o], v[o]
 
