@@ -14,7 +14,7 @@ if want wrench; then
   step 90 python3 experiments/bench_wrench.py --sizes 1e5 1e6 4e6 --dtypes float32 float64
   cp results/bench/wrench-*.json "$out/" 2>/dev/null
 fi
-want tension && step 170 python3 experiments/bench_tension.py --sizes 1000 10000 100000 1000000 --out "$out/tension-gpu.json"
+want tension && step 200 python3 experiments/bench_tension.py --sizes 1000 10000 100000 1000000 --chunk 1000000 --ref-count 100 --out "$out/tension-gpu.json"
 want mc && step 200 python3 experiments/bench_mc.py --trials-total 1e6 --cache-dir "$cache" --skip-uncached \
   --set evaluation.chunk_size=262144 --out "$out/mc-gpu.json"
 if want agree; then
