@@ -46,12 +46,14 @@ def group_summary(rec: dict[str, np.ndarray]) -> dict:
     }
     ev = rec["outcome"] != Outcome.NOT_EVALUATED
     # Honesty counters: trials whose tension solve stopped on its iteration budget (status 3:
-    # feasible but not proven optimal; 4: feasibility undecided, counted as geometric failure).
+    # feasible but not proven optimal; 4: feasibility undecided, counted as geometric failure;
+    # 5: rank-deficient attached geometry, solved over a subspace only).
     if "cone_violation" in rec:
         out["geometric_failure"]["cone_violations"] = int(
             (rec["cone_violation"] & (rec["outcome"] == Outcome.GEOMETRIC_FAILURE)).sum())
     out["tension_not_converged"] = int((rec["tension_status"] == 3).sum())
     out["tension_undecided"] = int((rec["tension_status"] == 4).sum())
+    out["tension_degenerate"] = int((rec["tension_status"] == 5).sum())
     out["margin"] = _stats(rec["margin"][ev])
     out["p_success"] = _stats(rec["p_success"][geo_ok])
     if "physics_outcome" in rec:

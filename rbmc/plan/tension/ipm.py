@@ -207,7 +207,7 @@ def _split(v, K, phase1):
     return (v[:K], v[K]) if phase1 else (v, jnp.zeros((), v.dtype))
 
 
-def _terms(d: Problem, v, *, phase1: bool, boom: bool):
+def terms(d: Problem, v, *, phase1: bool, boom: bool):
     """Slacks, objective derivatives and the ball's value / derivatives at v."""
     K = d.N.shape[1]
     z, m = _split(v, K, phase1)
@@ -296,7 +296,7 @@ def interior_point(d: Problem, st: State, *, phase1: bool, boom: bool, max_iter:
         return comp, kkt
 
     def step(st: State) -> State:
-        T = _terms(d, st.v, phase1=phase1, boom=boom)
+        T = terms(d, st.v, phase1=phase1, boom=boom)
         comp, kkt = measures(st, T)
         conv = kkt <= 1.0
         mu = comp / nu
@@ -397,7 +397,7 @@ def interior_point(d: Problem, st: State, *, phase1: bool, boom: bool, max_iter:
         v_new = st.v + al * dv
         # Rounding can put a slack on the boundary when a step is ~eps from it: such an
         # instance is frozen at its last (strictly interior) iterate.
-        Tn = _terms(d, v_new, phase1=phase1, boom=boom)
+        Tn = terms(d, v_new, phase1=phase1, boom=boom)
         interior = jnp.all(Tn["sl"] > 0) & jnp.all(Tn["su"] > 0)
         if phase1:
             interior = interior & (Tn["sc"] > 0)
@@ -416,14 +416,14 @@ def interior_point(d: Problem, st: State, *, phase1: bool, boom: bool, max_iter:
         return (st.it < max_iter) & ~st.done
 
     st = jax.lax.while_loop(cond, step, st)
-    T = _terms(d, st.v, phase1=phase1, boom=boom)
+    T = terms(d, st.v, phase1=phase1, boom=boom)
     _, kkt = measures(st, T)
     return st._replace(converged=kkt <= 1.0, kkt=kkt)
 
 
 def initial_duals(d: Problem, v, mu0, *, phase1: bool, boom: bool):
     """Duals on the central path of v for barrier parameter mu0: lambda_j = mu0 / c_j."""
-    T = _terms(d, v, phase1=phase1, boom=boom)
+    T = terms(d, v, phase1=phase1, boom=boom)
     ll = d.act * mu0 / T["sl"]
     lu = d.act * mu0 / T["su"]
     lc = mu0 / T["sc"] if phase1 else jnp.zeros((), v.dtype)

@@ -145,7 +145,7 @@ def _solve_one(G, w, upper, mu, sigma, shoulder, *, boom: bool, max_iter: tuple[
         smin = jnp.minimum(smin, (s - jnp.sqrt(jnp.dot(tau0, tau0))) / d.kap)
     m0 = jnp.minimum(smin, 0.0) - 1.0
     v0 = jnp.concatenate([jnp.zeros((K,), dtype), m0[None]])
-    T0 = ipm._terms(d, v0, phase1=True, boom=boom)
+    T0 = ipm.terms(d, v0, phase1=True, boom=boom)
     inv_sum = jnp.sum(act / T0["sl"]) + jnp.sum(act / T0["su"]) + 1.0 / T0["sc"]
     if boom:
         inv_sum = inv_sum + d.kap * (1.0 + jnp.dot(tau0, tau0) / T0["a"] ** 2) / T0["h"]
@@ -171,11 +171,11 @@ def _solve_one(G, w, upper, mu, sigma, shoulder, *, boom: bool, max_iter: tuple[
     # A flat objective (every grasp far from its strength: gradients ~1e-6) is scaled up to a
     # unit gradient, so that the barrier does not outrun it (measured: jamming otherwise); the
     # convergence tolerance then bounds the suboptimality relative to that smaller scale.
-    g2 = ipm._terms(d2, z2, phase1=False, boom=boom)["gx"]
+    g2 = ipm.terms(d2, z2, phase1=False, boom=boom)["gx"]
     gscale = jnp.max(jnp.abs(ns.N.T @ (act * g2)), initial=0.0)
     floor = 1e-12 if dtype == jnp.float64 else 1e-6
     d2 = d2._replace(fs=jnp.where(gscale > 0, 1.0 / jnp.clip(gscale, floor, 1.0), 1.0))
-    T2 = ipm._terms(d2, z2, phase1=False, boom=boom)
+    T2 = ipm.terms(d2, z2, phase1=False, boom=boom)
     smean = jnp.sum(act * (T2["sl"] + T2["su"])) / jnp.maximum(2 * jnp.sum(act), 1.0)
     mu0 = 0.1 * (1.0 + jnp.max(jnp.abs(T2["gx"]))) * jnp.maximum(smean, jnp.finfo(dtype).eps)
     ll, lu, lc, lb = ipm.initial_duals(d2, z2, mu0, phase1=False, boom=boom)
