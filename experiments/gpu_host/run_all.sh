@@ -11,7 +11,7 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | 
 step() { local t="$1"; shift; echo "== $* ($(date +%T))"; timeout "$t" "$@" 2>&1 | tail -25; }
 want() { [[ "$steps" == *" $1 "* ]]; }
 if want wrench; then
-  step 90 python3 experiments/bench_wrench.py --sizes 1e5 1e6 4e6 --dtypes float32 float64
+  step 90 python3 experiments/bench_wrench.py --sizes 1e5 3e5 1e6 --dtypes float32 float64
   cp results/bench/wrench-*.json "$out/" 2>/dev/null
 fi
 want tension && step 200 python3 experiments/bench_tension.py --sizes 1000 10000 100000 1000000 --chunk 1000000 --ref-count 100 --out "$out/tension-gpu.json"

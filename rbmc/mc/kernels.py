@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 
 from rbmc.models.limit_surface import pull_angle, strength
-from rbmc.models.task import sample_task_instances
+from rbmc.models.task import sample_task_instances, standard_normal
 from rbmc.plan.tension import solve_tensions
 from rbmc.plan.tension.log_phi import log_ndtr
 from rbmc.wrench import cone_cosines, contains, facets, signed_distance, unit_wrenches
@@ -118,7 +118,7 @@ def sample(tasks: Tasks, task_index, trial_index, n_booms: int, dtype) -> Sample
         k_task, k_strength = jax.random.split(key)
         p, q, w = sample_task_instances(k_task, tasks.positions[k], tasks.quats[k], tasks.wrenches[k],
                                         tasks.wrench_var[k], tasks.position_var[k], tasks.orientation_var[k], 1)
-        z = jax.random.normal(k_strength, (n_booms,), dtype)
+        z = standard_normal(k_strength, (n_booms,), dtype)
         return p[0], q[0], w[0], z
 
     return Samples(*jax.vmap(one)(task_index, trial_index))

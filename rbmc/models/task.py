@@ -182,6 +182,13 @@ def pick_and_place_task(robot: Robot, pick=(-2.0, 0.0, -8.0), place=(2.0, 0.0, -
                 orientation_heuristic=orientation_heuristic, family=TaskFamily.PICK_AND_PLACE)
 
 
+def standard_normal(key, shape, dtype):
+    """N(0, 1) draws of `shape`, made in float32 and cast to `dtype`, so that a float32 (GPU) run
+    and its float64 (CPU) reference see the same samples (jax draws different numbers per dtype);
+    float32 resolution is far below any Monte-Carlo error."""
+    return jax.random.normal(key, shape, jnp.float32).astype(dtype)
+
+
 def sample_task_instances(key, positions, quats, wrenches, wrench_var, position_var, orientation_var, n: int):
     """Draw ``n`` realisations of a task (pure JAX).
 
@@ -196,14 +203,15 @@ def sample_task_instances(key, positions, quats, wrenches, wrench_var, position_
     Orientation noise is a rotation about a uniformly random axis by an angle ~ N(0, var),
     applied in the world frame on top of the nominal orientation: q = q_noise * q_nominal, so the
     samples are centred on the nominal orientation (the original code returned the inverse).
+    Draws are made in float32 whatever the dtype (see `standard_normal`).
     """
     k_w, k_p, k_axis, k_angle = jax.random.split(key, 4)
     n_poses = positions.shape[0]
     dtype = positions.dtype
-    w = wrenches + jnp.sqrt(wrench_var) * jax.random.normal(k_w, (n, n_poses, 6), dtype)
-    p = positions + jnp.sqrt(position_var) * jax.random.normal(k_p, (n, n_poses, 3), dtype)
-    axis = jax.random.normal(k_axis, (n, n_poses, 3), dtype)
+    w = wrenches + jnp.sqrt(wrench_var) * standard_normal(k_w, (n, n_poses, 6), dtype)
+    p = positions + jnp.sqrt(position_var) * standard_normal(k_p, (n, n_poses, 3), dtype)
+    axis = standard_normal(k_axis, (n, n_poses, 3), dtype)
     axis = axis / jnp.maximum(jnp.linalg.norm(axis, axis=-1, keepdims=True), 1e-30)
-    angle = jnp.sqrt(orientation_var) * jax.random.normal(k_angle, (n, n_poses), dtype)
+    angle = jnp.sqrt(orientation_var) * standard_normal(k_angle, (n, n_poses), dtype)
     q = quat_multiply(axis_angle_to_quat(axis, angle), jnp.broadcast_to(quats, (n, n_poses, 4)))
     return p, q, w

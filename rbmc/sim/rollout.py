@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rbmc.models import Cave, Robot, Task, sample_task_instances
+from rbmc.models.task import standard_normal
 from rbmc.rotations import quat_angle, quat_to_matrix
 from rbmc.sim import disturbances as dist
 from rbmc.sim._mjx import mjx
@@ -124,7 +125,7 @@ def make_trials(model: SimModel, options: PhysicsOptions, cave: Cave, assignment
     else:
         pos, quat, wr = b(task.positions), b(task.quats), b(task.wrenches)
     if strength_z is None:
-        strength_z = jax.random.normal(k_z, (n_trials, n), dtype)
+        strength_z = standard_normal(k_z, (n_trials, n), dtype)
     strength_z = jnp.asarray(strength_z, dtype)
     if strength_z.shape != (n_trials, n):
         raise ValueError(f"strength_z: expected shape ({n_trials}, {n}), got {strength_z.shape}")
