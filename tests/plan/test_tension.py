@@ -110,8 +110,8 @@ CONSTRAINT_TOL = 1e-9
 CONSTRAINT_TOL_CAPPED = 2e-8  # equality residual of a budget-capped plan (rank-deficient rows)  # N / Nm: equality residual and bound violations of a feasible plan
 FLAG_BAND = 1e-7  # N: feasibility flags must agree with the LP/SOCP wherever |margin| > band
 F32_TOL = 1e-4  # float32 log_p vs float64 where the float64 margin exceeds F32_MARGIN ...
-F32_SHARE = 0.95  # ... for this share of instances (measured 97-99%; the float32 interior
-# point stalls on the rest, worst 0.13: short of the issue's goal, see the issue note)
+F32_SHARE = 0.97  # ... for this share of instances (measured 98.6-98.9 %; the float32 interior
+# point freezes at rounding on the rest, worst 5e-3: short of the issue's goal, see the note)
 F32_MARGIN = 1e-2  # N: below this, float32 (eps * 30 N * cond) cannot decide feasibility
 
 
