@@ -14,7 +14,7 @@ pkgs=(
   "cvxpy==1.9.3" "highspy==1.16.0" "clarabel==0.11.1" "osqp==1.1.3" "qdldl==0.1.9.post1"
   "pydantic==2.13.4" "pydantic-core==2.46.4" "annotated-types" "typing-inspection"
   # the test suite's numerical cross-checks on the GPU (run_all.sh step "tests")
-  "pytest" "pluggy" "iniconfig" "packaging" "pygments" "hypothesis" "sortedcontainers" "attrs"
+  "pytest" "pluggy" "iniconfig" "packaging" "pygments" "hypothesis" "sortedcontainers" "attrs" "mpmath"
 )
 for p in "${pkgs[@]}"; do
   python3 -m pip download -q --no-deps --only-binary=:all: --python-version "$py" --implementation cp \

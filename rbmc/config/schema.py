@@ -105,6 +105,10 @@ class Evaluation(_Table):
     cone_check: bool = True
     progress: bool = True
     shard: bool = True  # split trial chunks across all local devices
+    # float32 runs only: trials decided within this many N (Nm) of a boundary (wrench margin,
+    # tension vs strength), near a cone edge, or with an unconverged tension solve are re-checked
+    # in float64, so float32 outcomes match the float64 reference; 0 disables the re-check.
+    refine_band: Annotated[float, Field(ge=0, le=1e3, allow_inf_nan=False)] = 1e-2
 
 
 class Physics(_Table):

@@ -139,12 +139,13 @@ class _Stages:
 def evaluate_cell(cfg: Config, *, cache_dir: str | None = None, progress: Callable[[int], None] | None = None,
                   placement: Placement | None = None) -> CellResult:
     timings = {"planning": 0.0, "compile": 0.0, "sampling": 0.0, "geometry": 0.0, "tensions": 0.0,
-               "transfer": 0.0}
+               "transfer": 0.0, "refine": 0.0}
     dtype_name = resolve_dtype(cfg)
     if dtype_name == "float64":
         jax.config.update("jax_enable_x64", True)  # the float64 reference path needs x64 arrays
     dtype = jnp.float64 if dtype_name == "float64" else jnp.float32
     placement = placement or Placement.create(cfg.evaluation.shard)
+    refine_band = cfg.evaluation.refine_band if dtype_name == "float32" else 0.0
     enable_compilation_cache()
 
     t0 = time.perf_counter()
@@ -165,7 +166,7 @@ def evaluate_cell(cfg: Config, *, cache_dir: str | None = None, progress: Callab
             setup = kernels.StaticSetup(
                 morphology=morphology, shoulder=robot.total_shoulder(), cos_cone=math.cos(robot.cone_half_angle),
                 cone_check=cfg.evaluation.cone_check, constant_strength=cfg.evaluation.strength == "constant",
-                t_max=robot.t_max)
+                t_max=robot.t_max, refine_band=refine_band)
             entries, labels, skipped = [], [], []
             for (ci, fam, ti, pl), plan in plans.items():
                 if fam != family:
@@ -206,6 +207,15 @@ def evaluate_cell(cfg: Config, *, cache_dir: str | None = None, progress: Callab
                 batch_chunks.append(rec)
                 if progress:
                     progress(stop - start)
+
+            def float64_stages(setup=setup, robot=robot, entries=entries, family=family):
+                f64 = jnp.float64
+                return (_Stages(dataclasses.replace(setup, refine_band=0.0), jnp.asarray(robot.attachments, f64),
+                                jnp.asarray(robot.cone_axes, f64), robot.n_booms, f64),
+                        placement.replicate(_group_arrays(caves, entries, slot, f64)),
+                        placement.replicate(_task_arrays(cfg, tasks, family, f64)[0]))
+
+            _refine_ambiguous(batch_chunks, group_of, float64_stages, placement, timings, enabled=refine_band > 0)
             if cfg.physics.enabled:
                 t = time.perf_counter()
                 _physics_stage(cfg, robot, caves, stages, groups, tasks_dev, batch_chunks, group_of, dtype)
@@ -213,6 +223,49 @@ def evaluate_cell(cfg: Config, *, cache_dir: str | None = None, progress: Callab
             chunks.extend(batch_chunks)
     records = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]} if chunks else {}
     return CellResult(records, stances, timings, dtype_name, placement.describe())
+
+
+REFINE_CHUNK = 4096  # trials re-checked together in float64 (a power of two)
+
+
+def _refine_ambiguous(batch_chunks, group_of, float64_stages, placement, timings, enabled: bool) -> None:
+    """Re-check in float64 the trials of one batch whose float32 outcome was decided within
+    ``evaluation.refine_band`` of a boundary (``kernels.ambiguous``), in place: their record
+    columns are replaced by the float64 ones and ``refined`` is set. The float64 run draws the
+    same samples (every draw is made in float32, see ``rbmc.models.task.standard_normal``), so a
+    refined trial is the float64 reference's trial. Chunks are padded to a power of two (at least
+    256, at most REFINE_CHUNK) so that few float64 programs are compiled."""
+    amb = np.concatenate([c.pop("ambiguous") for c in batch_chunks])
+    for c in batch_chunks:
+        c["refined"] = np.zeros(c["outcome"].size, bool)
+    idx = np.flatnonzero(amb) if enabled else np.zeros(0, np.int64)
+    if idx.size == 0:
+        return
+    t0 = time.perf_counter()
+    ends = np.cumsum([c["outcome"].size for c in batch_chunks])
+    trial = np.concatenate([c["trial"] for c in batch_chunks])
+    size = placement.round(min(REFINE_CHUNK, max(256, 1 << int(idx.size - 1).bit_length())))
+    part = {"compile": 0.0, "sampling": 0.0, "geometry": 0.0, "tensions": 0.0}
+    with jax.enable_x64(True):
+        stages, groups, tasks = float64_stages()
+        for start in range(0, idx.size, size):
+            sel = idx[start:start + size]
+            gi, tj = np.zeros(size, np.int32), np.zeros(size, np.int32)
+            gi[: sel.size], tj[: sel.size] = group_of[sel], trial[sel]
+            rec = _run_chunk(stages, groups, tasks, placement.shard(gi), placement.shard(tj), part)
+            rec = {k: np.asarray(v)[: sel.size] for k, v in rec._asdict().items() if k != "ambiguous"}
+            which = np.searchsorted(ends, sel, side="right")
+            for ci in np.unique(which):
+                rows = which == ci
+                local = sel[rows] - (ends[ci - 1] if ci else 0)
+                chunk = batch_chunks[ci]
+                for k, v in rec.items():
+                    if not chunk[k].flags.writeable:  # a view of a device buffer
+                        chunk[k] = np.array(chunk[k])
+                    chunk[k][local] = v[rows]
+                chunk["refined"][local] = True
+    timings["compile"] += part["compile"]
+    timings["refine"] += time.perf_counter() - t0 - part["compile"]
 
 
 def _physics_stage(cfg, robot, caves, stages, groups, tasks, batch_chunks, group_of, dtype) -> None:
@@ -261,7 +314,7 @@ def _not_evaluated(label, trials: int, n_booms: int, with_physics: bool) -> dict
                 failed_boom=full(-1, np.int8), margin=full(np.nan, np.float64), log_p=full(-np.inf, np.float64),
                 p_success=full(0.0, np.float64), tension=np.full((trials, n_booms), np.nan),
                 tension_status=full(-1, np.int8), cone_violation=full(False, bool),
-                strength_slack=full(np.nan, np.float64), **(_physics_empty(trials) if with_physics else {}), cave=full(ci, np.int32), task=full(ti, np.int32),
+                strength_slack=full(np.nan, np.float64), refined=full(False, bool), **(_physics_empty(trials) if with_physics else {}), cave=full(ci, np.int32), task=full(ti, np.int32),
                 planner=full(pl, np.int32), morphology=full(mo, np.int32), family=full(fa, np.int32),
                 trial=np.arange(trials, dtype=np.int32))
 

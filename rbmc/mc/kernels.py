@@ -14,7 +14,7 @@ import jax.numpy as jnp
 
 from rbmc.models.limit_surface import pull_angle, strength
 from rbmc.models.task import sample_task_instances, standard_normal
-from rbmc.plan.tension import solve_tensions
+from rbmc.plan.tension import TensionStatus, solve_tensions
 from rbmc.plan.tension.log_phi import log_ndtr
 from rbmc.wrench import cone_cosines, contains, facets, signed_distance, unit_wrenches
 from rbmc.mc.outcomes import Outcome
@@ -27,7 +27,8 @@ class StaticSetup:
     morphology: "cable" or "boom". shoulder: aggregate shoulder-moment bound, Nm (booms).
     cos_cone: cos of the cone half-angle. cone_check: enforce cones at sampled poses.
     constant_strength: use mean t_max, stdev t_max/5 instead of the limit surfaces (the original
-    code's constants). t_max: N.
+    code's constants). t_max: N. refine_band: N / Nm; a trial whose outcome is decided within
+    this distance of a boundary is flagged ``ambiguous`` (0: never), see ``ambiguous``.
     """
 
     morphology: str
@@ -36,6 +37,7 @@ class StaticSetup:
     cone_check: bool
     constant_strength: bool
     t_max: float
+    refine_band: float = 0.0
 
 
 class Tasks(NamedTuple):
@@ -78,13 +80,15 @@ class Samples(NamedTuple):
 
 class Geometry(NamedTuple):
     """G (N, P, 6, n) unit wrenches; upper (N, n); mu, sigma (N, P, n) strength along the actual
-    pull direction; cone_ok (N, P); zonotope (cables) margin (N, P) and inside (N, P)."""
+    pull direction; cone_ok (N, P); cone_slack (N, P) min over booms of cos(angle to the cone
+    axis) - cos(half angle) (< 0: outside a cone); zonotope (cables) margin (N, P) and inside (N, P)."""
 
     G: jax.Array
     upper: jax.Array
     mu: jax.Array
     sigma: jax.Array
     cone_ok: jax.Array
+    cone_slack: jax.Array
     margin: jax.Array
     inside: jax.Array
 
@@ -95,7 +99,7 @@ class Records(NamedTuple):
     tension (N, n) max over steps, N; tension_status (worst TensionPlan.status); cone_violation
     (bool: a boom left its cone at some sampled pose, one cause of geometric failure);
     strength_slack: min over steps and booms of (sampled strength - planned tension), N (< 0 iff a
-    grasp fails; nan when geometrically infeasible)."""
+    grasp fails; nan when geometrically infeasible); ambiguous (bool: see ``ambiguous``)."""
 
     outcome: jax.Array
     failed_step: jax.Array
@@ -107,6 +111,7 @@ class Records(NamedTuple):
     tension_status: jax.Array
     cone_violation: jax.Array
     strength_slack: jax.Array
+    ambiguous: jax.Array
 
 
 def sample(tasks: Tasks, task_index, trial_index, n_booms: int, dtype) -> Samples:
@@ -129,9 +134,11 @@ def geometry(setup: StaticSetup, attachments, cone_axes, groups: Groups, group_i
     sites = groups.sites[group_index][:, None]  # (N, 1, n, 3)
     G, d, _ = unit_wrenches(attachments, sites, s.positions, s.quats)  # (N, P, 6, n)
     upper = groups.upper[group_index]
-    cone_ok = jnp.all(cone_cosines(cone_axes, d, s.quats) >= setup.cos_cone - 1e-9, axis=-1)
+    cone_slack = jnp.min(cone_cosines(cone_axes, d, s.quats), axis=-1) - setup.cos_cone
+    cone_ok = cone_slack >= -1e-9
     if not setup.cone_check:
         cone_ok = jnp.ones_like(cone_ok)
+        cone_slack = jnp.full_like(cone_slack, jnp.inf)
     if setup.constant_strength:
         mu = jnp.full(d.shape[:-1], setup.t_max, d.dtype)
         sigma = jnp.full(d.shape[:-1], setup.t_max / 5.0, d.dtype)
@@ -146,7 +153,7 @@ def geometry(setup: StaticSetup, attachments, cone_axes, groups: Groups, group_i
     else:  # booms: decided by the tension planner's phase 1 in ``tensions``
         margin = jnp.zeros(cone_ok.shape, d.dtype)
         inside = jnp.ones(cone_ok.shape, bool)
-    return Geometry(G, upper, mu, sigma, cone_ok, margin, inside)
+    return Geometry(G, upper, mu, sigma, cone_ok, cone_slack, margin, inside)
 
 
 def tensions_and_outcomes(setup: StaticSetup, g: Geometry, s: Samples) -> Records:
@@ -172,6 +179,7 @@ def tensions_and_outcomes(setup: StaticSetup, g: Geometry, s: Samples) -> Record
     first = lambda mask: jnp.where(jnp.any(mask, -1), jnp.argmax(mask, -1), -1)  # noqa: E731
     failed_step = jnp.where(~geometric_ok, first(~step_ok), jnp.where(stochastic_fail, first(exceeded), -1))
     worst_boom = jnp.argmax(jnp.max(excess, axis=1), axis=-1)
+    near = ambiguous(setup, g, margin, excess, plan.status, geometric_ok)
     failed_boom = jnp.where(stochastic_fail, worst_boom, -1)
     return Records(
         outcome=outcome, failed_step=failed_step.astype(jnp.int8), failed_boom=failed_boom.astype(jnp.int8),
@@ -180,4 +188,27 @@ def tensions_and_outcomes(setup: StaticSetup, g: Geometry, s: Samples) -> Record
         tension=jnp.max(plan.t, axis=1), tension_status=jnp.max(plan.status, axis=-1).astype(jnp.int8),
         cone_violation=~jnp.all(g.cone_ok, axis=-1),
         strength_slack=jnp.where(geometric_ok, -jnp.max(excess, axis=(1, 2)), jnp.nan),
+        ambiguous=near,
     )
+
+
+CONE_BAND = 1e-5  # cosine units: float32 directions from 10 m coordinates are good to ~1e-6
+
+
+def ambiguous(setup: StaticSetup, g: Geometry, margin, excess, status, geometric_ok) -> jax.Array:
+    """(N,) bool: the trial's outcome may differ from the float64 one, because a decision was
+    taken within ``setup.refine_band`` of its boundary: a step's wrench margin |margin| (N, P)
+    <= band, a cone |cone_slack| <= CONE_BAND, a planned tension within band of its sampled
+    strength (|excess| (N, P, n) <= band, geometrically feasible trials only), or a phase 1 that
+    ran out of iterations (status UNDECIDED). Phase 2 stopping on its budget (MAX_ITERATIONS) is
+    common for booms in float32 and leaves a feasible tension near the optimum: the strength band
+    covers it. The evaluator re-checks these trials in float64 (``evaluation.refine_band``)."""
+    if setup.refine_band <= 0:
+        return jnp.zeros(margin.shape[0], bool)
+    band = setup.refine_band
+    geo = jnp.any(jnp.abs(margin) <= band, axis=-1)
+    if setup.cone_check:
+        geo = geo | jnp.any(jnp.abs(g.cone_slack) <= CONE_BAND, axis=-1)
+    sto = geometric_ok & jnp.any(jnp.abs(excess) <= band, axis=(1, 2))
+    undecided = jnp.any(status == TensionStatus.UNDECIDED, axis=-1)
+    return geo | sto | undecided

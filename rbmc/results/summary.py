@@ -54,6 +54,8 @@ def group_summary(rec: dict[str, np.ndarray]) -> dict:
     out["tension_not_converged"] = int((rec["tension_status"] == 3).sum())
     out["tension_undecided"] = int((rec["tension_status"] == 4).sum())
     out["tension_degenerate"] = int((rec["tension_status"] == 5).sum())
+    if "refined" in rec:  # float32 runs: trials near a decision boundary, re-checked in float64
+        out["refined_float64"] = int(rec["refined"].sum())
     out["margin"] = _stats(rec["margin"][ev])
     out["p_success"] = _stats(rec["p_success"][geo_ok])
     if "physics_outcome" in rec:

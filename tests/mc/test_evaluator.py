@@ -141,3 +141,26 @@ def test_physics_stage_joins_the_records(tmp_path):
     sim = rec["physics_outcome"] >= 0
     assert sim.sum() == 8 and np.all(rec["outcome"][sim] == 0)
     assert np.all(rec["physics_peak_position_error"][sim] < 0.01)
+
+
+def test_float32_refined_in_float64_matches_the_float64_run(tmp_path):
+    # float32 decisions taken within evaluation.refine_band of a boundary are re-checked in float64:
+    # then every outcome equals the float64 run's, and the flagged trials include every trial
+    # whose float64 wrench margin or strength slack is within 1e-3 of zero.
+    from rbmc.mc.evaluator import evaluate_cell
+
+    base = BASE + ["tasks.trials=2000", "tasks.families=['single_pose','pick_and_place']"]
+    cache = str(tmp_path / "cache")
+    ref = evaluate_cell(load_config(None, base + ["evaluation.dtype=float64"]), cache_dir=cache).records
+    f32 = evaluate_cell(load_config(None, base + ["evaluation.dtype=float32"]), cache_dir=cache).records
+    assert f32["margin"].dtype == np.float32 and not ref["refined"].any()
+    np.testing.assert_array_equal(f32["outcome"], ref["outcome"])
+    np.testing.assert_array_equal(f32["failed_step"], ref["failed_step"])
+    refined = f32["refined"]
+    assert 0 < refined.sum() < 0.1 * refined.size
+    geo_ok = np.isfinite(ref["strength_slack"])
+    near = (np.abs(ref["margin"]) < 1e-3) | (geo_ok & (np.abs(np.where(geo_ok, ref["strength_slack"], 1.0)) < 1e-3))
+    assert near.sum() > 0 and np.all(refined[near])
+    # refined trials carry the float64 run's numbers
+    np.testing.assert_allclose(f32["strength_slack"][refined & geo_ok], ref["strength_slack"][refined & geo_ok],
+                               rtol=1e-5, atol=1e-5)
