@@ -4,6 +4,8 @@ Runs configs/paper/fig7.toml (plans cached in --cache-dir) once in float64 on th
 once in float32 on the default device (the GPU), compares the per-trial outcome categories, and
 checks that every disagreement lies in the tolerance band of a margin near zero: the wrench-space
 margin (geometric disagreements) or the strength slack min(strength - tension) (stochastic ones).
+The float32 run re-checks its near-boundary trials in float64 (``evaluation.refine_band``, default
+1e-2; pass --set evaluation.refine_band=0 to measure float32 alone); their count is reported.
 Writes results/bench/agreement-<device>.json.
 
     python experiments/gpu_agreement.py [--trials 2000] [--band 1e-2]
@@ -56,6 +58,8 @@ def main() -> None:
         "stochastic_disagreements": int(sto.sum()), "stochastic_within_band": int(near_sto.sum()),
         "band": args.band, "max_abs_margin_of_disagreements": float(np.max(np.abs(ref["margin"][geo]), initial=0.0)),
         "max_abs_slack_of_disagreements": float(np.max(np.abs(slack[sto]), initial=0.0)),
+        "n_refined_float64": int(fast["refined"].sum()) if "refined" in fast else 0,
+        "refine_band": load_config(args.config, base).evaluation.refine_band,
         "device": jax.devices()[0].device_kind, "reference": "float64 on CPU", "candidate": "float32 on default device",
     }
     print(json.dumps(report, indent=1))
