@@ -45,6 +45,26 @@ from rbmc.plan.stance.solve import MIP_REL_GAP
 _INF = math.inf
 
 
+def _gather_sum(const: np.ndarray, M: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """const (m,) + sum_j M[ids[:, j]] -> (N, m), accumulated column by column (no (N, d, m)
+    temporary: about 2x faster than M[ids].sum(1) here)."""
+    out = const[None, :] + M[ids[:, 0]]
+    for j in range(1, ids.shape[1]):
+        out += M[ids[:, j]]
+    return out
+
+
+def _min_plus(B: np.ndarray, CT: np.ndarray) -> np.ndarray:
+    """min_q (B[i, q] + CT[q, j]) -> (N, c) for B (N, k), CT (k, c): one (N, c) pass per q (no
+    (N, c, k) temporary, and no reduction over a short last axis: ~2x faster for k ~ 12)."""
+    out = B[:, :1] + CT[:1]
+    tmp = np.empty_like(out)
+    for q in range(1, B.shape[1]):
+        np.add(B[:, q:q + 1], CT[q:q + 1], out=tmp)
+        np.minimum(out, tmp, out=out)
+    return out
+
+
 class Pool:
     """Cut pool, stored per pair: CT (n_pairs, Q) coefficients, r (Q,) constants."""
 
@@ -180,6 +200,23 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
             t += np.where(used[:, s1], v2, v1)
         return t
 
+    def fold_levels(t2, C, r):
+        """used_tail folded into the pair coefficients. For items of depth l, whose used sites are
+        exactly their assigned ones, used_tail(used, t2, l) = V1_l - sum_j D_l[site_j] with
+        V1_l = sum_{l' >= l} v1_l' and D_l[s] = sum_{l' >= l} (v1_l' - v2_l') [s1_l' == s], so the
+        bound values r + sum_j C[ids_j] + used_tail(used, t2, l) = Vc_l + sum_j M_l[ids_j] with
+        Vc_l = r + V1_l, M_l = C - D_l[site_of]: one gather-sum, no per-level site lookups.
+        Returns the lists Vc, M, D over l = 0 .. n_booms."""
+        m = C.shape[1]
+        cols = np.arange(m)
+        V1, D = [np.zeros(m)], [np.zeros((ns, m))]
+        for v1, s1, v2 in reversed(t2):
+            Dl = D[0].copy()
+            np.add.at(Dl, (s1, cols), v1 - v2)
+            V1.insert(0, V1[0] + v1)
+            D.insert(0, Dl)
+        return [r + v for v in V1], [np.ascontiguousarray(C - Dl[site_of]) for Dl in D], D
+
     def refresh_hot():
         pool.flush()
         q = pool.r.size
@@ -187,40 +224,48 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
         H = np.argsort(-hits, kind="stable")[:hot_size]
         hot["hits"] = hits * 0.5
         CH = pool.CT[:, H]
-        hot["H"], hot["rH"] = H, pool.r[H]
+        hot["H"], hot["rH"], hot["CH"] = H, pool.r[H], np.ascontiguousarray(CH)
         # per level: the candidates' coefficients on the hot cuts
         hot["lev"] = [np.ascontiguousarray(CH[c]) for c in cands]
         hot["t2"] = top2(CH)
+        hot["fold"] = fold_levels(hot["t2"], hot["CH"], hot["rH"])
         hot["q"] = q
         hot["full_t2"] = top2(pool.CT)
         if warm:
             hot["W"] = np.argsort(-hits, kind="stable")[:warm]
             hot["CW"] = np.ascontiguousarray(pool.CT[:, hot["W"]])
             hot["warm_t2"] = top2(hot["CW"])
+            Vc, M, _ = fold_levels(hot["warm_t2"], hot["CW"], pool.r[hot["W"]])
+            hot["warm_M"] = {d: (Vc[d], M[d]) for d in warm_stops if d < nb}
 
     def use_warm(d):
         return warm and d < nb and pool.r.size + pool.pending > warm
 
     def full_filter(ids, d, used=None, part=None):
-        """Filter items ids (N, d) against the warm set (all of the pool at the leaves); ``part``
-        (root (N,), FW0, d0): the items extend the rows of FW0 (warm-set values at depth d0)."""
+        """Filter items ids (N, d) against the warm set (all of the pool at the leaves, or while
+        the pool is no larger than the warm set). ``part`` (P, root, d0): the items extend the
+        rows root (N,) of P, the warm-set sums of their first d0 booms (from ``expand``)."""
         pool.flush()
-        if used is None:
-            used = np.zeros((ids.shape[0], ns), bool)
-            used[np.arange(ids.shape[0])[:, None], site_of[ids]] = True
         if use_warm(d):
             W = hot["W"]
-            if part is not None:
-                root, FW0, d0 = part
-                fw = FW0[root] + hot["CW"][ids[:, d0:]].sum(1)
+            const, M = hot["warm_M"][d]
+            if part is None:
+                vals = _gather_sum(const, M, ids)
             else:
-                fw = pool.r[W][None, :] + hot["CW"][ids].sum(1)
-            vals = fw + used_tail(used, hot["warm_t2"], d)
+                P, root, d0 = part
+                vals = P[root]
+                for j in range(d0, d):
+                    vals += M[ids[:, j]]
         else:
             W = None
-            if d < nb and hot["full_t2"][0][0].size != pool.r.size:
-                hot["full_t2"] = top2(pool.CT)
-            vals = pool.r[None, :] + pool.CT[ids].sum(1) + (used_tail(used, hot["full_t2"], d) if d < nb else 0.0)
+            vals = _gather_sum(pool.r, pool.CT, ids)
+            if d < nb:
+                if hot["full_t2"][0][0].size != pool.r.size:
+                    hot["full_t2"] = top2(pool.CT)
+                if used is None:
+                    used = np.zeros((ids.shape[0], ns), bool)
+                    used[np.arange(ids.shape[0])[:, None], site_of[ids]] = True
+                vals += used_tail(used, hot["full_t2"], d)
         b = np.min(vals, axis=-1)
         keep = b > target()
         if np.any(~keep):
@@ -238,23 +283,26 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
     def expand(ids, d, d2):
         """Extend partial assignments ids (N, d) over levels d..d2-1 with the hot filter (a small
         first subset of h1 cuts, then the rest on the survivors), then the full pool filter at d2."""
-        H, rH, lev = hot["H"], hot["rH"], hot["lev"]
+        H, lev, t2 = hot["H"], hot["lev"], hot["t2"]
+        Vc, Mf, Dl = hot["fold"]
         N = ids.shape[0]
         k1 = min(h1, H.size)
-        base = rH[None, :] + (pool.CT[:, H][ids].sum(1) if d else 0.0)
-        base = np.ascontiguousarray(np.broadcast_to(base, (N, H.size)))
+        # bt: each item's bound on the hot cuts before its level-l boom is placed (levels < l
+        # exact, levels > l relaxed); carried from level to level by its exact increment
+        bt = _gather_sum(Vc[d + 1], Mf[d + 1], ids) if d else np.repeat(Vc[d + 1][None, :], N, axis=0)
         used = np.zeros((N, ns), bool)
         if d:
             used[np.arange(N)[:, None], site_of[ids]] = True
         part = None
-        if d2 in warm_stops and use_warm(d2):
+        if d2 in warm_stops and use_warm(d2):  # the warm filter's sums over the first d booms, once
             pool.flush()
-            part = [np.arange(N), pool.r[hot["W"]][None, :] + hot["CW"][ids].sum(1), d]
+            const, M = hot["warm_M"][d2]
+            part = [_gather_sum(const, M, ids) if d else np.repeat(const[None, :], N, axis=0), np.arange(N), d]
         for l in range(d, d2):
             c, cs = cands[l], csite[l]
             C = lev[l]
             C1, C2 = C[:, :k1], C[:, k1:]
-            bt = base + used_tail(used, hot["t2"], l + 1)
+            C1T = np.ascontiguousarray(C1.T)
             tgt = target()
             # each item's own tightest hot cut beyond the first h1 joins its first filter
             if pin and C2.shape[1]:
@@ -263,9 +311,8 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
                 CT1 = C.T
             step = max(1, max_elems // (c.size * k1))
             TI, SI, V = [], [], []
-            for s0 in range(0, base.shape[0], step):
-                b1 = bt[s0:s0 + step, :k1]
-                v = np.min(b1[:, None, :] + C1[None], axis=-1)
+            for s0 in range(0, bt.shape[0], step):
+                v = _min_plus(bt[s0:s0 + step, :k1], C1T)
                 if pin and C2.shape[1]:
                     v = np.minimum(v, pv[s0:s0 + step, None] + CT1[pc[s0:s0 + step]])
                 v[used[s0:s0 + step][:, cs]] = -_INF
@@ -283,12 +330,16 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
                 ti, si, v = ti[k], si[k], v[k]
                 if ti.size == 0:
                     return np.zeros((0, d2), np.int64), np.zeros(0)
-            base = base[ti] + C[si]
-            ids = np.concatenate([ids[ti], c[si][:, None]], axis=1)
             used = used[ti]
+            if l + 1 < d2:
+                # place site e = cs[si] at level l: add its coefficients, drop level l+1's
+                # relaxation term (it is placed next) and the later levels' loss of site e
+                v1, s1, v2 = t2[l + 1]
+                bt = bt[ti] + C[si] - np.where(used[:, s1], v2, v1) - Dl[l + 2][cs[si]]
+            ids = np.concatenate([ids[ti], c[si][:, None]], axis=1)
             used[np.arange(ti.size), cs[si]] = True
             if part is not None:
-                part[0] = part[0][ti]
+                part[1] = part[1][ti]
         if d2 == nb or d2 in warm_stops:
             return full_filter(ids, d2, used, part)
         o = np.argsort(-v, kind="stable")  # the hot set's bound
