@@ -10,6 +10,8 @@ median / max wall time, statuses, gaps and metrics to results/bench/stance.json.
     python experiments/bench_stance.py     # default, bounded (~30 min on the shared 2-core machine):
         # sizes 10 20 30 50, 5 caves, fast limit 30 s; paper at 10 and 20 sites, 5 caves, 120 s
     python experiments/bench_stance.py --paper-sizes 10 20 30 --paper-time-limit 300   # the paper at 300 s
+    python experiments/bench_stance.py --paper-sizes 10 20 30 50 --paper-process   # paper solves in a
+        # second process, concurrently with the fast ones (one core each on the 2-core machine)
 
 Rows carry the fast search's node / leaf / tuple counts (``details``): a load-independent measure.
 """
@@ -47,6 +49,25 @@ def _summary(rows):
             "max_gap": max((r["gap"] for r in rows if r["gap"] is not None), default=None)}
 
 
+def _plan_row(n: int, seed: int, tk: str, form: str, method: str, limit: float) -> dict:
+    """Plan one (size, cave, task) with one formulation and return its benchmark row."""
+    from rbmc.models import Robot, hold_task, pick_and_place_task, sample_cave
+    from rbmc.plan.stance import plan_stance
+
+    robot = Robot() if tk == "hold" else Robot(t_max=100.0)
+    task = hold_task(robot) if tk == "hold" else pick_and_place_task(robot)
+    plan = plan_stance(robot, sample_cave(n, seed), task, method, formulation="fast" if form == "-" else form,
+                       time_limit=limit)
+    row = {"n_sites": n, "seed": seed, "task": tk, "formulation": form, "method": method,
+           "metric": plan.metric if np.isfinite(plan.metric) else None, "status": plan.status,
+           "gap": plan.gap if np.isfinite(plan.gap) else None, "solve_time_s": plan.solve_time_s,
+           "assignment": plan.assignment.tolist(), "incumbent_source": plan.incumbent_source,
+           "details": {k: v for k, v in plan.details.items() if isinstance(v, (int, float, str))}}
+    print(f"n={n:3d} seed={seed} {tk:15s} {method:9s} {form:5s} {plan.status:10s} "
+          f"metric={plan.metric:9.4f} gap={plan.gap:.1e} t={plan.solve_time_s:7.2f}s", flush=True)
+    return row
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[10, 20, 30, 50])
@@ -57,36 +78,39 @@ def main(argv=None) -> int:
     ap.add_argument("--paper-caves", type=int, default=5)
     ap.add_argument("--paper-time-limit", type=float, default=120.0)
     ap.add_argument("--out", default="results/bench/stance.json")
+    ap.add_argument("--paper-process", action="store_true",
+                    help="run the paper formulation's solves in a second process, concurrently")
     args = ap.parse_args(argv)
 
-    from rbmc.models import Robot, hold_task, pick_and_place_task, sample_cave
-    from rbmc.plan.stance import plan_stance
+    from rbmc.models import Robot, hold_task, pick_and_place_task
 
     robots = {"hold": Robot(), "pick_and_place": Robot(t_max=100.0)}
     tasks = {"hold": hold_task(robots["hold"]), "pick_and_place": pick_and_place_task(robots["pick_and_place"])}
-    rows = []
     machine = _machine()  # load average at the start
     t_start = time.perf_counter()
+    jobs = []
     for n in args.sizes:
         for seed in range(args.caves):
-            cave = sample_cave(n, seed)
             for tk in args.tasks:
-                robot, task = robots[tk], tasks[tk]
-                runs = [("fast", "optimal", args.fast_time_limit)]
+                jobs.append((n, seed, tk, "fast", "optimal", args.fast_time_limit))
                 if n in args.paper_sizes and seed < args.paper_caves:
-                    runs.append(("paper", "optimal", args.paper_time_limit))
-                runs.append(("-", "heuristic", args.fast_time_limit))
-                for form, method, limit in runs:
-                    plan = plan_stance(robot, cave, task, method, formulation="fast" if form == "-" else form,
-                                       time_limit=limit)
-                    row = {"n_sites": n, "seed": seed, "task": tk, "formulation": form, "method": method,
-                           "metric": plan.metric if np.isfinite(plan.metric) else None, "status": plan.status,
-                           "gap": plan.gap if np.isfinite(plan.gap) else None, "solve_time_s": plan.solve_time_s,
-                           "assignment": plan.assignment.tolist(), "incumbent_source": plan.incumbent_source,
-                           "details": {k: v for k, v in plan.details.items() if isinstance(v, (int, float, str))}}
-                    rows.append(row)
-                    print(f"n={n:3d} seed={seed} {tk:15s} {method:9s} {form:5s} {plan.status:10s} "
-                          f"metric={plan.metric:9.4f} gap={plan.gap:.1e} t={plan.solve_time_s:7.2f}s", flush=True)
+                    jobs.append((n, seed, tk, "paper", "optimal", args.paper_time_limit))
+                jobs.append((n, seed, tk, "-", "heuristic", args.fast_time_limit))
+    if args.paper_process:
+        # The paper formulation's solves run in one worker process (its own core of the two), the
+        # fast ones here: the same caves, one run, and each wall time measured on one core.
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
+        futures = [pool.submit(_plan_row, *j) for j in jobs if j[3] == "paper"]
+        rows = [_plan_row(*j) for j in jobs if j[3] != "paper"]
+        rows += [f.result() for f in futures]
+        pool.shutdown()
+        order = {j[:5]: i for i, j in enumerate(jobs)}
+        rows.sort(key=lambda r: order[(r["n_sites"], r["seed"], r["task"], r["formulation"], r["method"])])
+    else:
+        rows = [_plan_row(*j) for j in jobs]
     # heuristic optimality ratio against the proven fast optimum
     best = {(r["n_sites"], r["seed"], r["task"]): r["metric"] for r in rows
             if r["formulation"] == "fast" and r["status"] == "optimal"}
