@@ -106,8 +106,8 @@ class Evaluation(_Table):
     progress: bool = True
     shard: bool = True  # split trial chunks across all local devices
     # float32 runs only: trials decided within this many N (Nm) of a boundary (wrench margin,
-    # tension vs strength), near a cone edge, or with an unconverged tension solve are re-checked
-    # in float64, so float32 outcomes match the float64 reference; 0 disables the re-check.
+    # tension vs strength), near a cone edge, or whose phase 1 ran out of iterations are
+    # re-checked in float64, so float32 outcomes match the float64 reference; 0 disables it.
     refine_band: Annotated[float, Field(ge=0, le=1e3, allow_inf_nan=False)] = 1e-2
 
 
