@@ -82,10 +82,6 @@ def main(argv=None) -> int:
                     help="run the paper formulation's solves in a second process, concurrently")
     args = ap.parse_args(argv)
 
-    from rbmc.models import Robot, hold_task, pick_and_place_task
-
-    robots = {"hold": Robot(), "pick_and_place": Robot(t_max=100.0)}
-    tasks = {"hold": hold_task(robots["hold"]), "pick_and_place": pick_and_place_task(robots["pick_and_place"])}
     machine = _machine()  # load average at the start
     t_start = time.perf_counter()
     jobs = []
