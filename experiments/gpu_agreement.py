@@ -35,6 +35,7 @@ def main() -> None:
     ap.add_argument("--band", type=float, default=1e-2, help="N / Nm: |margin| or |slack| below this is 'near zero'")
     ap.add_argument("--cache-dir", default=None)
     ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--out", default=None, help="JSON path (default: results/bench/agreement-<device>.json)")
     args = ap.parse_args()
     jax.config.update("jax_enable_x64", True)
     cache = args.cache_dir or tempfile.mkdtemp(prefix="rbmc-agree-")
@@ -63,7 +64,7 @@ def main() -> None:
         "device": jax.devices()[0].device_kind, "reference": "float64 on CPU", "candidate": "float32 on default device",
     }
     print(json.dumps(report, indent=1))
-    out = os.path.join(ROOT, "results", "bench", f"agreement-{jax.devices()[0].device_kind.replace(' ', '_')}.json")
+    out = args.out or os.path.join(ROOT, "results", "bench", f"agreement-{jax.devices()[0].device_kind.replace(' ', '_')}.json")
     with open(out, "w") as f:
         json.dump(report, f, indent=1)
 

@@ -230,7 +230,6 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
         hot["t2"] = top2(CH)
         hot["fold"] = fold_levels(hot["t2"], hot["CH"], hot["rH"])
         hot["q"] = q
-        hot["full_t2"] = top2(pool.CT)
         if warm:
             hot["W"] = np.argsort(-hits, kind="stable")[:warm]
             hot["CW"] = np.ascontiguousarray(pool.CT[:, hot["W"]])
@@ -260,8 +259,8 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
             W = None
             vals = _gather_sum(pool.r, pool.CT, ids)
             if d < nb:
-                if hot["full_t2"][0][0].size != pool.r.size:
-                    hot["full_t2"] = top2(pool.CT)
+                if hot.get("full_t2") is None or hot["full_t2"][0][0].size != pool.r.size:
+                    hot["full_t2"] = top2(pool.CT)  # only while the pool is no larger than the warm set
                 if used is None:
                     used = np.zeros((ids.shape[0], ns), bool)
                     used[np.arange(ids.shape[0])[:, None], site_of[ids]] = True
