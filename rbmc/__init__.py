@@ -15,4 +15,4 @@ from rbmc.models import (
     sample_cave as sample_cave,
 )
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
