@@ -33,6 +33,7 @@ def main(argv=None) -> int:
     import rerun
 
     from rbmc.dash.synthetic import write_synthetic_run
+    from rbmc.results.provenance import provenance
 
     with tempfile.TemporaryDirectory(prefix="rbmc-bench-dash-") as tmp:
         run_dir = os.path.join(tmp, "run")
@@ -55,6 +56,7 @@ def main(argv=None) -> int:
         size = os.path.getsize(inner["path"])
         parquet_bytes = os.path.getsize(records)
     result = {
+        "provenance": provenance(),
         "benchmark": "build_dashboard on a synthetic run (1 cell, 10 caves x 2 families x 2 planners x 2 "
                      "morphologies, 8 booms, 16 rollouts x 50 steps)",
         "n_trials": int(n_rows), "records_parquet_bytes": parquet_bytes,

@@ -24,6 +24,7 @@ import jax
 from rbmc.config import load_config
 from rbmc.mc.evaluator import evaluate_cell
 from rbmc.mc.run import _versions
+from rbmc.results.provenance import provenance
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -68,7 +69,7 @@ def main() -> None:
                                    "mc.json" if dev.platform == "cpu" else f"mc-{dev.device_kind.replace(' ', '_')}.json")
     os.makedirs(os.path.dirname(out), exist_ok=True)
     with open(out, "w") as f:
-        json.dump({"benchmark": "mc", "config": os.path.relpath(args.config, ROOT), "overrides": args.overrides,
+        json.dump({"benchmark": "mc", "provenance": provenance(), "config": os.path.relpath(args.config, ROOT), "overrides": args.overrides,
                    "trials_per_group": cfg.tasks.trials, "groups": groups, "runs": runs,
                    "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(),
                                "load_avg": os.getloadavg()},

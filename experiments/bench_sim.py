@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rbmc.models import Cave, Robot, hold_task
+from rbmc.results.provenance import provenance
 from rbmc.sim import PhysicsOptions, make_sim_model, make_trials
 from rbmc.sim.controller import default_planner
 from rbmc.sim.rollout import _rollout_batch
@@ -118,6 +119,7 @@ def main(argv=None) -> int:
     dev = jax.devices()[0]
     record = {
         "benchmark": "rbmc.sim rollout_batch, MJX free body + tension planner in the loop",
+        "provenance": provenance(),
         "note": args.note, "machine": platform.node(), "processor": platform.processor() or platform.machine(),
         "cpu_count": os.cpu_count(), "backend": jax.default_backend(), "device": str(dev),
         "device_kind": getattr(dev, "device_kind", ""), "n_devices": jax.device_count(), "versions": versions(),

@@ -134,7 +134,9 @@ def main(argv=None) -> int:
             f = best.get((r["n_sites"], r["seed"], r["task"]))
             if f is not None:
                 agree.append(abs(f - r["metric"]) / max(abs(r["metric"]), 1e-12))
-    out = {"benchmark": "stance", "machine": machine, "load_avg_end_1_5_15": list(os.getloadavg()), "args": vars(args),
+    from rbmc.results.provenance import provenance
+
+    out = {"benchmark": "stance", "provenance": provenance(), "machine": machine, "load_avg_end_1_5_15": list(os.getloadavg()), "args": vars(args),
            "total_time_s": time.perf_counter() - t_start, "summary": summary,
            "fast_vs_paper_max_rel_diff": max(agree) if agree else None, "rows": rows}
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)

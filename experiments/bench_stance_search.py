@@ -53,6 +53,7 @@ def main(argv=None) -> int:
     from rbmc.plan.stance import bnb, heuristic
     from rbmc.plan.stance.problem import build_problem
     from rbmc.plan.stance.quality import site_qualities
+    from rbmc.results.provenance import provenance
 
     searches = {"baseline": _load_revision(args.baseline).branch_and_bound, "current": bnb.branch_and_bound}
     robot = Robot()
@@ -77,7 +78,7 @@ def main(argv=None) -> int:
                       "max_s": max(r[name]["time_s"] for r in rows)} for name in searches}
     summary["same_metrics"] = all(abs(r["baseline"]["metric"] - r["current"]["metric"])
                                   <= 1e-6 * abs(r["baseline"]["metric"]) for r in rows)
-    out = {"benchmark": "stance search, current vs baseline revision", "baseline": args.baseline,
+    out = {"benchmark": "stance search, current vs baseline revision", "provenance": provenance(), "baseline": args.baseline,
            "sites": args.sites, "task": "hold", "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                                                             "load_avg_1_5_15": list(os.getloadavg()),
                                                             "python": sys.version.split()[0]},

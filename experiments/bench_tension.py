@@ -141,6 +141,9 @@ def main(argv=None):
                               speedup_vs_paper_baseline=best * result["paper_baseline"]["s_per_solve"])
     print(f"headline: {best:.3g} solves/s, {result['headline']['speedup_vs_paper_baseline']:.0f}x "
           "the paper-style cvxpy re-solve")
+    from rbmc.results.provenance import provenance
+
+    result = {"provenance": provenance(), **result}
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     with open(args.out, "w") as f:
         json.dump(result, f, indent=1)

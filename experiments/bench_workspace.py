@@ -21,6 +21,7 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 from rbmc.models import Robot, sample_cave  # noqa: E402
+from rbmc.results.provenance import provenance  # noqa: E402
 from rbmc.workspace import WorkspaceOptions, workspace  # noqa: E402
 
 STANCES = {"optimal": [4, 9, 12, 7, 15, 11, 14, 0], "naive": [7, 1, 4, 10, 11, 17, 8, 2]}
@@ -59,6 +60,7 @@ def main(argv=None):
                           f"feasible {row['feasible_points']:5d}  solved {row['boom_points_solved']:5d}  undecided {row['undecided']}")
     out = {
         "benchmark": "workspace grid, one stance, task = hold against gravity (seed-0 20-site cave)",
+        "provenance": provenance(),
         "grid": {"limits": limits, "spacing": args.spacing, "points": rows[0]["points"]},
         "repeats": args.repeats,
         "notes": ("Shared 2-core CPU machine (other engineers' jobs running): figures are indicative. "

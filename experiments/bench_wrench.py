@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rbmc.results.provenance import provenance
 from rbmc.wrench import facets, signed_distance, unit_wrenches
 from rbmc.models import cube_corners
 
@@ -67,7 +68,7 @@ def main() -> None:
     out = os.path.join(ROOT, "results", "bench",
                        "wrench.json" if dev.platform == "cpu" else f"wrench-{dev.device_kind.replace(' ', '_')}.json")
     with open(out, "w") as f:
-        json.dump({"benchmark": "wrench_geometric_checks", "rows": rows, "device": dev.device_kind,
+        json.dump({"benchmark": "wrench_geometric_checks", "provenance": provenance(), "rows": rows, "device": dev.device_kind,
                    "backend": jax.default_backend(), "jax": jax.__version__,
                    "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(),
                                "load_avg": os.getloadavg()}}, f, indent=1)

@@ -25,6 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from rbmc.results.provenance import provenance  # noqa: E402
 from rbmc.workspace.study import MORPHOLOGIES, PLANNERS, format_table, load_config, run_study  # noqa: E402
 
 
@@ -74,6 +75,7 @@ def main(argv=None):
     os.makedirs(args.out, exist_ok=True)
     plot(result, cfg, os.path.join(args.out, "fig6.png"))
     out = {k: v for k, v in result.items() if k != "grids"}
+    out["provenance"] = provenance()
     out["config"] = args.config
     out["variants"] = {name: {"cone": o.cone, "cave": o.cave, "max_reach": o.max_reach} for name, o in cfg["variants"]}
     out["grid"] = cfg["grid"]

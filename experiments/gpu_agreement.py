@@ -24,6 +24,7 @@ import numpy as np
 from rbmc.config import load_config
 from rbmc.mc.devices import Placement
 from rbmc.mc.evaluator import evaluate_cell
+from rbmc.results.provenance import provenance
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -54,7 +55,7 @@ def main() -> None:
     slack = np.where(np.isfinite(ref["strength_slack"]), ref["strength_slack"], fast["strength_slack"])
     near_sto = np.abs(slack[sto]) <= args.band
     report = {
-        "n_trials": n, "identical_fraction": float(1 - differ.mean()), "n_disagree": int(differ.sum()),
+        "provenance": provenance(), "n_trials": n, "identical_fraction": float(1 - differ.mean()), "n_disagree": int(differ.sum()),
         "geometric_disagreements": int(geo.sum()), "geometric_within_band": int(near_geo.sum()),
         "stochastic_disagreements": int(sto.sum()), "stochastic_within_band": int(near_sto.sum()),
         "band": args.band, "max_abs_margin_of_disagreements": float(np.max(np.abs(ref["margin"][geo]), initial=0.0)),

@@ -32,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rbmc.models import Cave, Robot, hold_task, sample_cave
+from rbmc.results.provenance import provenance
 from rbmc.models.limit_surface import pull_angle, strength
 from rbmc.sim import Outcome, PhysicsOptions, concat_trials, make_sim_model, make_trials, rollout_batch
 from rbmc.sim.controller import default_planner
@@ -131,7 +132,7 @@ def main(argv=None) -> int:
 
     if args.save_stances:
         with open(args.save_stances, "w") as f:
-            json.dump({"caves": len(caves), "sites": args.sites, "stances": [
+            json.dump({"provenance": provenance(), "caves": len(caves), "sites": args.sites, "stances": [
                 {"cave": ci, "planner": n, "assignment": [int(x) for x in a], "metric": m, "status": st}
                 for ci, n, a, m, st in stances]}, f, indent=1)
     if args.plan_only:
@@ -179,6 +180,7 @@ def main(argv=None) -> int:
     dev = jax.devices()[0]
     result = {
         "study": "dynamic (MJX) outcomes of statically successful plans, naive vs optimal stances",
+        "provenance": provenance(),
         "note": args.note, "machine": platform.node(), "backend": jax.default_backend(), "device": str(dev),
         "wall_s": round(time.perf_counter() - t_total, 1), "seed": args.seed, "sites": args.sites,
         "task": "hold at the origin, wrench var (1,1,1,.1,.1,.1), position var 0.01 m^2/axis, orientation 2 deg stdev",

@@ -7,4 +7,5 @@ from rbmc.results.io import (
     write_json as write_json,
     write_parquet as write_parquet,
 )
+from rbmc.results.provenance import provenance as provenance
 from rbmc.results.summary import rates as rates, summarise as summarise, wilson as wilson
