@@ -136,7 +136,8 @@ def main(argv=None) -> int:
                 agree.append(abs(f - r["metric"]) / max(abs(r["metric"]), 1e-12))
     from rbmc.results.provenance import provenance
 
-    out = {"benchmark": "stance", "provenance": provenance(), "machine": machine, "load_avg_end_1_5_15": list(os.getloadavg()), "args": vars(args),
+    out = {"benchmark": "stance", "provenance": provenance(), "machine": machine,
+           "load_avg_end_1_5_15": list(os.getloadavg()), "args": vars(args),
            "total_time_s": time.perf_counter() - t_start, "summary": summary,
            "fast_vs_paper_max_rel_diff": max(agree) if agree else None, "rows": rows}
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
