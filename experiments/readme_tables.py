@@ -1,0 +1,491 @@
+"""The README's results tables, generated from the JSONs under results/, and its quoted numbers.
+
+    python experiments/readme_tables.py --check   # exit 1 (with a diff) when README.md disagrees
+    python experiments/readme_tables.py --write   # rewrite the generated blocks of README.md
+
+A generated block is the text between ``<!-- generated: NAME -->`` and ``<!-- /generated -->``;
+TABLES maps NAME to the function that writes it. Numbers in prose are listed in QUOTES: a README
+phrase (exact substring) with ``{}`` where the number goes, the JSON it comes from and how the
+number is computed and formatted. tests/test_readme_numbers.py runs the check. The paper's and
+the original code's figures and the targets (columns of the performance table) are quoted from
+the paper and the issues, not measured, so they are constants here.
+
+A value taken from a JSON that an older rbmc made and that results/ARCHIVAL.toml does not list is
+marked with a dagger (see tests/test_results_fresh.py): regenerate the JSON, then ``--write``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import difflib
+import json
+import math
+import os
+import re
+import statistics
+import sys
+import tomllib
+from dataclasses import dataclass
+from typing import Callable
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BLOCK = re.compile(r"(<!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- /generated -->)", re.S)
+STALE = "\u2020"  # marks a value from a JSON made by older code, not listed as archival
+
+
+class SourceError(ValueError):
+    """A JSON the README needs is missing or lacks a key (one line: the file and the key)."""
+
+
+def _version() -> str:
+    sys.path.insert(0, ROOT)
+    import rbmc
+
+    return rbmc.__version__
+
+
+class Results:
+    """Reads results/*.json once each and tells whether a file is current."""
+
+    def __init__(self, root: str = ROOT):
+        self.root = root
+        self._cache: dict[str, dict] = {}
+        path = os.path.join(root, "results", "ARCHIVAL.toml")
+        self.archival = {}
+        if os.path.exists(path):
+            with open(path, "rb") as f:
+                self.archival = tomllib.load(f).get("archival", {})
+        self.version = _version()
+        self.used: set[str] = set()
+
+    def __call__(self, rel: str):
+        if rel not in self._cache:
+            try:
+                with open(os.path.join(self.root, rel)) as f:
+                    self._cache[rel] = json.load(f)
+            except (OSError, ValueError) as e:
+                raise SourceError(f"{rel}: cannot read ({e})") from None
+        self.used.add(rel)
+        return self._cache[rel]
+
+    def get(self, rel: str, *keys):
+        node = self(rel)
+        for k in keys:
+            try:
+                node = node[k]
+            except (KeyError, IndexError, TypeError):
+                raise SourceError(f"{rel}: no {'/'.join(map(str, keys))} (stopped at {k!r})") from None
+        return node
+
+    def mark(self, rel: str) -> str:
+        """'' when rel is current or archival, else the stale marker."""
+        prov = self(rel).get("provenance") if isinstance(self(rel), dict) else None
+        current = isinstance(prov, dict) and prov.get("rbmc") == self.version and prov.get("commit")
+        return "" if current or rel in self.archival else STALE
+
+
+# --- number formats ----------------------------------------------------------------------------
+
+def sig(x: float, n: int = 2) -> str:
+    """x to n significant digits, trailing zeros kept below 10 (0.50, 2.7, 22, 120)."""
+    if x == 0:
+        return "0"
+    digits = n - 1 - math.floor(math.log10(abs(x)))
+    return f"{x:.{max(digits, 0)}f}" if digits > 0 else f"{round(x, digits):.0f}"
+
+
+def sci(x: float) -> str:
+    """1.4e4 style (two significant digits)."""
+    mant, exp = f"{x:.1e}".split("e")
+    return f"{mant}e{int(exp)}"
+
+
+def pct(x: float) -> str:
+    """A fraction as a percentage with up to 3 decimals, trailing zeros dropped (100, 99.99, 99.975)."""
+    return f"{100 * x:.3f}".rstrip("0").rstrip(".")
+
+
+def small(x: float) -> str:
+    """A small positive number as 2.6e-3 (or 0.05 from 0.01 up)."""
+    return sig(x) if x >= 0.01 else sci(x)
+
+
+def span(values, fmt=sig, unit: str = "") -> str:
+    lo, hi = fmt(min(values)), fmt(max(values))
+    return f"{lo}{unit}" if lo == hi else f"{lo}-{hi}{unit}"
+
+
+# --- stance -----------------------------------------------------------------------------------
+
+STANCE_ALONE = "results/bench/stance-fast-alone.json"
+STANCE_BOTH = "results/bench/stance.json"
+BOLD = {("hold", 30), ("pick_and_place", 20), ("pick_and_place", 50)}  # the targets' rows
+TASK_NAME = {"hold": "hold", "pick_and_place": "pick-and-place"}
+
+
+def _statuses(s: dict, rows: list[dict] | None = None) -> str:
+    order = ["optimal", "time_limit", "infeasible", "feasible", "error"]
+    parts = []
+    for name in sorted(s["statuses"], key=lambda k: order.index(k) if k in order else len(order)):
+        n = s["statuses"][name]
+        text = f"{n} {name.replace('_', ' ')}"
+        if name == "time_limit" and s.get("max_gap") is not None:
+            text += f" (gap <= {sig(s['max_gap'])})"
+        if name == "optimal" and rows is not None:
+            text += " (" + ", ".join(f"{r['solve_time_s']:.0f} s" for r in rows if r["status"] == "optimal") + ")"
+        parts.append(text)
+    return ", ".join(parts)
+
+
+def _stance_cell(s: dict, limit: float, bold: bool, rows: list[dict] | None) -> str:
+    if set(s["statuses"]) == {"time_limit"}:
+        return f"{limit:g} (limit), {_statuses(s)}"
+    med = sig(s["median_s"])
+    med = f"**{med}**" if bold else med
+    at_limit = s["median_s"] >= 0.99 * limit
+    if at_limit:  # most timed out: say when the rest proved optimality
+        return f"{med} / {sig(s['max_s'])}, " + _statuses(s, rows)
+    return f"{med} / {sig(s['max_s'])}, {_statuses(s)}"
+
+
+def _ratios(s: dict) -> str:
+    if s.get("median_ratio") is None:
+        return sig(s["median_s"])
+    return f"{sig(s['median_s'])}; median {s['median_ratio']:.2f}, min {s['min_ratio']:.2f}"
+
+
+def stance_table(r: Results) -> str:
+    alone, both = r(STANCE_ALONE), r(STANCE_BOTH)
+    fast_limit = r.get(STANCE_BOTH, "args", "fast_time_limit")
+    paper_limit = r.get(STANCE_BOTH, "args", "paper_time_limit")
+    ma, mb = r.mark(STANCE_ALONE), r.mark(STANCE_BOTH)
+    lines = [f"| task / sites | fast, alone{ma} | fast, beside the paper run{mb} | paper (HiGHS, {paper_limit:g} s "
+             f"limit){mb} | heuristic (s); metric / optimum{ma} |", "|---|---|---|---|---|"]
+    for task in r.get(STANCE_BOTH, "args", "tasks"):
+        for n in r.get(STANCE_BOTH, "args", "sizes"):
+            key = f"{task}/{n}"
+            a = r.get(STANCE_ALONE, "summary", f"{key}/fast")
+            b = r.get(STANCE_BOTH, "summary", f"{key}/fast")
+            p = r.get(STANCE_BOTH, "summary", f"{key}/paper")
+            h = r.get(STANCE_ALONE, "summary", f"{key}/heuristic")
+            prows = [x for x in both["rows"] if x["n_sites"] == n and x["task"] == task and x["formulation"] == "paper"]
+            beside = _stance_cell(b, fast_limit, False, None)
+            if b["statuses"] == a["statuses"] and b.get("max_gap") == a.get("max_gap") and "(limit)" not in beside:
+                beside = f"{sig(b['median_s'])} / {sig(b['max_s'])}, same"
+            lines.append(f"| {TASK_NAME.get(task, task)} / {n} | {_stance_cell(a, fast_limit, (task, n) in BOLD, None)} "
+                         f"| {beside} | {_stance_cell(p, paper_limit, False, prows)} | {_ratios(h)} |")
+    return "\n".join(lines) + "\n"
+
+
+# --- tension ----------------------------------------------------------------------------------
+
+TENSION_CPU = "results/bench/tension.json"
+TENSION_GPU = "results/bench/tension-h100.json"
+
+
+def _tension_rows(r: Results, rel: str, key: str) -> dict[int, float]:
+    return {row["batch"]: row["solves_per_s"] for row in r.get(rel, "jax", key)}
+
+
+def tension_table(r: Results) -> str:
+    cpu_sizes = [row["batch"] for row in r.get(TENSION_CPU, "jax", "cable/float32")]
+    gpu_sizes = [row["batch"] for row in r.get(TENSION_GPU, "jax", "cable/float32")]
+    mc, mg = r.mark(TENSION_CPU), r.mark(TENSION_GPU)
+    head = [f"CPU {sci(cpu_sizes[0]).replace('1.0e', '1e')}{mc}"] + [sci(s).replace("1.0e", "1e") for s in cpu_sizes[1:]]
+    head += [f"H100 {sci(gpu_sizes[0]).replace('1.0e', '1e')}{mg}"] + [sci(s).replace("1.0e", "1e") for s in gpu_sizes[1:]]
+    lines = ["| | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
+    for morph in ("cable", "boom"):
+        for dt in ("float32", "float64"):
+            key = f"{morph}/{dt}"
+            c, g = _tension_rows(r, TENSION_CPU, key), _tension_rows(r, TENSION_GPU, key)
+            cells = [sci(c[s]) for s in cpu_sizes] + [sci(g[s]) for s in gpu_sizes]
+            lines.append(f"| {morph}s {dt} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def tension_not_optimal(r: Results, morph: str) -> str:
+    """Share of float32 benchmark plans not labelled OPTIMAL, CPU and H100, as '3.3-4.3 %'."""
+    shares = [1 - row["optimal_share"] for rel in (TENSION_CPU, TENSION_GPU)
+              for row in r.get(rel, "jax", f"{morph}/float32")]
+    return span(shares, lambda x: f"{100 * x:.1f}", " %")
+
+
+# --- the performance table ----------------------------------------------------------------------
+
+WRENCH_CPU, WRENCH_GPU = "results/bench/wrench.json", "results/bench/wrench-h100.json"
+SIM_CPU, SIM_GPU = "results/bench/sim.json", "results/bench/sim-h100.json"
+WS_CPU, WS_GPU = "results/bench/workspace.json", "results/bench/workspace-h100.json"
+MC_CPU, MC_GPU, FIG7_CPU = "results/bench/mc.json", "results/bench/mc-h100.json", "results/bench/fig7-cpu.json"
+AGREE, AGREE_ALONE, AGREE_GPU = ("results/bench/agreement-cpu.json", "results/bench/agreement-cpu-float32-alone.json",
+                                 "results/bench/agreement-h100.json")
+DASH = "results/bench/dashboard.json"
+
+
+def _agreement(r: Results, rel: str) -> str:
+    d = r(rel)
+    worst = max(d["max_abs_margin_of_disagreements"], d["max_abs_slack_of_disagreements"])
+    if d.get("n_refined_float64"):
+        text = f"{pct(d['identical_fraction'])} % identical with the float64 re-check ({d['n_refined_float64']} trials re-checked)"
+    else:
+        text = f"{pct(d['identical_fraction'])} % identical without the float64 re-check"
+    if d["n_disagree"]:
+        text += f" ({d['n_disagree']} differ, all within {small(worst)} N of a boundary)"
+    return f"{text}, {d['n_trials']:,} trials (`{os.path.basename(rel)}`){r.mark(rel)}"
+
+
+def _stage(t: dict, *names: str) -> str:
+    return ", ".join(f"{n} {sig(t[n])} s" for n in names)
+
+
+def performance_table(r: Results) -> str:
+    a, b = (lambda k: r.get(STANCE_ALONE, "summary", k)), (lambda k: r.get(STANCE_BOTH, "summary", k))
+    ms, mb = r.mark(STANCE_ALONE), r.mark(STANCE_BOTH)
+    paper_limit = r.get(STANCE_BOTH, "args", "paper_time_limit")
+    fast_limit = r.get(STANCE_BOTH, "args", "fast_time_limit")
+    h30, p30, h50, p50 = a("hold/30/fast"), b("hold/30/paper"), a("hold/50/fast"), a("pick_and_place/50/fast")
+    rows = [
+        ("stance, 8 booms, 20 sites, proven optimal", "9.6 s MOSEK; 33 s HiGHS transcription", "-",
+         f"{sig(a('hold/20/fast')['median_s'])} s median (fast){ms}, {sig(b('hold/20/paper')['median_s'])} s "
+         f"(paper formulation){mb}", "-"),
+        ("stance, 30 sites, proven optimal", "31 s MOSEK; 246 s HiGHS", "< 3 s",
+         f"{sig(h30['median_s'])} s median, {h30['statuses'].get('optimal', 0)}/{h30['n']} proven (alone{ms}; "
+         f"{sig(b('hold/30/fast')['median_s'])} s beside another job); paper formulation "
+         f"{p30['statuses'].get('optimal', 0)}/{p30['n']} proven in {paper_limit:g} s{mb}", "-"),
+        ("stance, 50 sites", "-", "< 30 s",
+         f"pick-and-place {p50['statuses'].get('optimal', 0)}/{p50['n']} proven (median {sig(p50['median_s'])} s); "
+         f"hold {h50['statuses'].get('optimal', 0)}/{h50['n']} (gap <= {sig(h50['max_gap'])} at {fast_limit:g} s){ms}",
+         "-"),
+        ("stance, 4-pose pick-and-place, 20 sites", "123 s HiGHS (original check)", "< 10 s",
+         f"{sig(a('pick_and_place/20/fast')['median_s'])} s median{ms}", "-"),
+    ]
+    cpu = [row["solves_per_s"] for rows_ in r.get(TENSION_CPU, "jax").values() for row in rows_]
+    gpu32 = {m: max(row["solves_per_s"] for row in r.get(TENSION_GPU, "jax", f"{m}/float32")) for m in ("cable", "boom")}
+    rows.append(("tension plan, solves/s", "1.4 ms ECOS (714/s)", "> 1e5 CPU, > 1e7 GPU",
+                 f"{span(cpu, sci)}{r.mark(TENSION_CPU)}",
+                 f"{sci(gpu32['boom'])} booms, {sci(gpu32['cable'])} cables (float32){r.mark(TENSION_GPU)}"))
+    wc = max(r.get(WRENCH_CPU, "rows"), key=lambda x: x["checks_per_s"])
+    wg = max((x for x in r.get(WRENCH_GPU, "rows") if x["dtype"] == "float32"), key=lambda x: x["checks_per_s"])
+    rows.append(("geometric check (cable zonotope per trial)", "one LP per trial", "> 1e8/s GPU",
+                 f"{sci(wc['checks_per_s'])}/s ({wc['dtype']}, loaded){r.mark(WRENCH_CPU)}",
+                 f"{sci(wg['checks_per_s'])}/s (batch {sci(wg['batch']).replace('1.0e', '1e')}){r.mark(WRENCH_GPU)}"))
+    sc = [x["body_steps_per_s"] for x in r.get(SIM_CPU, "rows") if x["kind"] == "planner"]
+    sg = max((x for x in r.get(SIM_GPU, "rows") if x["kind"] == "planner"), key=lambda x: x["body_steps_per_s"])
+    rows.append(("MJX rollout with tension control, body-steps/s", "none", "> 1e7 body-steps/s",
+                 f"{span(sc, sci)}{r.mark(SIM_CPU)}",
+                 f"{sci(sg['body_steps_per_s'])} (batch {sci(sg['batch']).replace('1.0e', '1e')}){r.mark(SIM_GPU)}"))
+
+    def ws(rel, morph, scale, unit):
+        return span([x["run_s_median"] * scale for x in r.get(rel, "rows") if x["morphology"] == morph], sig, unit)
+
+    rows.append(("workspace, 21^3 grid (median; float32 and float64, both filter sets)", "95-140 s ECOS",
+                 "< 1 s cables, < 10 s booms",
+                 f"{ws(WS_CPU, 'cable', 1, ' s')} / {ws(WS_CPU, 'boom', 1, ' s')}{r.mark(WS_CPU)}",
+                 f"{ws(WS_GPU, 'cable', 1e3, ' ms')} / {ws(WS_GPU, 'boom', 1e3, ' ms')}{r.mark(WS_GPU)}"))
+    cold, warm = r.get(MC_CPU, "runs", "cached"), r.get(MC_CPU, "runs", "cached_warm_jax_cache")
+    f7 = r.get(FIG7_CPU, "timings_s")
+    rows.append(("Fig. 7 Monte-Carlo, 80,000 trials", "not reported", "< 60 s end to end",
+                 f"plans cached: {sig(cold['wall_s'])} s with a cold JAX compile cache "
+                 f"({_stage(cold['timings_s'], 'compile', 'tensions', 'geometry')}), {sig(warm['wall_s'], 3)} s warm "
+                 f"(`mc.json`){r.mark(MC_CPU)}; from scratch {sig(f7['total'])} s, planning {sig(f7['planning'])} s "
+                 f"included ({_stage(f7, 'compile', 'tensions', 'geometry')}; `fig7-cpu.json`){r.mark(FIG7_CPU)}", "-"))
+    g = r.get(MC_GPU, "runs", "cached")
+    rows.append((f"Monte-Carlo, {sci(g['n_trials']).replace('1.0e', '1e')} trials (Fig. 7 config), plans cached", "-",
+                 "< 60 s end to end", "-",
+                 f"{sig(g['wall_s'], 3)} s (compile {sig(g['timings_s']['compile'])} s; kernels "
+                 f"{sci(g['trials_per_s_kernels'])} trials/s){r.mark(MC_GPU)}"))
+    rows.append(("float32 vs float64 outcomes, same trials", "-", ">= 99.99 % identical, rest in band",
+                 f"{_agreement(r, AGREE)}; {_agreement(r, AGREE_ALONE)}", _agreement(r, AGREE_GPU)))
+    rows.append((f"dashboard, {sci(r.get(DASH, 'n_trials')).replace('1.0e', '1e')} trials (synthetic run)", "-",
+                 "< 30 s, < 50 MB",
+                 f"{sig(r.get(DASH, 'best_build_s'), 1)} s, {sig(r.get(DASH, 'rrd_mb'))} MB (a synthetic run from "
+                 f"`rbmc.dash.synthetic`, not an evaluated one){r.mark(DASH)}", "-"))
+    lines = ["| stage | paper / original | target | CPU, 2 cores (shared) | one H100 |", "|---|---|---|---|---|"]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    if any(STALE in row for row in lines):
+        lines += ["", f"{STALE} from a JSON made by an older rbmc, to be regenerated (`tests/test_results_fresh.py` "
+                      "lists them)."]
+    return "\n".join(lines) + "\n"
+
+
+# --- Fig. 6 -----------------------------------------------------------------------------------
+
+FIG6 = "results/paper/fig6.json"
+FIG6_ROWS = {"paper": "paper (wrench only, body centre in cave)", "cones": "+ cones at displaced pose, body in cave",
+             "full": "+ 20 m reach"}
+FIG6_COLS = ("naive_cable", "naive_boom", "optimal_cable", "optimal_boom")
+
+
+def fig6_table(r: Results) -> str:
+    recs = r.get(FIG6, "records")
+    m = r.mark(FIG6)
+    lines = [f"| filters (mean of {len({x['cave_seed'] for x in recs})} caves, m^3 +- mean boundary-cell error){m} "
+             "| naive cable | naive boom | opt cable | opt boom |", "|---|---|---|---|---|"]
+    for variant, label in FIG6_ROWS.items():
+        cells = []
+        for col in FIG6_COLS:
+            planner, morph = col.split("_")
+            sel = [x for x in recs if x["variant"] == variant and x["planner"] == planner and x["morphology"] == morph]
+            vol = r.get(FIG6, "summary", variant, "volumes", col, "mean_m3")
+            err = statistics.fmean(x["volume_error_m3"] for x in sel)
+            cells.append(f"{vol:.0f} +- {err:.0f}")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+# TODO(fig7): the Fig. 7 table (README "The paper's Fig. 7") is being regenerated with a new
+# results/paper/fig7.json schema (named variants: paper's model, unit quality, cone-checked). Add a
+# "fig7" entry here, and its markers in the README, once that schema is committed; do not guess it.
+TABLES: dict[str, Callable[[Results], str]] = {
+    "performance": performance_table,
+    "tension-throughput": tension_table,
+    "stance": stance_table,
+    "fig6": fig6_table,
+}
+
+
+# --- numbers quoted in prose ----------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Quote:
+    """A README phrase with {} where the number goes; value(results) gives the formatted number(s)."""
+
+    text: str
+    source: str
+    value: Callable[[Results], str | tuple]
+
+    def expected(self, r: Results) -> str:
+        v = self.value(r)
+        return self.text.format(*(v if isinstance(v, tuple) else (v,)))
+
+
+def _strict_xfails(r: Results) -> str:
+    count = 0
+    for folder, _, names in os.walk(os.path.join(r.root, "tests")):
+        for name in names:
+            if name.endswith(".py"):
+                with open(os.path.join(folder, name)) as f:
+                    count += len(re.findall(r"@pytest\.mark\.xfail\(strict=True", f.read()))
+    return {1: "One known limit is a strict xfail", 2: "Two known limits are strict xfails"}.get(
+        count, f"{count} known limits are strict xfails")
+
+
+QUOTES = [
+    Quote("float32 leaves {} of cable and {} of boom benchmark plans", TENSION_CPU,
+          lambda r: (tension_not_optimal(r, "cable"), tension_not_optimal(r, "boom"))),
+    Quote("In the same run the reference takes {} ms per cable solve and {} ms per boom solve", TENSION_CPU,
+          lambda r: (sig(r.get(TENSION_CPU, "reference", "cable", "s_per_solve") * 1e3),
+                     sig(r.get(TENSION_CPU, "reference", "boom", "s_per_solve") * 1e3, 3))),
+    Quote("the batched planner is {}x that on 2 CPU cores", TENSION_CPU,
+          lambda r: f"{r.get(TENSION_CPU, 'headline', 'speedup_vs_paper_baseline'):.0f}"),
+    Quote("> 1e5/s on 2 cores: {}x short; > 1e7/s on an H100: {}x short for float32", TENSION_CPU,
+          lambda r: (span([1e5 / row["solves_per_s"] for rows in r.get(TENSION_CPU, "jax").values() for row in rows]),
+                     span([1e7 / row["solves_per_s"] for m in ("cable", "boom")
+                           for row in r.get(TENSION_GPU, "jax", f"{m}/float32") if row["batch"] == max(
+                               x["batch"] for x in r.get(TENSION_GPU, "jax", f"{m}/float32"))]))),
+    Quote("and {}x on the H100 (against the same re-solve on the GPU host's CPU)", TENSION_GPU,
+          lambda r: f"{r.get(TENSION_GPU, 'headline', 'speedup_vs_paper_baseline'):,.0f}"),
+    Quote("memory-bound: {}/s at batch {} falling to {}/s at {}", WRENCH_GPU,
+          lambda r: (lambda rows: (sci(rows[0]["checks_per_s"]), sci(rows[0]["batch"]).replace("1.0e", "1e"),
+                                   sci(rows[-1]["checks_per_s"]), sci(rows[-1]["batch"]).replace("1.0e", "1e")))(
+              sorted((x for x in r.get(WRENCH_GPU, "rows") if x["dtype"] == "float32"), key=lambda x: x["batch"]))),
+    Quote("dominated by compilation ({} of {} s: four programs, cables/booms x 1/4 poses; the kernels alone run {} "
+          "trials/s)", MC_GPU,
+          lambda r: (sig(r.get(MC_GPU, "runs", "cached", "timings_s", "compile")),
+                     sig(r.get(MC_GPU, "runs", "cached", "wall_s"), 3),
+                     sci(r.get(MC_GPU, "runs", "cached", "trials_per_s_kernels")))),
+    Quote("float32 alone, {} of {} trials differ on the H100 ({} %, above the 0.01 % goal), every one within {} N of "
+          "a boundary", AGREE_GPU,
+          lambda r: (str(r.get(AGREE_GPU, "n_disagree")), f"{r.get(AGREE_GPU, 'n_trials'):,}",
+                     pct(1 - r.get(AGREE_GPU, "identical_fraction")),
+                     small(max(r.get(AGREE_GPU, "max_abs_margin_of_disagreements"),
+                               r.get(AGREE_GPU, "max_abs_slack_of_disagreements"))))),
+    Quote("({} of {} trials on the CPU, {} %; see \"Every random draw\"): on the CPU that makes all {} outcomes "
+          "identical", AGREE,
+          lambda r: (str(r.get(AGREE, "n_refined_float64")), f"{r.get(AGREE, 'n_trials'):,}",
+                     sig(100 * r.get(AGREE, "n_refined_float64") / r.get(AGREE, "n_trials")),
+                     f"{r.get(AGREE, 'n_trials'):,}" if r.get(AGREE, "identical_fraction") == 1 else "(not all)")),
+    Quote("a synthetic {}-trial run (`rbmc.dash.synthetic`) builds in ~{} s into {} MB", DASH,
+          lambda r: (sci(r.get(DASH, "n_trials")).replace("1.0e", "1e"), sig(r.get(DASH, "best_build_s"), 1),
+                     sig(r.get(DASH, "rrd_mb")))),
+    Quote("Where both proved optimality ({} instances), fast and paper agree exactly (relative difference {})",
+          STANCE_BOTH, lambda r: (str(sum(1 for x in r.get(STANCE_BOTH, "rows")
+                                          if x["formulation"] == "paper" and x["status"] == "optimal")),
+                                  f"{r.get(STANCE_BOTH, 'fast_vs_paper_max_rel_diff'):g}")),
+    Quote("This version's search takes {} s median on the five 30-site hold caves against {} s for", "results/bench/stance-search.json",
+          lambda r: (sig(r.get("results/bench/stance-search.json", "summary", "current", "median_s"), 3),
+                     sig(r.get("results/bench/stance-search.json", "summary", "baseline", "median_s"), 3))),
+    Quote("{}: float32 facets on stances whose tension bounds span 1e3-1e6 N", "tests/ (xfail markers)",
+          _strict_xfails),
+]
+
+
+# --- check / write ------------------------------------------------------------------------------
+
+def render(readme: str, r: Results) -> str:
+    """readme with every generated block rewritten from the JSONs."""
+    def sub(m: re.Match) -> str:
+        name = m.group("name")
+        if name not in TABLES:
+            raise SourceError(f"README.md: unknown generated block {name!r} (known: {', '.join(TABLES)})")
+        return m.group(1) + TABLES[name](r) + m.group(4)
+
+    return BLOCK.sub(sub, readme)
+
+
+def problems(readme: str, r: Results) -> list[str]:
+    """Every disagreement between readme and the JSONs, one message each (empty when they agree)."""
+    out = []
+    names = [m.group("name") for m in BLOCK.finditer(readme)]
+    out += [f"README.md: no generated block {n!r} (add <!-- generated: {n} --> ... <!-- /generated -->)"
+            for n in TABLES if n not in names]
+    out += [f"README.md: block {n!r} appears {names.count(n)} times" for n in set(names) if names.count(n) > 1]
+    try:
+        fresh = render(readme, r)
+    except SourceError as e:
+        return out + [str(e)]
+    for m_old, m_new in zip(BLOCK.finditer(readme), BLOCK.finditer(fresh)):
+        if m_old.group("body") != m_new.group("body"):
+            diff = difflib.unified_diff(m_old.group("body").splitlines(), m_new.group("body").splitlines(),
+                                        "README.md", "from the JSONs", lineterm="", n=0)
+            out.append(f"README.md block {m_old.group('name')!r} differs from the JSONs "
+                       f"(python experiments/readme_tables.py --write):\n" + "\n".join(diff))
+    flat = " ".join(readme.split())  # a quoted phrase may wrap across lines
+    for q in QUOTES:
+        try:
+            want = q.expected(r)
+        except SourceError as e:
+            out.append(str(e))
+            continue
+        if " ".join(want.split()) not in flat:
+            out.append(f"README.md does not say {want!r} ({q.source}); the quoted number must match")
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    mode = ap.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--check", action="store_true", help="exit 1 when README.md disagrees with the JSONs")
+    mode.add_argument("--write", action="store_true", help="rewrite README.md's generated blocks")
+    ap.add_argument("--readme", default=os.path.join(ROOT, "README.md"))
+    args = ap.parse_args(argv)
+    with open(args.readme) as f:
+        readme = f.read()
+    r = Results()
+    try:
+        if args.write:
+            new = render(readme, r)
+            if new != readme:
+                with open(args.readme, "w") as f:
+                    f.write(new)
+            print(f"{args.readme}: {len(BLOCK.findall(new))} generated blocks written")
+        found = problems(readme if args.check else new, r)
+    except SourceError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    for p in found:
+        print(p, file=sys.stderr)
+    return 1 if found else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,110 @@
+"""Every results number the README quotes comes from a JSON under results/: its generated tables
+equal what experiments/readme_tables.py writes from the JSONs, and each registered prose quote
+holds the JSON's number."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCRIPT = os.path.join(ROOT, "experiments", "readme_tables.py")
+_spec = importlib.util.spec_from_file_location("readme_tables", SCRIPT)
+rt = importlib.util.module_from_spec(_spec)
+sys.modules[_spec.name] = rt  # dataclasses look their module up there
+_spec.loader.exec_module(rt)
+
+with open(os.path.join(ROOT, "README.md")) as _f:
+    README = _f.read()
+
+
+def test_readme_tables_and_quotes_agree_with_the_results():
+    found = rt.problems(README, rt.Results())
+    assert not found, "\n\n".join(found)
+
+
+def test_every_table_has_exactly_one_block_and_every_quote_a_source():
+    names = [m.group("name") for m in rt.BLOCK.finditer(README)]
+    assert sorted(names) == sorted(rt.TABLES)
+    r = rt.Results()
+    rt.render(README, r)
+    for q in rt.QUOTES:
+        assert "{}" in q.text and q.expected(r)
+    assert {"results/bench/tension.json", "results/bench/tension-h100.json", "results/bench/stance.json",
+            "results/bench/stance-fast-alone.json", "results/paper/fig6.json"} <= r.used
+
+
+def test_a_changed_table_number_is_caught():
+    i = README.index("<!-- generated: tension-throughput -->")
+    row = README.index("| booms float64 |", i)
+    bad = README[:row] + README[row:].replace("9.6e3", "1.1e4", 1)
+    found = rt.problems(bad, rt.Results())
+    assert len(found) == 1 and "'tension-throughput' differs" in found[0] and "+| booms float64 | 9.6e3" in found[0]
+    assert rt.render(bad, rt.Results()) == README  # --write restores it
+
+
+def test_a_changed_quoted_number_is_caught():
+    quote = "float32 leaves 3.3-4.3 % of cable"
+    assert quote in README
+    found = rt.problems(README.replace(quote, "float32 leaves 4-6 % of cable"), rt.Results())
+    assert found == ["README.md does not say 'float32 leaves 3.3-4.3 % of cable and 5.8-6.7 % of boom benchmark "
+                     "plans' (results/bench/tension.json); the quoted number must match"]
+
+
+def test_a_missing_block_is_caught():
+    start = README.index("<!-- generated: stance -->")
+    end = README.index("<!-- /generated -->", start) + len("<!-- /generated -->")
+    found = rt.problems(README[:start] + README[end:], rt.Results())
+    assert any("no generated block 'stance'" in p for p in found)
+
+
+def test_a_changed_json_number_and_a_missing_key_are_caught(tmp_path):
+    root = tmp_path / "repo"
+    shutil.copytree(os.path.join(ROOT, "results"), root / "results")
+    path = root / "results" / "bench" / "tension.json"
+    data = json.loads(path.read_text())
+    data["jax"]["boom/float64"][0]["solves_per_s"] = 1.1e4
+    path.write_text(json.dumps(data))
+    found = rt.problems(README, rt.Results(str(root)))
+    assert any("'tension-throughput' differs" in p for p in found)
+    assert any("'performance' differs" in p and "1.0e4-6.7e4" in p for p in found)
+    del data["reference"]
+    path.write_text(json.dumps(data))
+    found = rt.problems(README, rt.Results(str(root)))
+    assert "results/bench/tension.json: no reference/cable/s_per_solve (stopped at 'reference')" in found
+
+
+def test_stale_sources_are_marked():
+    r = rt.Results()
+    assert r.mark("results/bench/tension.json") == ""  # archival: still valid
+    assert r.mark("results/bench/sim.json") == rt.STALE  # made by 0.1.0, not listed
+    assert f"1.3e4-2.1e4{rt.STALE}" in rt.performance_table(r)
+
+
+def test_cli_check_exit_codes(tmp_path):
+    bad = tmp_path / "README.md"
+    bad.write_text(README.replace("| cables float32 | 3.5e4", "| cables float32 | 3.6e4"))
+    env = {**os.environ, "PYTHONPATH": ROOT}
+    run = subprocess.run([sys.executable, SCRIPT, "--check", "--readme", str(bad)], capture_output=True, text=True,
+                         env=env, timeout=120)
+    assert run.returncode == 1 and "'tension-throughput' differs" in run.stderr
+    run = subprocess.run([sys.executable, SCRIPT, "--write", "--readme", str(bad)], capture_output=True, text=True,
+                         env=env, timeout=120)
+    assert run.returncode == 0 and bad.read_text() == README
+
+
+@pytest.mark.parametrize("x, text", [(0.0588, "0.059"), (0.5026, "0.50"), (2.657, "2.7"), (30.004, "30"),
+                                     (120.01, "120"), (20.14, "20"), (9.6, "9.6")])
+def test_sig(x, text):
+    assert rt.sig(x) == text
+
+
+@pytest.mark.parametrize("x, text", [(9612.0, "9.6e3"), (67130.0, "6.7e4"), (1.0e6, "1.0e6"), (5.87e6, "5.9e6")])
+def test_sci(x, text):
+    assert rt.sci(x) == text
