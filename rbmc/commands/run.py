@@ -1,4 +1,4 @@
-"""``rbmc run [CONFIG] [--set key=value ...]``: evaluate a config (the built-in default if none)."""
+"""``rbmc run [CONFIG] [--set key=value ...]``: evaluate a config (the shipped default, the paper's Fig. 7 study, if none)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import sys
 
 def add_parser(sub) -> None:
     p = sub.add_parser("run", help="run the Monte-Carlo evaluation of a config (resumes a finished run directory)")
-    p.add_argument("config", nargs="?", help="TOML config (default: the built-in default config)")
+    p.add_argument("config", nargs="?", help="TOML config (default: the shipped default config = configs/default.toml, the paper's Fig. 7 study)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. --set tasks.trials=100 (sweep axes: --set sweep.caves.sites=[10,20])")
     p.add_argument("--output", help="run directory (default: the config's output)")

@@ -150,12 +150,27 @@ def _check_files(cfg: Config, source: str) -> None:
             raise ConfigError(f"{source}: caves.sites_file: {e}") from None
 
 
+DEFAULT_CONFIG = "default.toml"  # shipped in this package (rbmc/config/default.toml); configs/default.toml is it
+
+
+def default_config_text() -> str:
+    """The text of the shipped default config (the paper's Fig. 7 study), read from the package."""
+    from importlib.resources import files
+
+    return files("rbmc.config").joinpath(DEFAULT_CONFIG).read_text(encoding="utf-8")
+
+
 def load_config(path: str | os.PathLike | None = None, overrides: list[str] | None = None) -> Config:
-    """Read a TOML config (or the built-in default when ``path`` is None), apply ``key=value``
-    overrides, validate. Every failure is a ConfigError with one readable line."""
+    """Read a TOML config (or the shipped default config, rbmc/config/default.toml, when ``path``
+    is None), apply ``key=value`` overrides, validate. Every failure is a ConfigError with one
+    readable line."""
     if path is None:
-        data: dict = {}
         source = "default config"
+        try:
+            data: dict = tomllib.loads(default_config_text())
+        except (OSError, tomllib.TOMLDecodeError) as e:  # a broken installation, not a user error
+            raise ConfigError(f"default config (rbmc/config/{DEFAULT_CONFIG}): cannot be read ({e}); "
+                              "reinstall rbmc") from None
     else:
         p = os.fspath(path)
         source = p
