@@ -47,8 +47,9 @@ def test_impossible_wrenches_fail_geometrically(tmp_path):
 
 def test_weak_sites_fail_stochastically(tmp_path):
     # Mean strength ~1 N against ~5-15 N of tension needed to hold 37 N: essentially every
-    # geometrically feasible trial breaks a grasp.
-    top, _ = _run(tmp_path, "weak", ["caves.priors.normal_force=[1.0, 0.01]", "caves.priors.transverse_force=[0.8, 0.01]",
+    # geometrically feasible trial breaks a grasp. Unit site quality: with limit-surface quality
+    # the planner knows the sites are weak and no stance is feasible at all.
+    top, _ = _run(tmp_path, "weak", ["planning.quality='unit'", "caves.priors.normal_force=[1.0, 0.01]", "caves.priors.transverse_force=[0.8, 0.01]",
                                      "caves.priors.normal_stdev=[0.1, 0.01]", "caves.priors.transverse_stdev=[0.1, 0.01]",
                                      "tasks.wrench_std=[0.1,0.1,0.1,0.01,0.01,0.01]"])
     for g in _groups(top).values():
@@ -82,7 +83,7 @@ def test_same_config_same_bytes_and_chunking_invariance(tmp_path):
     cable = ra["morphology"] == 0
     # Cable margins are closed form (exact to rounding); boom margins come out of the tension
     # planner's iterative phase 1, whose result depends on the batch at its tolerance (~1e-6 rel).
-    np.testing.assert_allclose(ra["margin"][cable], rc["margin"][cable], rtol=1e-12)
+    np.testing.assert_allclose(ra["margin"][cable], rc["margin"][cable], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(ra["margin"][~cable], rc["margin"][~cable], rtol=1e-4, atol=1e-6)
     ja, jc = json.loads(sa), json.loads((c / "summary.json").read_bytes())
     for ga, gc in zip(ja["cells"][0]["groups"], jc["cells"][0]["groups"]):
@@ -164,3 +165,50 @@ def test_float32_refined_in_float64_matches_the_float64_run(tmp_path):
     # refined trials carry the float64 run's numbers
     np.testing.assert_allclose(f32["strength_slack"][refined & geo_ok], ref["strength_slack"][refined & geo_ok],
                                rtol=1e-5, atol=1e-5)
+
+
+def _quality_reference(cfg, family: str, assignment) -> np.ndarray:
+    """The paper's q_j (eq. 8, 11) of each boom's site, from the limit-surface formula in numpy:
+    95 % lower bound of the pull-out force along the nominal pull direction (site -> attachment
+    point at the first task pose) over t_max, clipped to [0, 1]."""
+    from scipy.stats import norm
+
+    from rbmc.mc.scenario import build_caves, build_robot, build_tasks
+    from rbmc.rotations import quat_to_matrix
+
+    robot = build_robot(cfg, "cable")
+    (cave,) = build_caves(cfg)
+    (task,) = build_tasks(cfg, robot, family, 0)
+    a = np.asarray(assignment)
+    attach = task.positions[0] + robot.attachments @ np.asarray(quat_to_matrix(task.quats[0])).T
+    pull = attach - cave.positions[a]
+    pull /= np.linalg.norm(pull, axis=1, keepdims=True)
+    theta = np.arccos(np.clip(np.sum(pull * cave.normals[a], axis=1), -1, 1))
+    fn, ft, sn, st = (x[a] for x in (cave.normal_force, cave.transverse_force, cave.normal_stdev, cave.transverse_stdev))
+    mu = np.where(theta > np.pi / 2, 0.0, fn * ft / np.sqrt((ft * np.cos(theta)) ** 2 + (fn * np.sin(theta)) ** 2))
+    sigma = sn + theta / (np.pi / 2) * (st - sn)
+    return np.clip((mu - norm.ppf(cfg.planning.confidence) * sigma) / robot.t_max, 0.0, 1.0)
+
+
+def test_limit_surface_quality_caps_every_evaluated_tension(tmp_path):
+    # eq. 11: with planning.quality = "limit-surface" each boom's tension is capped by t_max q_j at
+    # every sampled trial, not only in the stance planner (eq. 8); the caps bind (some tension sits
+    # at a cap below t_max), so an evaluator capping at t_max instead fails here.
+    top, d = _run(tmp_path, "caps", ["planning.quality='limit-surface'",
+                                     "tasks.families=['single_pose','pick_and_place']"])
+    cfg = load_config(None, BASE + ["planning.quality='limit-surface'"])
+    stances = json.loads((d / "cells/cell-0000/stances.json").read_text())
+    rec = read_parquet(str(d / "cells/cell-0000/records.parquet"))
+    fam_index, pl_index = {"single_pose": 0, "pick_and_place": 1}, {"naive": 0, "optimal": 1}
+    at_cap = 0
+    for s in stances:
+        q = _quality_reference(cfg, s["family"], s["assignment"])
+        upper = np.asarray(s["upper"])
+        np.testing.assert_allclose(upper, cfg.robot.t_max * q, rtol=1e-9, atol=1e-9)
+        assert upper.min() < 0.9 * cfg.robot.t_max, upper  # the quality matters for this stance
+        sel = ((rec["family"] == fam_index[s["family"]]) & (rec["planner"] == pl_index[s["planner"]])
+               & (rec["outcome"] != 1))  # geometrically feasible: a tension plan exists
+        t = rec["tension"][sel]
+        assert sel.sum() > 50 and np.all(t <= upper + 1e-7), (s["planner"], s["family"], np.max(t - upper))
+        at_cap += int(np.sum(np.any((t > upper - 1e-3) & (upper < cfg.robot.t_max - 1), axis=1)))
+    assert at_cap > 100
