@@ -142,17 +142,27 @@ def facets(generators, *, complete: bool = False, rtol: float | None = None) -> 
         in_complement = s_full <= rtol * jnp.maximum(s_full[..., :1], tiny)
         comp = jnp.swapaxes(u * in_complement[..., None, :], -1, -2)  # rows: complement basis or zero
         ext = jnp.concatenate([g, comp], axis=-2)
-        idx = subsets(n + 6)
     else:
         if n < 5:
             raise ValueError(f"facets: {n} generators cannot span R^6; use complete=True")
         ext = g
-        idx = subsets(n)
-    a = _cross5_all(ext)  # (..., m, 6), rows in the order of idx
+    # The cross products are taken of the *unit* generators: a_S is positively homogeneous in
+    # each row (a_S(c_1 g_1, ..) = c_1 .. c_5 a_S(g)), so the facet directions are the same, but
+    # a product of five tension bounds (1e6 N each: 1e30, squared 1e60) no longer overflows float32
+    # in the norm below, nor do 1e-6 N bounds underflow (a zero-length normal read as a facet
+    # 0 <= 0 . w <= 0, or every facet invalid, called far-outside wrenches inside). Zero rows
+    # (detached booms, unused complement slots) stay zero. Dividing by the largest entry first
+    # keeps the row norm itself from overflowing (float32 squares overflow above 1.8e19).
+    big = jnp.max(jnp.abs(ext), axis=-1, keepdims=True)
+    unit = ext / jnp.where(big > 0, big, 1.0)
+    row_norm = jnp.linalg.norm(unit, axis=-1, keepdims=True)
+    unit = unit / jnp.where(row_norm > 0, row_norm, 1.0)
+    a = _cross5_all(unit)  # (..., m, 6), rows in the order of subsets(n) (or subsets(n + 6))
     norm = jnp.linalg.norm(a, axis=-1)
-    row_norms = jnp.linalg.norm(ext, axis=-1)[..., idx]  # (..., m, 5)
-    eps = jnp.finfo(dtype).eps
-    valid = (norm > 1e3 * eps * jnp.prod(jnp.maximum(row_norms, 1e-300), axis=-1)) & (norm > jnp.finfo(dtype).tiny)
+    # |a_S| is the 5-volume spanned by five unit rows (<= 1; exactly 0 with a zero row): a facet
+    # is valid when it is well above the rounding of the minors (the same relative test as
+    # |a_S(g)| > 1e3 eps prod |g_i| on the unscaled rows).
+    valid = norm > 1e3 * jnp.finfo(dtype).eps
     a = a / jnp.where(valid, norm, 1.0)[..., None]
     proj = jnp.einsum("...mk,...nk->...mn", a, g)  # only real generators contribute to the support
     hi = jnp.sum(jnp.maximum(proj, 0.0), axis=-1)
