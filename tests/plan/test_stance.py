@@ -40,7 +40,12 @@ def test_seed0_optimal_matches_original(seed0):
     ref = reported_metric(robot, cave, task, SEED0_OPTIMAL, np.full(8, 30.0))
     np.testing.assert_allclose(ref, 31.5461, atol=1e-4)
     np.testing.assert_allclose(plan.metric, ref, rtol=1e-6)
-    assert sorted(plan.assignment.tolist()) != [] and len(set(plan.assignment.tolist())) == 8
+    # The planner's own assignment: 8 distinct sites of the 20, scoring the original's optimum
+    # when re-scored independently (plan.metric is not trusted for it).
+    a = plan.assignment.tolist()
+    assert len(a) == 8 and len(set(a)) == 8 and all(0 <= s < cave.n_sites for s in a), a
+    np.testing.assert_allclose(reported_metric(robot, cave, task, a, plan.upper), ref, rtol=1e-6)
+    np.testing.assert_allclose(plan.upper, 30.0)
     assert plan.incumbent_source in ("heuristic", "solver")
 
 

@@ -93,6 +93,40 @@ def _set(data, dotted, value):
     node[leaf] = value
 
 
+# Known-valid settings, one or more values per leaf (each validates on its own: checked below), so
+# that about half the generated configs are valid and must validate to exactly these values.
+VALID = {
+ "name": ["x", "a-b_c"], "seed": [0, 1, 12345, 2**31 - 1], "output": ["runs/x", "/tmp/x"],
+ "caves.count": [1, 2, 3], "caves.seed": [0, 5], "caves.sites": [8, 10, 12, 30], "caves.radius": [5.0, 10.0, 12.5],
+ "caves.length": [20.0, 40.0], "caves.normal_noise": [0.05, 0.1, 0.3],
+ "caves.priors.normal_force": [[40.0, 3.0], [100.0, 10.0]], "caves.priors.normal_stdev": [[3.0, 1.0], [1.0, 0.0]],
+ "caves.priors.transverse_force": [[20.0, 5.0], [30.0, 1.0]], "caves.priors.transverse_stdev": [[5.0, 1.0]],
+ "robot.morphologies": [["cable"], ["boom"], ["cable", "boom"]], "robot.n_booms": [6, 7, 8],
+ "robot.cone_half_angle_deg": [30.0, 90.0, 180.0], "robot.t_max": [10.0, 30.0, 1000.0],
+ "robot.shoulder_moment": [0.0, 1.0, 5.0], "robot.mass": [1.0, 10.0], "robot.gravity": [0.0, 3.71, 9.81],
+ "robot.body_size": [0.5, 1.0, 2.0],
+ "tasks.families": [["single_pose"], ["pick_and_place"], ["single_pose", "pick_and_place"]], "tasks.count": [1, 2],
+ "tasks.trials": [1, 5, 20, 1000], "tasks.object_mass": [0.0, 1.0, 5.0], "tasks.wrench_std": [[0.0] * 6, [1.0, 1.0, 1.0, 0.1, 0.1, 0.1]],
+ "tasks.position_std": [0.0, 0.05], "tasks.orientation_std_deg": [0.0, 2.0, 10.0], "tasks.sigma": [[1.0] * 6, [2.0, 1.0, 1.0, 0.5, 0.5, 0.5]],
+ "tasks.orientation_heuristic": [True, False], "tasks.single_pose.position": [[0.0, 0.0, 0.0], [1.0, 0.0, -2.0]],
+ "tasks.single_pose.position_range": [0.0, 0.5], "tasks.pick_and_place.pick": [[-2.0, 0.0, -8.0]],
+ "tasks.pick_and_place.place": [[2.0, 0.0, -8.0], [0.0, 1.0, -7.0]], "tasks.pick_and_place.lift": [0.5, 1.0],
+ "tasks.pick_and_place.position_range": [0.0, 0.2],
+ "planning.planners": [["naive"], ["optimal"], ["naive", "optimal"]], "planning.formulation": ["fast", "paper"],
+ "planning.quality": ["unit", "limit-surface"], "planning.confidence": [0.6, 0.95, 0.99], "planning.solver": ["highs", "scip"],
+ "planning.time_limit": [1.0, 30.0, 600.0], "planning.cache": [True, False],
+ "evaluation.chunk_size": [1, 32, 4096], "evaluation.dtype": ["auto", "float32", "float64"],
+ "evaluation.strength": ["limit-surface", "constant"], "evaluation.cone_check": [True, False],
+ "evaluation.progress": [True, False], "evaluation.shard": [True, False], "evaluation.refine_band": [0.0, 0.01, 1.0],
+ "physics.enabled": [False, True], "physics.max_trials": [1, 1024], "physics.duration": [0.5, 10.0],
+ "physics.physics_hz": [240.0, 480.0], "physics.control_hz": [60.0, 30.0], "physics.impulse_count": [0, 2],
+ "physics.impulse_force": [0.0, 3.0], "physics.impulse_torque": [0.0, 0.3], "physics.vibration_force_std": [0.0, 1.0],
+ "physics.vibration_torque_std": [0.0, 0.1], "physics.vibration_bandwidth": [1.0, 2.0], "physics.position_tolerance": [0.05, 0.1],
+ "physics.orientation_tolerance_deg": [5.0, 10.0], "physics.settle_time": [0.1, 2.0], "physics.dwell_time": [0.0, 1.0],
+ "physics.move_time": [1.0, 4.0], "physics.chunk_size": [1, 4096],
+}
+VALID_SETTINGS = [(k, v) for k, vs in VALID.items() for v in vs]
+
 mutation = st.one_of(
     st.tuples(st.just("set"), st.sampled_from(LEAVES), VALUES),
     st.tuples(st.just("unknown"), st.sampled_from(TABLES), st.sampled_from(["bogus", "trails", "Count", "seed2"])),
@@ -106,7 +140,7 @@ def _mutate(mutations):
     data = json.loads(json.dumps(BASE))
     named = []
     for kind, key, value in mutations:
-        if kind == "set":
+        if kind in ("set", "valid"):
             _set(data, key, value)
             named.append(key)
         elif kind == "unknown":
@@ -127,10 +161,46 @@ def _names_a_key(msg, named):
     return any(n in msg or n.rsplit(".", 1)[0] in msg for n in named)
 
 
+def _get(d, dotted):
+    for k in dotted.split("."):
+        d = d[k]
+    return d
+
+
+def _expected_values(good, bad_named):
+    """The valid settings (last one per key wins) that no hostile mutation touched."""
+    last = dict((k, v) for _, k, v in good)
+    clash = lambda k: any(k == b or k.startswith(b + ".") or b.startswith(k + ".") for b in bad_named)  # noqa: E731
+    return {k: v for k, v in last.items() if not clash(k)}
+
+
+# A config = 0-3 known-valid settings, then 0-2 hostile mutations (none in about half the cases).
+configs = st.tuples(st.lists(st.sampled_from(VALID_SETTINGS).map(lambda kv: ("valid", *kv)), max_size=3),
+                    st.lists(mutation, max_size=2))
+
+
+@pytest.mark.parametrize("key, value", VALID_SETTINGS, ids=str)
+def test_each_known_valid_setting_validates(key, value):
+    data, _ = _mutate([("valid", key, value)])
+    assert _get(validate(data).model_dump(), key) == value
+
+
+def _check_validated(cfg, good, bad_named):
+    assert isinstance(cfg, Config)
+    dump = cfg.model_dump()
+    for key, value in _expected_values(good, bad_named).items():
+        assert _get(dump, key) == value, (key, value)
+    assert cfg.tasks.trials >= 1 and cfg.caves.count >= 1 and cfg.robot.cone_half_angle_deg > 0
+    for v in (cfg.robot.t_max, cfg.caves.radius, cfg.planning.time_limit, *cfg.tasks.sigma):
+        assert math.isfinite(v) and v > 0
+
+
 @settings(max_examples=400)
-@given(st.lists(mutation, min_size=1, max_size=3))
-def test_mutated_configs_are_rejected_with_the_key_or_valid(mutations):
-    data, named = _mutate(mutations)
+@given(configs)
+def test_mutated_configs_are_rejected_with_the_key_or_valid(case):
+    good, bad = case
+    data, _ = _mutate(good + bad)
+    _, bad_named = _mutate(bad)
     TRIED["configs"] += 1
     t0 = time.perf_counter()
     try:
@@ -138,22 +208,26 @@ def test_mutated_configs_are_rejected_with_the_key_or_valid(mutations):
     except ConfigError as e:
         TRIED["rejected"] += 1
         msg = str(e)
-        assert "\n" not in msg and _names_a_key(msg, named), (msg, named)
+        assert bad, f"only known-valid settings {good}, yet rejected: {msg}"
+        assert "\n" not in msg and _names_a_key(msg, bad_named), (msg, bad_named)
     else:
         TRIED["valid"] += 1
-        assert isinstance(cfg, Config)
-        assert cfg.tasks.trials >= 1 and cfg.caves.count >= 1 and cfg.robot.cone_half_angle_deg > 0
-        for v in (cfg.robot.t_max, cfg.caves.radius, cfg.planning.time_limit, *cfg.tasks.sigma):
-            assert math.isfinite(v) and v > 0
+        TRIED["valid_with_hostile"] = TRIED.get("valid_with_hostile", 0) + bool(bad)
+        _check_validated(cfg, good, bad_named)
     assert time.perf_counter() - t0 < 5.0  # never a hang
 
 
 @settings(max_examples=150)
-@given(st.lists(mutation, min_size=1, max_size=2))
-def test_mutated_config_files_at_the_cli_exit_2_with_one_line(mutations):
-    """The same mutations written as TOML files through ``rbmc run`` (the evaluation itself is
-    stubbed out here: valid configs reach it validated; a sample runs for real below)."""
-    data, named = _mutate(mutations)
+@given(configs)
+def test_mutated_config_files_at_the_cli_exit_2_with_one_line(case):
+    """The same configs written as TOML files through ``rbmc run``. What is stubbed: only
+    ``rbmc.mc.run.run`` (the evaluation, ~30 s a config), after the CLI has read the file, applied
+    its options and validated; the stub asserts it receives exactly ``validate()`` of the data
+    written. The evaluation of valid configs through the same CLI path runs for real in
+    ``test_valid_config_files_run_for_real_at_the_cli`` and ``test_valid_extreme_configs_...``."""
+    good, bad = case
+    data, _ = _mutate(good + bad)
+    _, bad_named = _mutate(bad)
     TRIED["cli"] += 1
     reached = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -161,16 +235,47 @@ def test_mutated_config_files_at_the_cli_exit_2_with_one_line(mutations):
         with open(path, "w") as f:
             f.write(to_toml(data))
         err, out = io.StringIO(), io.StringIO()
-        stub = lambda cfg, output, **kw: reached.append(cfg) or {"complete": True, "cells": []}  # noqa: E731
+        stub = lambda cfg, output, **kw: reached.append((cfg, output, kw)) or {"complete": True, "cells": []}  # noqa: E731
         with mock.patch.object(mc_run, "run", stub), contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
             code = main(["run", path, "--output", os.path.join(tmp, "out"), "--no-progress"])
         lines = err.getvalue().strip().splitlines()
         if code == 2:
+            assert bad, (good, lines)
             assert len(lines) == 1 and lines[0].startswith("rbmc: error: ") and not reached, lines
             assert "cfg.toml" in lines[0] and "Traceback" not in lines[0]
-            assert _names_a_key(lines[0], named) or "not valid TOML" in lines[0], (lines, named)
+            assert _names_a_key(lines[0], bad_named) or "not valid TOML" in lines[0], (lines, bad_named)
         else:
-            assert code == 0 and len(reached) == 1 and isinstance(reached[0], Config), lines
+            assert code == 0 and len(reached) == 1, lines
+            cfg, output, kw = reached[0]
+            _check_validated(cfg, good, bad_named)
+            assert cfg == validate(data)
+            assert output == os.path.join(tmp, "out") and kw.get("progress") is False
+
+
+# Two tiny valid configs through ``rbmc run`` for real (no stub): exit 0, one summary with the
+# configured trials per group, records for each.
+@pytest.mark.parametrize("good", [
+    [("robot.morphologies", ["boom"]), ("tasks.trials", 5), ("seed", 12345)],
+    [("planning.planners", ["naive"]), ("tasks.trials", 5), ("caves.sites", 12), ("evaluation.dtype", "float32")],
+], ids=["boom-seed", "naive-float32"])
+def test_valid_config_files_run_for_real_at_the_cli(tmp_path, good):
+    data, _ = _mutate([("valid", k, v) for k, v in good])
+    path = tmp_path / "cfg.toml"
+    path.write_text(to_toml(data))
+    out = tmp_path / "out"
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = main(["run", str(path), "--output", str(out), "--no-progress"])
+    assert code == 0, err.getvalue()
+    TRIED["runs"] += 1
+    with open(out / "summary.json") as f:
+        top = json.load(f)
+    assert top["complete"] and [c["status"] for c in top["cells"]] == ["done"]
+    (group,) = top["cells"][0]["groups"]
+    assert group["n_trials"] == 5 and group["planner"] == data["planning"]["planners"][0]
+    assert group["morphology"] == data["robot"]["morphologies"][0]
+    rec = read_parquet(str(out / "cells/cell-0000/records.parquet"))
+    assert rec["outcome"].size == 5
 
 
 def test_booleans_are_not_numbers_and_output_is_not_empty():
@@ -298,11 +403,13 @@ def test_valid_extreme_configs_run_to_valid_results(tmp_path, name):
 # ---------------------------------------------------------------------------------------------
 # API entry points: concrete bad values raise ValueError naming the argument.
 
-BAD_NUM = st.sampled_from([math.nan, math.inf, -math.inf, -1.0, "x", None, [1.0, 2.0]])
+BAD_NUM = [math.nan, math.inf, -math.inf, -1.0, "x", "40", None, [1.0, 2.0], True, False]
 
 
-@settings(max_examples=60)
-@given(field=st.sampled_from(["t_max", "shoulder_moment", "mass", "gravity", "cone_half_angle"]), value=BAD_NUM)
+# True / False and numeric strings are not numbers (issue 16 section 3: the package-wide numeric
+# validator rejects them, naming the field).
+@pytest.mark.parametrize("value", BAD_NUM, ids=repr)
+@pytest.mark.parametrize("field", ["t_max", "shoulder_moment", "mass", "gravity", "cone_half_angle"])
 def test_robot_rejects_bad_numbers(field, value):
     from rbmc.models import Robot
 
@@ -311,54 +418,105 @@ def test_robot_rejects_bad_numbers(field, value):
         Robot(**{field: value})
 
 
-@settings(max_examples=60)
-@given(arg=st.sampled_from(["time_limit", "confidence", "method", "formulation", "solver", "quality", "seed",
-                            "n_starts"]),
-       value=st.sampled_from([math.nan, math.inf, -1.0, 0.0, 1.0, "genius", None, True, -3]))
+PLAN_ARGS = ["time_limit", "confidence", "method", "formulation", "solver", "quality", "seed", "n_starts"]
+PLAN_VALUES = [math.nan, math.inf, -1.0, 0.0, 1.0, "genius", None, True, -3]
+
+
+# Every (argument, value) pair, so that each case is visible in the report. The one valid pair
+# (a 1 s time limit) must plan; True is not a number (rejected, naming the argument: this needs
+# the package-wide numeric validator, issue 16 section 3).
+@pytest.mark.parametrize("value", PLAN_VALUES, ids=repr)
+@pytest.mark.parametrize("arg", PLAN_ARGS)
 def test_plan_stance_rejects_bad_arguments(arg, value):
     from rbmc.models import Robot, hold_task, sample_cave
     from rbmc.plan.stance import plan_stance
 
-    if arg == "time_limit" and value is not None and not isinstance(value, str) and value == 1.0:
-        return  # a valid 1 s limit (rbmc._validate.number also reads True as 1.0: reported)
     TRIED["api"] += 1
     robot = Robot()
     kwargs = {arg: value}
     method = kwargs.pop("method", "heuristic")
+    if arg == "time_limit" and type(value) is float and value == 1.0:
+        plan = plan_stance(robot, sample_cave(8, 0), hold_task(robot), method, **kwargs)
+        assert plan.status == "feasible" and sorted(set(plan.assignment.tolist())) == sorted(plan.assignment.tolist())
+        assert math.isfinite(plan.metric) and plan.metric > 0
+        return
     with pytest.raises(ValueError, match=arg):
         plan_stance(robot, sample_cave(8, 0), hold_task(robot), method, **kwargs)
 
 
-@settings(max_examples=40)
-@given(arg=st.sampled_from(["G", "w", "upper", "mu", "sigma", "shoulder"]),
-       bad=st.sampled_from(["nan", "inf", "neg", "zero", "shape"]))
+def _tension_args():
+    rng = np.random.default_rng(0)
+    return {"G": rng.normal(size=(6, 8)), "w": rng.normal(size=6), "upper": np.full(8, 30.0),
+            "mu": np.full(8, 30.0), "sigma": np.full(8, 6.0), "shoulder": 8.0}
+
+
+def _spoil(x, bad):
+    x = np.array(x, float)
+    if bad == "nan":
+        return np.full_like(x, np.nan)
+    if bad == "inf":
+        return np.full_like(x, np.inf)
+    if bad == "neg":
+        return -np.abs(x) - 1
+    if bad == "zero":
+        return np.zeros_like(x)
+    return np.ones(x.shape + (5,)) if x.ndim else np.ones(7)  # "shape"
+
+
+# The contract of ``solve_tensions``'s argument check: non-finite values and wrong shapes are
+# rejected for every argument, negative values where a bound belongs (upper, sigma, shoulder) and
+# a zero sigma. Everything else is a valid (if odd) instance and must be solved: checked below.
+REJECTS = {(arg, bad) for arg in ("G", "w", "upper", "mu", "sigma", "shoulder") for bad in ("nan", "inf", "shape")
+           if (arg, bad) != ("shoulder", "shape")} | {("upper", "neg"), ("sigma", "neg"), ("shoulder", "neg"),
+                                                         ("sigma", "zero")}
+
+
+@pytest.mark.parametrize("bad", ["nan", "inf", "neg", "zero", "shape"])
+@pytest.mark.parametrize("arg", ["G", "w", "upper", "mu", "sigma", "shoulder"])
 def test_solve_tensions_rejects_bad_arrays(arg, bad):
     from rbmc.plan.tension import solve_tensions
 
-    rng = np.random.default_rng(0)
-    args = {"G": rng.normal(size=(6, 8)), "w": rng.normal(size=6), "upper": np.full(8, 30.0),
-            "mu": np.full(8, 30.0), "sigma": np.full(8, 6.0), "shoulder": 8.0}
-    x = np.array(args[arg], float)
-    if bad == "nan":
-        x = np.where(np.ones_like(x, bool), np.nan, x)
-    elif bad == "inf":
-        x = np.full_like(x, np.inf)
-    elif bad == "neg":
-        x = -np.abs(x) - 1
-    elif bad == "zero":
-        x = np.zeros_like(x)
-    else:
-        x = np.ones(x.shape + (5,)) if x.ndim else np.ones(7)
-    args[arg] = x
-    if bad == "shape" and arg == "shoulder":
-        return  # a (7,) shoulder is a valid batch of 7 instances
-    rejects = bad in ("nan", "inf", "shape") or (bad == "neg" and arg in ("upper", "sigma", "shoulder")) or (
-        bad == "zero" and arg == "sigma")
-    if not rejects:
-        return  # a valid (if odd) instance: covered by the numerical tests
+    args = _tension_args()
+    args[arg] = _spoil(args[arg], bad)
     TRIED["api"] += 1
-    with pytest.raises(ValueError, match=arg if bad != "shape" or arg in ("G", "w", "upper", "mu", "sigma") else ""):
-        solve_tensions(**args)
+    if (arg, bad) in REJECTS:
+        with pytest.raises(ValueError, match=arg):
+            solve_tensions(**args)
+        return
+    _assert_solved_like_the_reference(args, batch=(7,) if (arg, bad) == ("shoulder", "shape") else ())
+
+
+def _assert_solved_like_the_reference(args, batch):
+    """A valid odd instance (negative/zero G, w or mu, all booms detached, shoulder 0, a batch of
+    shoulders): finite, flagged consistently, phase-1 margin equal to the SOCP's (HiGHS/Clarabel
+    reference), and log_p the exact objective at t (scipy's log_ndtr)."""
+    from scipy.special import log_ndtr
+
+    from rbmc.plan.tension import TensionStatus, solve_tensions, wrench_margin_reference
+
+    plan = solve_tensions(**args)
+    t, margin, feasible = np.asarray(plan.t), np.asarray(plan.margin), np.asarray(plan.feasible)
+    status, log_p = np.asarray(plan.status), np.asarray(plan.log_p)
+    assert t.shape == batch + (8,) and margin.shape == batch
+    assert np.all(np.isfinite(t)) and np.all(np.isfinite(margin)) and np.all(np.isfinite(log_p))
+    assert np.array_equal(feasible, margin > 0)
+    G, w, up, mu, sig = (np.asarray(args[k], float) for k in ("G", "w", "upper", "mu", "sigma"))
+    T = up.max() if up.max() > 0 else 1.0
+    for i, sh in enumerate(np.broadcast_to(np.asarray(args["shoulder"], float), batch).reshape(-1) if batch
+                           else [float(args["shoulder"])]):
+        idx = (i,) if batch else ()
+        ref, _ = wrench_margin_reference(G, w, up, sh)
+        if math.isinf(ref):  # w's forces outside the span of the attached booms
+            assert status[idx] == TensionStatus.OUT_OF_SPAN and not feasible[idx]
+        else:
+            # The interior point stops at a float64 gap of ~1e-10 (scaled by T); 1e-6 T leaves room
+            # for the SOCP solver's own accuracy (Clarabel, ~1e-8 relative).
+            assert abs(margin[idx] - ref) <= 1e-6 * T, (margin[idx], ref)
+            if abs(ref) > 1e-6 * T:
+                assert bool(feasible[idx]) == (ref > 0)
+        exact = np.sum(np.where(up > 0, log_ndtr((mu - t[idx]) / sig), 0.0))
+        assert log_p[idx] == pytest.approx(exact, rel=1e-9, abs=1e-12)
+        assert log_p[idx] <= 0.0
 
 
 def test_report_counts(capsys):

@@ -13,6 +13,7 @@ import scipy.optimize
 jax.config.update("jax_enable_x64", True)
 
 from rbmc.models import Cave, Robot, cube_corners  # noqa: E402
+from rbmc.plan.tension import wrench_margin_reference  # noqa: E402
 from rbmc.wrench import facets, unit_wrenches  # noqa: E402
 from rbmc.workspace import (  # noqa: E402
     WorkspaceOptions, check_points, fast_facets, grid_points, grid_volume, inside_cylinder, body_corners,
@@ -111,7 +112,6 @@ def test_boom_membership_matches_clarabel_socp(cave):
 
 
 def test_shoulder_margin_brackets_and_agrees_with_tension_phase1(cave):
-    tension = pytest.importorskip("rbmc.plan.tension")
     robot = Robot(morphology="boom")
     rng = np.random.default_rng(2)
     pts = rng.uniform(-6, 6, (24, 3))
@@ -124,7 +124,7 @@ def test_shoulder_margin_brackets_and_agrees_with_tension_phase1(cave):
         assert float(m.lower) <= float(m.upper) + 1e-9
         assert float(m.upper) - float(m.lower) < 1e-2  # the barrier converged
         assert np.linalg.norm(m.tau) <= 8.0 + 1e-9
-        ref, _ = tension.wrench_margin_reference(G, np.asarray(w), np.full(8, 30.0), shoulder=8.0)
+        ref, _ = wrench_margin_reference(G, np.asarray(w), np.full(8, 30.0), shoulder=8.0)
         if abs(ref) > 1e-5 and abs(float(m.lower)) > 1e-5:
             assert (float(m.lower) >= 0) == (ref >= 0), (p, float(m.lower), ref)
             n_checked += 1
