@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 jax.config.update("jax_enable_x64", True)
 
 from rbmc.models import cube_corners  # noqa: E402
-from rbmc.plan.tension import solve_tensions, solve_tensions_reference, wrench_margin_reference  # noqa: E402
+from rbmc.plan.tension import ipm, solve_tensions, solve_tensions_reference, wrench_margin_reference  # noqa: E402
 from rbmc.wrench import contains, default_tol, facets, is_degenerate, signed_distance, unit_wrenches  # noqa: E402
 from scipy.optimize import lsq_linear  # noqa: E402
 
@@ -78,8 +78,6 @@ _membership = {c: jax.jit(lambda G, u, w, c=c: (lambda f: (contains(f, w), signe
 @given(batch=batches)
 def test_membership_matches_the_lp_on_degenerate_stances(dtype, complete, batch):
     seed, kinds, scale, (lo, hi) = batch
-    if dtype == "float32" and hi >= 1e6:
-        return  # bounds spread over > 1e3 in float32: the strict xfail below
     G, w, up = _batch(seed, kinds, scale, lo, hi)
     dt = jnp.dtype(dtype)
     inside, sd, f = _membership[complete](jnp.asarray(G, dt), jnp.asarray(up, dt), jnp.asarray(w, dt))
@@ -160,26 +158,46 @@ def test_tensions_finite_flagged_and_match_the_reference(dtype, boom, batch, str
             assert np.all(t[b] >= -tol * T) and np.all(t[b] <= up[b] + tol * T)
             rows = slice(0, 3) if boom else slice(0, 6)
             res = np.abs(G[b][rows] @ t[b] - w[b][rows]).max()
-            assert res <= 1e3 * tol * (T + np.abs(w[b]).max()), (b, res)
+            # The planner works in x = t / T in [0, 1]^n (T = max upper) and keeps the equality by
+            # construction (x = x0 + N z, N the null space of the equality rows): each x_i carries an
+            # absolute rounding error of a few eps, so the residual is bounded by rounding alone,
+            # c eps (T sum_i |g_i| + |w|), c = 2 n (a length-n sum's rounding, n per x_i, once for
+            # x0's refined solve and once for x0 + N z), w and G read in this dtype. Measured over
+            # 400 feasible-or-not instances of these batches per case: at most 0.37 eps (...).
+            eps = np.finfo(dtype).eps
+            bound = 2 * N * eps * (T * np.linalg.norm(G[b][rows], axis=0).sum() + np.linalg.norm(w[b][rows]))
+            assert res <= bound, (b, kinds, status[b], res, bound)
             if boom:
                 assert np.linalg.norm(w[b][3:] - G[b][3:] @ t[b]) <= 8.0 * (1 + 1e2 * tol)
             if ref.feasible and decided and status[b] == 0:
-                # The interior point is at least as good as SLSQP, up to tolerance.
-                assert log_p[b] >= ref.log_p - 1e2 * tol * (1 + abs(ref.log_p)), (b, log_p[b], ref.log_p)
+                # The interior point is at least as good as SLSQP up to its stopping rule (OPTIMAL:
+                # complementarity <= gap2, log-probability units; dual residual <= res relative to
+                # 1 + |grad f|, over the scaled box of diameter sqrt(n), with |grad f| ~ 1 + |log_p|)
+                # plus the rounding of the n terms of log_p in this dtype. float32: 6e-4 (1 + |log_p|)
+                # (it was 0.2 (1 + |log_p|)); measured shortfall at most 3.5e-6 (1 + |log_p|).
+                st_tol = ipm.tolerances(jnp.dtype(dtype))
+                eps = np.finfo(dtype).eps
+                slack = st_tol.gap2 + (np.sqrt(N) * st_tol.res + N * eps) * (1 + abs(ref.log_p))
+                assert log_p[b] >= ref.log_p - slack, (b, log_p[b], ref.log_p, slack)
 
 
+# Formerly a strict xfail: with bounds of 1e3-1e6 N the float32 cross products of five generators
+# (~1e30) overflowed in their norm, every normal became 0 and this wrench, 918 N outside Z, had
+# signed distance 0.0 ("inside"); 1e-6 N bounds underflowed the same way. ``facets`` now takes
+# the cross products of the unit generators. Checked against the bounded least squares (distance
+# to Z) and the float64 signed distance, to the float32 tolerance ``default_tol``.
 @pytest.mark.parametrize("complete", [False, True])
-@pytest.mark.xfail(strict=True, reason="rbmc.wrench.facets in float32 on a badly scaled stance (boom bounds "
-                   "1e3-1e6 N, so generator norms span 1e3): a wrench 860 N outside the wrench space gets signed "
-                   "distance 0.0 and counts as inside (float64: -863). The float32 (GPU) cable check is exposed "
-                   "when qualities spread over 1e3; the evaluator also ANDs the tension planner's phase 1.")
-def test_float32_facets_on_a_badly_scaled_stance(complete):
-    G, w, up = _batch(0, ["random"], 40.0, 1e3, 1e6)
-    dist = np.linalg.norm(G[4] @ lsq_linear(G[4], w[4], bounds=(0, up[4])).x - w[4])
-    assert dist > 800
-    inside, _, _ = _membership[complete](jnp.asarray(G, jnp.float32), jnp.asarray(up, jnp.float32),
-                                     jnp.asarray(w, jnp.float32))
-    assert not bool(inside[4])
+@pytest.mark.parametrize("lo, hi, j", [(1e3, 1e6, 4), (1e-6, 1e-3, 4)])
+def test_float32_facets_on_a_badly_scaled_stance(complete, lo, hi, j):
+    G, w, up = _batch(0, ["random"], 40.0 if lo > 1 else 1e-3, lo, hi)
+    dist = np.linalg.norm(G[j] @ lsq_linear(G[j], w[j], bounds=(0, up[j])).x - w[j])
+    assert dist > 1e-3 * np.linalg.norm(w[j])  # clearly outside: not a boundary case
+    inside, sd, f = _membership[complete](jnp.asarray(G, jnp.float32), jnp.asarray(up, jnp.float32),
+                                          jnp.asarray(w, jnp.float32))
+    _, sd64, _ = _membership[complete](jnp.asarray(G), jnp.asarray(up), jnp.asarray(w))
+    assert not bool(inside[j])
+    assert abs(float(sd[j]) - float(sd64[j])) <= float(default_tol(f)[j]), (float(sd[j]), float(sd64[j]))
+    assert 0 < -float(sd64[j]) <= dist * (1 + 1e-6)  # outside, the facet violation is at most the distance
 
 
 # Formerly a strict xfail (the full-space phase 1 returned UNDECIDED here, margin ~ -6e10); the
