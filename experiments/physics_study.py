@@ -99,6 +99,9 @@ def main(argv=None) -> int:
     ap.add_argument("--save-stances", default=None, help="write the planned stances to this JSON file")
     ap.add_argument("--plan-only", action="store_true", help="plan (and save) the stances, do not simulate")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--quality", choices=["limit-surface", "unit"], default="limit-surface",
+                    help="site quality in planning and in the tension caps t_max q (eq. 8, 11): the paper's "
+                         "model (limit-surface, default) or the original code's q = 1 (unit)")
     ap.add_argument("--out", default=os.path.join(ROOT, "results", "paper", "physics.json"))
     ap.add_argument("--note", default="")
     args = ap.parse_args(argv)
@@ -109,32 +112,36 @@ def main(argv=None) -> int:
     task = hold_task(robot, position_var=(0.01, 0.01, 0.01), orientation_var=math.radians(2.0) ** 2)
     planner = default_planner()
     caves = [sample_cave(args.sites, seed) for seed in range(1 if args.fixed else args.caves)]
-    stances = []  # (cave_index, planner_name, assignment, metric, status)
+    stances = []  # (cave_index, planner_name, assignment, metric, status, upper)
     if args.stances:
         with open(args.stances) as f:
             saved = json.load(f)
         if saved["caves"] != len(caves) or saved["sites"] != args.sites:
             raise ValueError(f"--stances: planned for {saved['caves']} caves of {saved['sites']} sites, "
                              f"asked for {len(caves)} of {args.sites}")
-        stances = [(s["cave"], s["planner"], np.array(s["assignment"]), s["metric"], s["status"])
-                   for s in saved["stances"]]
+        if saved.get("quality", "unit") != args.quality:
+            raise ValueError(f"--stances: planned with quality {saved.get('quality', 'unit')!r}, asked for {args.quality!r}")
+        stances = [(s["cave"], s["planner"], np.array(s["assignment"]), s["metric"], s["status"],
+                    np.array(s.get("upper", [robot.t_max] * robot.n_booms))) for s in saved["stances"]]
     for ci, cave in enumerate([] if args.stances else caves):
         for name in ("optimal", "naive"):
             if args.fixed:
-                stances.append((ci, name, np.array(SEED0_FIXED[name]), None, "fixed"))
+                stances.append((ci, name, np.array(SEED0_FIXED[name]), None, "fixed", np.full(robot.n_booms, robot.t_max)))
                 continue
             from rbmc.plan.stance import plan_stance
 
-            plan = plan_stance(robot, cave, task, name, time_limit=120.0)
-            stances.append((ci, name, np.asarray(plan.assignment), float(plan.metric), plan.status))
+            plan = plan_stance(robot, cave, task, name, quality=args.quality, time_limit=120.0)
+            stances.append((ci, name, np.asarray(plan.assignment), float(plan.metric), plan.status,
+                            np.asarray(plan.upper, float)))
             print(f"cave {ci} {name:8s}: {plan.assignment.tolist()} metric {plan.metric:.3f} ({plan.status})",
                   flush=True)
 
     if args.save_stances:
         with open(args.save_stances, "w") as f:
-            json.dump({"provenance": provenance(), "caves": len(caves), "sites": args.sites, "stances": [
-                {"cave": ci, "planner": n, "assignment": [int(x) for x in a], "metric": m, "status": st}
-                for ci, n, a, m, st in stances]}, f, indent=1)
+            json.dump({"provenance": provenance(), "caves": len(caves), "sites": args.sites, "quality": args.quality,
+                       "stances": [{"cave": ci, "planner": n, "assignment": [int(x) for x in a], "metric": m,
+                                    "status": st, "upper": [float(u) for u in up]}
+                                   for ci, n, a, m, st, up in stances]}, f, indent=1)
     if args.plan_only:
         return 0
     model = make_sim_model(robot, caves[0])  # the cave geometry is shared (same radius/axis); sites are per trial
@@ -145,12 +152,12 @@ def main(argv=None) -> int:
         options = PhysicsOptions(duration=args.duration, settle_time=min(2.0, args.duration / 2),
                                  impulse_start=min(0.5, args.duration / 4), chunk_size=args.chunk, **dist_kw)
         parts, meta = [], []
-        for si, (ci, name, assignment, metric, status) in enumerate(stances):
+        for si, (ci, name, assignment, metric, status, upper) in enumerate(stances):
             if np.any(assignment < 0):
                 continue  # no stance: nothing to simulate
             # Same key per (cave, level) for both planners: common random numbers (same task draws).
             key = jax.random.fold_in(jax.random.fold_in(root, ci), li)
-            parts.append(make_trials(model, options, caves[ci], assignment, task, args.trials, key))
+            parts.append(make_trials(model, options, caves[ci], assignment, task, args.trials, key, upper=upper))
             meta.append((ci, name, assignment, metric, status))
         trials = concat_trials(parts)
         t0 = time.perf_counter()
@@ -183,6 +190,7 @@ def main(argv=None) -> int:
         "provenance": provenance(),
         "note": args.note, "machine": platform.node(), "backend": jax.default_backend(), "device": str(dev),
         "wall_s": round(time.perf_counter() - t_total, 1), "seed": args.seed, "sites": args.sites,
+        "quality": args.quality,
         "task": "hold at the origin, wrench var (1,1,1,.1,.1,.1), position var 0.01 m^2/axis, orientation 2 deg stdev",
         "physics": {k: v for k, v in options.__dict__.items() if k not in LEVELS["disturbed"]},
         "levels": LEVELS, "pooled": pooled(groups), "groups": groups,
