@@ -31,7 +31,15 @@ def run(args) -> int:
     else:
         from rbmc.mc.run import run as run_local
 
-        top = run_local(cfg, output, progress=False if args.no_progress else None, log=_log)
+        if args.no_progress or not cfg.evaluation.progress:
+            top = run_local(cfg, output, progress=False, log=_log)
+        elif sys.stderr.isatty():  # a live rich view; elsewhere one plain line per stage (progress=True)
+            from rbmc.commands.progress_view import RichStages
+
+            with RichStages() as view:
+                top = run_local(cfg, output, progress=view, log=_log)
+        else:
+            top = run_local(cfg, output, progress=True, log=_log)
     from rbmc.commands.summary import print_summary
 
     print_summary(top)

@@ -20,6 +20,7 @@ from rbmc.config import Config
 from rbmc.mc import kernels
 from rbmc.mc.devices import Placement
 from rbmc.mc.outcomes import Outcome
+from rbmc.mc.progress import NullProgress, Progress, as_progress
 from rbmc.mc.scenario import FAMILY_INDEX, build_caves, build_robot, build_tasks
 from rbmc.plan.stance import StancePlan, plan_stance
 
@@ -59,12 +60,15 @@ def resolve_dtype(cfg: Config) -> str:
     return "float64" if jax.default_backend() == "cpu" else "float32"
 
 
-def plan_stances(cfg: Config, caves, cache_dir: str | None):
+def plan_stances(cfg: Config, caves, cache_dir: str | None, progress: Progress | None = None):
     """Plan every (cave, family, task, planner) stance with the cable model (the paper's planner
     has no boom variant; booms reuse the stance). Returns (tasks, plans) keyed by
-    (cave, family) -> [Task] and (cave, family, task, planner) -> StancePlan."""
+    (cave, family) -> [Task] and (cave, family, task, planner) -> StancePlan. ``progress`` gets the
+    "planning" stage, one advance per stance."""
     robot = build_robot(cfg, "cable")
     p = cfg.planning
+    progress = progress or NullProgress()
+    progress.stage("planning", len(caves) * len(cfg.tasks.families) * cfg.tasks.count * len(p.planners))
     tasks, plans = {}, {}
     for ci, cave in enumerate(caves):
         for family in cfg.tasks.families:
@@ -79,6 +83,7 @@ def plan_stances(cfg: Config, caves, cache_dir: str | None):
                             cache_dir=cache_dir if p.cache else None)
                     except Exception as e:  # a crashed solve: status "error", its trials NOT_EVALUATED
                         plans[ci, family, ti, planner] = _error_plan(robot.n_booms, planner, p, e, t0)
+                    progress.advance(1)
     return tasks, plans
 
 
@@ -136,8 +141,12 @@ class _Stages:
         self.finish = jax.jit(lambda g, s: kernels.tensions_and_outcomes(setup, g, s))
 
 
-def evaluate_cell(cfg: Config, *, cache_dir: str | None = None, progress: Callable[[int], None] | None = None,
+def evaluate_cell(cfg: Config, *, cache_dir: str | None = None,
+                  progress: Progress | Callable[[int], None] | None = None,
                   placement: Placement | None = None) -> CellResult:
+    """Evaluate one cell; ``progress`` receives its stage events (``rbmc.mc.progress``; a plain
+    callable gets the number of trials of each finished chunk)."""
+    progress = as_progress(progress)
     timings = {"planning": 0.0, "compile": 0.0, "sampling": 0.0, "geometry": 0.0, "tensions": 0.0,
                "transfer": 0.0, "refine": 0.0}
     dtype_name = resolve_dtype(cfg)
@@ -150,13 +159,14 @@ def evaluate_cell(cfg: Config, *, cache_dir: str | None = None, progress: Callab
 
     t0 = time.perf_counter()
     caves = build_caves(cfg)
-    tasks, plans = plan_stances(cfg, caves, cache_dir)
+    tasks, plans = plan_stances(cfg, caves, cache_dir, progress)
     timings["planning"] = time.perf_counter() - t0
     stances = [dict(cave=ci, family=fam, task=ti, planner=pl, **plans[ci, fam, ti, pl].to_dict())
                for (ci, fam, ti, pl) in plans]
 
     chunks: list[dict[str, np.ndarray]] = []
     trials = cfg.tasks.trials
+    n_trials = len(plans) * len(cfg.robot.morphologies) * trials  # every record of the cell
     for family in cfg.tasks.families:
         task_arrays, slot = _task_arrays(cfg, tasks, family, dtype)
         n_steps = task_arrays.positions.shape[1]
@@ -177,10 +187,11 @@ def evaluate_cell(cfg: Config, *, cache_dir: str | None = None, progress: Callab
                     labels.append(label)
                 else:
                     skipped.append(label)
+            if skipped:
+                progress.stage("evaluating", n_trials, f"{family}/{morphology}: {len(skipped)} stances not evaluable")
             for label in skipped:
                 chunks.append(_not_evaluated(label, trials, robot.n_booms, cfg.physics.enabled))
-                if progress:
-                    progress(trials)
+                progress.advance(trials)
             if not entries:
                 continue
             groups = placement.replicate(_group_arrays(caves, entries, slot, dtype))
@@ -191,13 +202,17 @@ def evaluate_cell(cfg: Config, *, cache_dir: str | None = None, progress: Callab
             group_of = np.repeat(np.arange(len(entries), dtype=np.int32), trials)
             trial_of = np.tile(np.arange(trials, dtype=np.int32), len(entries))
             batch_chunks = []
+            where = f"{family}/{morphology}"
+            entered = []  # "evaluating" entered for this batch, once its programs are compiled
+            hooks = dict(compiling=lambda: progress.stage("compiling", None, f"{where}: sample, geometry, tensions"),
+                         compiled=lambda: entered.append(progress.stage("evaluating", n_trials, where)))
             for start in range(0, total, per_chunk):
                 stop = min(start + per_chunk, total)
                 gi = np.zeros(per_chunk, np.int32)
                 tj = np.zeros(per_chunk, np.int32)
                 gi[: stop - start], tj[: stop - start] = group_of[start:stop], trial_of[start:stop]
                 gi_d, tj_d = placement.shard(gi), placement.shard(tj)
-                rec = _run_chunk(stages, groups, tasks_dev, gi_d, tj_d, timings)
+                rec = _run_chunk(stages, groups, tasks_dev, gi_d, tj_d, timings, **hooks)
                 t = time.perf_counter()
                 rec = {k: np.asarray(v)[: stop - start] for k, v in rec._asdict().items()}
                 timings["transfer"] += time.perf_counter() - t
@@ -205,8 +220,9 @@ def evaluate_cell(cfg: Config, *, cache_dir: str | None = None, progress: Callab
                 rec.update(cave=lab[:, 0], task=lab[:, 1], planner=lab[:, 2], morphology=lab[:, 3], family=lab[:, 4],
                            trial=tj[: stop - start].copy())
                 batch_chunks.append(rec)
-                if progress:
-                    progress(stop - start)
+                if not entered:  # nothing was compiled
+                    hooks["compiled"]()
+                progress.advance(stop - start)
 
             def float64_stages(setup=setup, robot=robot, entries=entries, family=family):
                 f64 = jnp.float64
@@ -215,20 +231,23 @@ def evaluate_cell(cfg: Config, *, cache_dir: str | None = None, progress: Callab
                         placement.replicate(_group_arrays(caves, entries, slot, f64)),
                         placement.replicate(_task_arrays(cfg, tasks, family, f64)[0]))
 
-            _refine_ambiguous(batch_chunks, group_of, float64_stages, placement, timings, enabled=refine_band > 0)
+            _refine_ambiguous(batch_chunks, group_of, float64_stages, placement, timings, enabled=refine_band > 0,
+                              progress=progress)
             if cfg.physics.enabled:
                 t = time.perf_counter()
-                _physics_stage(cfg, robot, caves, stages, groups, tasks_dev, batch_chunks, group_of, dtype)
+                _physics_stage(cfg, robot, caves, stages, groups, tasks_dev, batch_chunks, group_of, dtype, progress)
                 timings["physics"] = timings.get("physics", 0.0) + time.perf_counter() - t
             chunks.extend(batch_chunks)
     records = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]} if chunks else {}
+    progress.stage("done")
     return CellResult(records, stances, timings, dtype_name, placement.describe())
 
 
 REFINE_CHUNK = 4096  # trials re-checked together in float64 (a power of two)
 
 
-def _refine_ambiguous(batch_chunks, group_of, float64_stages, placement, timings, enabled: bool) -> None:
+def _refine_ambiguous(batch_chunks, group_of, float64_stages, placement, timings, enabled: bool,
+                      progress: Progress | None = None) -> None:
     """Re-check in float64 the trials of one batch whose float32 outcome was decided within
     ``evaluation.refine_band`` of a boundary (``kernels.ambiguous``), in place: their record
     columns are replaced by the float64 ones and ``refined`` is set. The float64 run draws the
@@ -241,6 +260,8 @@ def _refine_ambiguous(batch_chunks, group_of, float64_stages, placement, timings
     idx = np.flatnonzero(amb) if enabled else np.zeros(0, np.int64)
     if idx.size == 0:
         return
+    progress = progress or NullProgress()
+    progress.stage("refining", int(idx.size), "float64 re-check of trials decided near a boundary")
     t0 = time.perf_counter()
     ends = np.cumsum([c["outcome"].size for c in batch_chunks])
     trial = np.concatenate([c["trial"] for c in batch_chunks])
@@ -264,11 +285,12 @@ def _refine_ambiguous(batch_chunks, group_of, float64_stages, placement, timings
                         chunk[k] = np.array(chunk[k])
                     chunk[k][local] = v[rows]
                 chunk["refined"][local] = True
+            progress.advance(int(sel.size))
     timings["compile"] += part["compile"]
     timings["refine"] += time.perf_counter() - t0 - part["compile"]
 
 
-def _physics_stage(cfg, robot, caves, stages, groups, tasks, batch_chunks, group_of, dtype) -> None:
+def _physics_stage(cfg, robot, caves, stages, groups, tasks, batch_chunks, group_of, dtype, progress=None) -> None:
     """Add the physics columns to the batch's record chunks (in place)."""
     from rbmc.mc import physics
 
@@ -276,6 +298,8 @@ def _physics_stage(cfg, robot, caves, stages, groups, tasks, batch_chunks, group
     gidx = group_of[: rec["outcome"].size]
     cols = physics.empty_columns(rec["outcome"].size)
     chosen = physics.select(rec["outcome"], gidx, cfg.physics.max_trials)
+    progress = progress or NullProgress()
+    progress.stage("physics", int(chosen.size), "MJX rollouts")
     for ci in np.unique(rec["cave"][chosen]):
         idx = chosen[rec["cave"][chosen] == ci]
         gi, tj = jnp.asarray(gidx[idx]), jnp.asarray(rec["trial"][idx])
@@ -283,6 +307,7 @@ def _physics_stage(cfg, robot, caves, stages, groups, tasks, batch_chunks, group
         out = physics.rollouts(cfg, robot, caves[int(ci)], groups, tasks, gidx[idx], rec["trial"][idx], samples, dtype)
         for k, v in out.items():
             cols[k][idx] = v
+        progress.advance(int(idx.size))
     start = 0
     for c in batch_chunks:
         n = c["outcome"].size
@@ -290,12 +315,18 @@ def _physics_stage(cfg, robot, caves, stages, groups, tasks, batch_chunks, group
         start += n
 
 
-def _run_chunk(stages: _Stages, groups, tasks, gi, tj, timings) -> kernels.Records:
+def _run_chunk(stages: _Stages, groups, tasks, gi, tj, timings, compiling=None, compiled=None) -> kernels.Records:
+    """One chunk through the three stages, compiling each on first use; ``compiling()`` is called
+    before the first program is compiled and ``compiled()`` after the last (progress stages)."""
     def timed(name, fn, *args):
         if not hasattr(fn, "_compiled"):
+            if compiling and name == "sampling":
+                compiling()
             t = time.perf_counter()
             fn._compiled = fn.lower(*args).compile()
             timings["compile"] += time.perf_counter() - t
+            if compiled and name == "tensions":
+                compiled()
         t = time.perf_counter()
         out = jax.block_until_ready(fn._compiled(*args))
         timings[name] += time.perf_counter() - t

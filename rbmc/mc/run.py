@@ -29,6 +29,7 @@ import numpy as np
 import rbmc
 from rbmc.config import Config, expand_sweep
 from rbmc.mc.evaluator import LABELS, evaluate_cell
+from rbmc.mc.progress import StageLog, as_progress
 from rbmc.results import RESULTS_FORMAT, read_json, summarise, write_json, write_parquet
 
 
@@ -161,7 +162,7 @@ def _check_existing(out: str) -> None:
                              f"{RESULTS_FORMAT}); choose another output folder")
 
 
-def run_cell(job: CellJob, *, progress: bool = False, log=print) -> dict:
+def run_cell(job: CellJob, *, progress=False, log=print) -> dict:
     """Evaluate one cell and write its files (summary.json last); return its summary. A failing
     cell is recorded with status "error" and its message, never raised."""
     cell_cfg, cell_dir, name, point, digest, cache_dir = (job.config, job.cell_dir, job.name, job.point, job.digest,
@@ -169,27 +170,18 @@ def run_cell(job: CellJob, *, progress: bool = False, log=print) -> dict:
     show = progress
     os.makedirs(cell_dir, exist_ok=True)
     write_json(os.path.join(cell_dir, "config.json"), cell_cfg.model_dump(mode="json"))
-    bar = None
-    if show:
-        from tqdm.auto import tqdm
-
-        n_groups = (cell_cfg.caves.count * len(cell_cfg.tasks.families) * cell_cfg.tasks.count
-                    * len(cell_cfg.planning.planners) * len(cell_cfg.robot.morphologies))
-        bar = tqdm(total=n_groups * cell_cfg.tasks.trials, unit="trial", desc=name, leave=False)
+    # progress: a rbmc.mc.progress.Progress (the CLI's view), or True: one line per stage through log
+    bar = StageLog(log, prefix=f"  {name}") if show is True else as_progress(show)
     t0 = time.perf_counter()
     base = {"format": RESULTS_FORMAT, "hash": digest, "cell": name, "point": point}
     try:
-        result = evaluate_cell(cell_cfg, cache_dir=cache_dir, progress=bar.update if bar else None)
+        result = evaluate_cell(cell_cfg, cache_dir=cache_dir, progress=bar)
     except Exception as e:  # a broken cell is recorded and the sweep goes on
-        if bar:
-            bar.close()
         summary = {**base, "status": "error", "error": f"{type(e).__name__}: {e}",
                    "traceback": traceback.format_exc(limit=8)}
         write_json(os.path.join(cell_dir, "summary.json"), summary)
         log(f"  {name}: FAILED ({type(e).__name__}: {e}); continuing")
         return summary
-    if bar:
-        bar.close()
     t_report = time.perf_counter()
     write_json(os.path.join(cell_dir, "stances.json"), result.stances)
     rec = result.records

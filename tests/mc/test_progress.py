@@ -1,0 +1,91 @@
+"""Progress events of a cell: the stage sequence and that the counts add up (no timing)."""
+
+import numpy as np
+
+from rbmc.config import load_config
+from rbmc.mc.evaluator import evaluate_cell
+from rbmc.mc.progress import Progress, StageLog, as_progress
+
+TINY = ["caves.count=2", "caves.sites=10", "tasks.trials=50", "evaluation.progress=false", "evaluation.chunk_size=64",
+        "tasks.families=['single_pose']", "planning.time_limit=30",
+        # float32 with a wide band, so that the float64 re-check runs (on CPU too) and reports its stage
+        "evaluation.dtype=float32", "evaluation.refine_band=5.0"]
+
+
+class Recorder:
+    """Records every event: [(stage, total, detail, advanced units)]."""
+
+    def __init__(self):
+        self.events = []
+
+    def stage(self, name, total=None, detail=""):
+        self.events.append([name, total, detail, 0])
+
+    def advance(self, n=1):
+        assert self.events, "advance before any stage"
+        self.events[-1][3] += n
+
+
+def test_stage_sequence_and_counts_add_up(tmp_path):
+    cfg = load_config(None, TINY)
+    rec = Recorder()
+    assert isinstance(rec, Progress)
+    result = evaluate_cell(cfg, cache_dir=str(tmp_path / "cache"), progress=rec)
+    ev = rec.events
+    names = [e[0] for e in ev]
+    n_stances = 2 * 1 * 1 * 2  # caves x families x tasks x planners
+    n_trials = n_stances * 2 * 50  # x morphologies x trials
+    assert result.records["outcome"].size == n_trials
+    # planning first, once, one advance per stance; done last, once
+    assert names[0] == "planning" and names.count("planning") == 1 and ev[0][1] == ev[0][3] == n_stances
+    assert names[-1] == "done" and names.count("done") == 1
+    # each (family, morphology) batch: compiling -> evaluating [-> refining]; every evaluating entry
+    # carries the cell's total and their advances add up to it (several chunks per batch: chunk 64)
+    assert [e[2] for e in ev if e[0] == "compiling"] == [f"single_pose/{m}: sample, geometry, tensions"
+                                                          for m in ("cable", "boom")]
+    assert names[1:-1] == ["compiling", "evaluating", "refining"] * 2, names
+    assert all(e[3] == 0 for e in ev if e[0] == "compiling")
+    assert {e[1] for e in ev if e[0] == "evaluating"} == {n_trials}
+    assert sum(e[3] for e in ev if e[0] == "evaluating") == n_trials
+    # refining: total = trials re-checked in that batch, all advanced; together the refined records
+    refined = [e for e in ev if e[0] == "refining"]
+    assert all(e[1] == e[3] > 0 for e in refined)
+    assert sum(e[3] for e in refined) == int(np.count_nonzero(result.records["refined"]))
+    # the records of each batch follow its stages: cable first, then boom
+    morph = result.records["morphology"]
+    assert np.all(np.diff(morph) >= 0)
+    assert refined[0][3] == int(np.count_nonzero(result.records["refined"][morph == 0]))
+
+
+def test_a_plain_callable_gets_only_the_trial_counts(tmp_path):
+    seen = []
+    p = as_progress(seen.append)
+    p.stage("planning", 4)
+    p.advance(1)
+    p.stage("evaluating", 100)
+    p.advance(60)
+    p.advance(40)
+    assert seen == [60, 40]
+
+
+def test_stage_log_is_one_plain_line_per_stage():
+    lines, now = [], [0.0]
+    log = StageLog(lines.append, prefix="cell-0000", clock=lambda: now[0])
+    log.stage("planning", 8)
+    log.advance(8)
+    log.stage("compiling", None, "single_pose/cable: sample, geometry, tensions")
+    now[0] = 10.0
+    log.stage("evaluating", 400, "single_pose/cable")
+    now[0] = 12.0
+    log.advance(200)  # 200 trials in 2 s of evaluating
+    log.stage("compiling", None, "single_pose/boom: sample, geometry, tensions")
+    now[0] = 30.0  # 18 s of compiling: not in the rate
+    log.stage("evaluating", 400, "single_pose/boom")
+    log.advance(200)
+    log.stage("done")
+    assert len(lines) == 6 and not any("\r" in x or "\n" in x for x in lines)
+    assert lines[0] == "cell-0000 planning 0/8 stances"
+    assert lines[3] == "cell-0000 compiling single_pose/boom: sample, geometry, tensions"
+    assert lines[4] == ("cell-0000 evaluating 200/400 trials, 100 trials/s, ETA 2 s (evaluating only) "
+                        "single_pose/boom")
+    assert lines[5] == "cell-0000 done 400 trials in 30.0 s"
