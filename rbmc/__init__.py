@@ -1,18 +1,27 @@
 """rbmc: batched Monte-Carlo evaluation of stance and tension plans for ReachBot-style robots.
 
-Importing rbmc pulls in numpy, scipy and JAX only: no solver, GUI or Rerun import happens until
-a planner, the dashboard or the CLI asks for it.
+``import rbmc`` is light (the command line imports it to answer ``--help`` at once); the names
+below are imported on first use, e.g. ``rbmc.Cave`` or ``from rbmc import Robot`` pulls in
+rbmc.models (numpy, scipy and JAX). No solver, GUI or Rerun import happens until a planner, the
+dashboard or a command asks for it.
 """
 
-from rbmc.models import (
-    Cave as Cave,
-    Morphology as Morphology,
-    Robot as Robot,
-    Task as Task,
-    TaskFamily as TaskFamily,
-    hold_task as hold_task,
-    pick_and_place_task as pick_and_place_task,
-    sample_cave as sample_cave,
-)
-
 __version__ = "0.3.0"
+
+_LAZY = {name: "rbmc.models" for name in ("Cave", "Morphology", "Robot", "Task", "TaskFamily", "hold_task",
+                                          "pick_and_place_task", "sample_cave")}
+__all__ = ["__version__", *_LAZY]
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'rbmc' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted([*globals(), *_LAZY])

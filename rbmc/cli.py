@@ -8,6 +8,8 @@ import argparse
 import importlib
 import sys
 
+import rbmc  # light: the package's names are imported on first use
+
 COMMANDS = {
     "run": "rbmc.commands.run",
     "summary": "rbmc.commands.summary",
@@ -17,14 +19,21 @@ COMMANDS = {
 }
 
 
+DESCRIPTION = ("Plan ReachBot stances and tensions and measure, over many randomised tasks, how often "
+               "they fail and why (geometric, stochastic, dynamic).")
+EPILOG = "Start with `rbmc run` (the paper's study on the default config); `rbmc COMMAND --help` for details."
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # exit code 2 with one clear line, as argparse does, minus the usage dump
         self.exit(2, f"rbmc: error: {message}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="rbmc", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = _Parser(prog="rbmc", description=DESCRIPTION, epilog=EPILOG)
+    parser.add_argument("--version", action="version", version=f"rbmc {rbmc.__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser, title="commands",
+                                metavar="COMMAND")
     for name, module in COMMANDS.items():
         try:
             mod = importlib.import_module(module)

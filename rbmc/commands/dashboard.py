@@ -6,13 +6,14 @@ import os
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("dashboard", help="build the Rerun robustness dashboard (.rrd) of a run or sweep directory")
-    p.add_argument("run_dir", help="run directory written by `rbmc run` (a sweep's directory, or one cell's)")
-    p.add_argument("--out", help="output .rrd (default: RUN_DIR/dashboard.rrd)")
-    p.add_argument("--serve", action="store_true", help="serve it to the web viewer on 127.0.0.1 until Ctrl-C")
-    p.add_argument("--web-port", type=int, help="web viewer HTTP port with --serve (default: a free port)")
-    p.add_argument("--grpc-port", type=int, help="recording gRPC port with --serve (default: a free port)")
-    p.add_argument("--max-caves", type=int, default=4, help="3D caves shown per cell (first 4 cells; default 4)")
+    help_ = "build the Rerun dashboard (.rrd) of a run directory (needs rbmc[dash])"
+    p = sub.add_parser("dashboard", help=help_, description=help_ + ".")
+    p.add_argument("run_dir", metavar="RUN_DIR", help="run directory written by `rbmc run` (a sweep's, or one cell's)")
+    p.add_argument("--out", metavar="FILE", help="output .rrd file (default: RUN_DIR/dashboard.rrd)")
+    p.add_argument("--serve", action="store_true", help="also serve it to the web viewer on 127.0.0.1 until Ctrl-C")
+    p.add_argument("--web-port", type=int, metavar="PORT", help="web viewer HTTP port with --serve (default: a free port)")
+    p.add_argument("--grpc-port", type=int, metavar="PORT", help="recording gRPC port with --serve (default: a free port)")
+    p.add_argument("--max-caves", type=int, default=4, metavar="N", help="caves shown in 3D per cell, for the first 4 cells (default 4)")
     p.set_defaults(func=run)
 
 

@@ -16,20 +16,29 @@ import tempfile
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("plan", help="plan stances (optimal / naive) and print the stance table",
-                              description=__doc__.splitlines()[0])
-    p.add_argument("config", nargs="?", help="experiment config (TOML): plan its stances as `rbmc run` would")
+    help_ = "plan stances (where each boom grasps) and print the stance table"
+    p = subparsers.add_parser(
+        "plan", help=help_,
+        description=help_ + ": every stance of a config as `rbmc run` plans them, or one stance for a sites file "
+                            "(default robot and single-pose hold task).")
+    p.add_argument("config", nargs="?", help="experiment config, TOML: plan its stances as `rbmc run` would")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config key (with CONFIG)")
-    p.add_argument("--sites", help="sites file (JSON list of sites, as written by Cave.save)")
-    p.add_argument("--method", default="optimal", help="optimal | naive | heuristic (default optimal)")
-    p.add_argument("--formulation", default="fast", help="fast | paper (optimal only; default fast)")
-    p.add_argument("--quality", default="unit", help="unit | limit-surface (default unit)")
-    p.add_argument("--confidence", type=float, default=0.95, help="limit-surface confidence (default 0.95)")
-    p.add_argument("--solver", default="highs", help="highs | scip (default highs)")
-    p.add_argument("--time-limit", type=float, default=300.0, help="solver time limit, s (default 300)")
-    p.add_argument("--cache-dir", default=None, help="plan cache folder (default: no cache)")
-    p.add_argument("--json", dest="json_out", default=None, help="write the plan as JSON to this file")
+                   help="override a config value (with CONFIG), e.g. --set caves.count=2")
+    p.add_argument("--sites", metavar="FILE", help="plan one stance for this sites file (JSON list of sites)")
+    p.add_argument("--method", default="optimal", choices=["optimal", "naive", "heuristic"],
+                   help="stance planner (default optimal)")
+    p.add_argument("--formulation", default="fast", choices=["fast", "paper"],
+                   help="optimal planner: exact branch and bound (fast) or the paper's MILP (paper) (default fast)")
+    p.add_argument("--quality", default="unit", choices=["unit", "limit-surface"],
+                   help="site quality: all sites good (unit) or from the limit surface (default unit)")
+    p.add_argument("--confidence", type=float, default=0.95, metavar="P",
+                   help="confidence of the limit-surface strength bound, in (0.5, 1) (default 0.95)")
+    p.add_argument("--solver", default="highs", choices=["highs", "scip"],
+                   help="MILP solver of the paper formulation and the naive planner (default highs)")
+    p.add_argument("--time-limit", type=float, default=300.0, metavar="S",
+                   help="planning time limit per stance, seconds (default 300)")
+    p.add_argument("--cache-dir", default=None, metavar="DIR", help="reuse and store plans in this folder (default: no cache)")
+    p.add_argument("--json", dest="json_out", default=None, metavar="FILE", help="also write the plans as JSON to this file")
     p.set_defaults(func=run)
 
 

@@ -2,26 +2,35 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import sys
 
+from rbmc.commands.summary import FORMATS  # light: the table code imports rich only when it prints
+
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("run", help="run the Monte-Carlo evaluation of a config (resumes a finished run directory)")
-    p.add_argument("config", nargs="?", help="TOML config (default: the shipped default config = configs/default.toml, the paper's Fig. 7 study)")
+    help_ = "evaluate a config: plan stances, run the trials, print the failure table"
+    p = sub.add_parser("run", help=help_, description=help_ + "; finished cells of an earlier run are kept.")
+    p.add_argument("config", nargs="?", help="experiment config, TOML (default: the shipped default, configs/default.toml: the paper's Fig. 7 study)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config key, e.g. --set tasks.trials=100 (sweep axes: --set sweep.caves.sites=[10,20])")
-    p.add_argument("--output", help="run directory (default: the config's output)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--dashboard", action="store_true", help="build the Rerun dashboard (.rrd) at the end")
-    p.add_argument("--executor", choices=["local", "ray"], default="local", help="where sweep cells run")
-    p.add_argument("--address", help="Ray cluster address (with --executor ray)")
+                   help="override a config value, e.g. --set tasks.trials=100 or --set sweep.caves.sites=[10,20]")
+    p.add_argument("--output", metavar="DIR", help="run directory (default: the config's output, e.g. runs/default)")
+    p.add_argument("--no-progress", action="store_true", help="do not show the stage progress")
+    p.add_argument("--format", choices=FORMATS, default="table",
+                   help="final table: table (terminal), markdown or csv (default table)")
+    p.add_argument("--dashboard", action="store_true", help="also build the Rerun dashboard (.rrd) at the end")
+    p.add_argument("--executor", choices=["local", "ray"], default="local",
+                   help="run sweep cells here (local) or on a Ray cluster (ray; needs rbmc[ray]) (default local)")
+    p.add_argument("--address", metavar="ADDR", help="Ray cluster address, e.g. auto or HOST:6379 (with --executor ray)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from rbmc.config import load_config
 
+    if args.executor == "ray":
+        _require_ray()
     cfg = load_config(args.config, args.overrides)
     output = args.output or cfg.output
     if args.executor == "ray":
@@ -42,7 +51,7 @@ def run(args) -> int:
             top = run_local(cfg, output, progress=True, log=_log)
     from rbmc.commands.summary import print_summary
 
-    print_summary(top)
+    print_summary(top, args.format)
     print(f"results: {os.path.abspath(output)}")
     if args.dashboard:
         from rbmc.dash import build_dashboard
@@ -50,6 +59,12 @@ def run(args) -> int:
         path = build_dashboard(output)
         print(f"dashboard: {path}  (open with: rerun {path})")
     return 0 if top["complete"] else 1
+
+
+def _require_ray() -> None:
+    """--executor ray without Ray installed: one line saying how to install it."""
+    if importlib.util.find_spec("ray") is None:
+        raise ValueError('--executor ray: Ray is not installed; install it with: pip install "rbmc[ray]"')
 
 
 def _log(msg: str) -> None:

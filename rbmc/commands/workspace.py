@@ -7,10 +7,11 @@ import sys
 
 
 def add_parser(subparsers):
-    p = subparsers.add_parser("workspace", help="manipulation-workspace volumes of naive vs optimal stances")
-    p.add_argument("config", help="workspace-study TOML (e.g. configs/paper/fig6.toml)")
-    p.add_argument("--json", help="also write the study's records and summary to this JSON file")
-    p.add_argument("--quiet", action="store_true", help="print only the table")
+    help_ = "compute the manipulation-workspace volumes of naive vs optimal stances (paper Fig. 6)"
+    p = subparsers.add_parser("workspace", help=help_, description=help_ + ".")
+    p.add_argument("config", help="workspace-study config, TOML (e.g. configs/paper/fig6.toml)")
+    p.add_argument("--json", metavar="FILE", help="also write the study's records and summary to this JSON file")
+    p.add_argument("--quiet", action="store_true", help="print only the table, no progress lines")
     p.set_defaults(func=run)
 
 
