@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
 UNITS = {"planning": "stances", "physics": "rollouts"}
 
@@ -23,8 +23,8 @@ class RichStages:
     def __init__(self, console: Console | None = None, clock=time.monotonic):
         self.clock = clock
         self.view = Progress(SpinnerColumn(), TextColumn("[bold]{task.description:<10}"), BarColumn(bar_width=24),
-                             MofNCompleteColumn(), TextColumn("{task.fields[unit]} {task.fields[note]}"),
-                             TimeElapsedColumn(), console=console or Console(stderr=True), transient=True)
+                             TextColumn("{task.fields[count]}  {task.fields[note]}"), TimeElapsedColumn(),
+                             console=console or Console(stderr=True), transient=True)
         self.task = None
         self._reset()
 
@@ -34,10 +34,10 @@ class RichStages:
         self.totals: dict[str, int | None] = {}
         self.entered = self.busy_s = 0.0
         self.entered_count = 0
+        self.started = self.clock()
 
     def __enter__(self):
         self.view.start()
-        self.task = self.view.add_task("starting", total=None, unit="", note="")
         return self
 
     def __exit__(self, *exc) -> None:
@@ -50,12 +50,18 @@ class RichStages:
         self._finish(now)
         self.current, self.detail, self.entered = name, detail, now
         self.totals[name] = total
-        self.done.setdefault(name, 0)
+        self.done[name] = self.done.get(name, 0) if name == "evaluating" else 0
         self.entered_count = self.done[name]
+        if self.task is not None:
+            self.view.remove_task(self.task)
+            self.task = None
         if name == "done":
+            trials = self.done.get("evaluating", 0)
+            self.view.console.print(f"  [green]✓[/green] {'done':<10}  {trials} trials in {now - self.started:.1f} s",
+                                    highlight=False)
             return
-        self.view.reset(self.task, total=total, completed=self.done[name], description=name,
-                        unit=UNITS.get(name, "trials") if total is not None else "", note=detail)
+        self.task = self.view.add_task(name, total=total, completed=self.done[name], count=self._count(name),
+                                       note=detail)
 
     def advance(self, n: int = 1) -> None:
         if self.current is None or self.current == "done":
@@ -68,7 +74,11 @@ class RichStages:
                 rate = self.done["evaluating"] / busy
                 left = ((self.totals["evaluating"] or 0) - self.done["evaluating"]) / rate
                 note = f"{rate:,.0f} trials/s  ETA {_clock(left)}"
-        self.view.update(self.task, completed=self.done[self.current], note=note)
+        self.view.update(self.task, completed=self.done[self.current], count=self._count(self.current), note=note)
+
+    def _count(self, name: str) -> str:
+        total = self.totals.get(name)
+        return "" if total is None else f"{self.done[name]}/{total} {UNITS.get(name, 'trials')}"
 
     def _finish(self, now: float) -> None:
         """Print the permanent line of the stage being left."""
@@ -78,11 +88,9 @@ class RichStages:
         took = now - self.entered
         if name == "evaluating":
             self.busy_s += took
-        count = ""
-        if self.totals.get(name) is not None:
-            count = f"{self.done[name]}/{self.totals[name]} {UNITS.get(name, 'trials')}"
-            if name == "evaluating" and took > 0:
-                count += f" ({(self.done[name] - self.entered_count) / took:,.0f} trials/s)"
+        count = self._count(name)
+        if count and name == "evaluating" and took > 0:
+            count += f" ({(self.done[name] - self.entered_count) / took:,.0f} trials/s)"
         text = "  ".join(x for x in (f"{name:<10}", count, self.detail, f"{took:.1f} s") if x)
         self.view.console.print(f"  [green]✓[/green] {text}", highlight=False)
 

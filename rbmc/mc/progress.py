@@ -12,8 +12,8 @@ Stages of one cell, in order (``compiling`` .. ``physics`` once per (task family
     physics     total = trials simulated in this batch
     done        total = None; the cell's records are complete
 
-A renderer keeps the count of each stage name across re-entries and starts afresh at ``planning``
-(see ``StageLog``).
+A renderer keeps the evaluating count across re-entries (every other stage counts from 0 at each
+entry) and starts afresh at ``planning`` (see ``StageLog``).
 """
 
 from __future__ import annotations
@@ -94,7 +94,7 @@ class StageLog:
             self.busy_s += now - self.since
         self.current, self.since = name, now
         self.totals[name] = total
-        self.done.setdefault(name, 0)
+        self.done[name] = self.done.get(name, 0) if name == "evaluating" else 0
         self.log(" ".join(x for x in (self.prefix, name, self._counts(name), detail) if x))
 
     def advance(self, n: int = 1) -> None:

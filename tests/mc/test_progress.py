@@ -82,10 +82,54 @@ def test_stage_log_is_one_plain_line_per_stage():
     now[0] = 30.0  # 18 s of compiling: not in the rate
     log.stage("evaluating", 400, "single_pose/boom")
     log.advance(200)
+    log.stage("refining", 30, "float64 re-check")
+    log.advance(30)
+    log.stage("refining", 20, "float64 re-check")  # per-batch stages count from 0 at each entry
     log.stage("done")
-    assert len(lines) == 6 and not any("\r" in x or "\n" in x for x in lines)
+    assert len(lines) == 8 and not any("\r" in x or "\n" in x for x in lines)
     assert lines[0] == "cell-0000 planning 0/8 stances"
     assert lines[3] == "cell-0000 compiling single_pose/boom: sample, geometry, tensions"
     assert lines[4] == ("cell-0000 evaluating 200/400 trials, 100 trials/s, ETA 2 s (evaluating only) "
                         "single_pose/boom")
-    assert lines[5] == "cell-0000 done 400 trials in 30.0 s"
+    assert lines[6] == "cell-0000 refining 0/20 trials float64 re-check"
+    assert lines[7] == "cell-0000 done 400 trials in 30.0 s"
+
+
+def test_rich_view_prints_one_permanent_line_per_finished_stage():
+    import io
+
+    from rich.console import Console
+
+    from rbmc.commands.progress_view import RichStages
+
+    now = [0.0]
+    console = Console(record=True, file=io.StringIO(), width=120)  # not a terminal: no live frames recorded
+    with RichStages(console=console, clock=lambda: now[0]) as view:
+        assert isinstance(view, Progress)
+        view.stage("planning", 8)
+        view.advance(8)
+        now[0] = 5.0
+        view.stage("compiling", None, "single_pose/cable: sample, geometry, tensions")
+        now[0] = 15.0
+        view.stage("evaluating", 400, "single_pose/cable")
+        now[0] = 17.0
+        view.advance(200)
+        view.stage("refining", 30, "float64 re-check")
+        view.advance(30)
+        now[0] = 18.0
+        view.stage("compiling", None, "single_pose/boom: sample, geometry, tensions")
+        now[0] = 30.0
+        view.stage("evaluating", 400, "single_pose/boom")
+        now[0] = 34.0
+        view.advance(200)
+        view.stage("done")
+    lines = [" ".join(x.split()) for x in console.export_text().splitlines() if x.strip()]
+    assert lines == [
+        "✓ planning 8/8 stances 5.0 s",
+        "✓ compiling single_pose/cable: sample, geometry, tensions 10.0 s",
+        "✓ evaluating 200/400 trials (100 trials/s) single_pose/cable 2.0 s",
+        "✓ refining 30/30 trials float64 re-check 1.0 s",
+        "✓ compiling single_pose/boom: sample, geometry, tensions 12.0 s",
+        "✓ evaluating 400/400 trials (50 trials/s) single_pose/boom 4.0 s",
+        "✓ done 400 trials in 34.0 s",
+    ]
