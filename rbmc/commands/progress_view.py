@@ -13,6 +13,7 @@ import time
 
 from rich.console import Console
 from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+from rich.table import Column
 
 UNITS = {"planning": "stances", "physics": "rollouts"}
 
@@ -22,9 +23,12 @@ class RichStages:
 
     def __init__(self, console: Console | None = None, clock=time.monotonic):
         self.clock = clock
-        self.view = Progress(SpinnerColumn(), TextColumn("[bold]{task.description:<10}"), BarColumn(bar_width=24),
-                             TextColumn("{task.fields[count]}  {task.fields[note]}"), TimeElapsedColumn(),
-                             console=console or Console(stderr=True), transient=True)
+        # the live line: stage, bar, count, then the note (trials/s and ETA while evaluating), cut to
+        # the terminal's width if need be; the permanent lines of finished stages are printed whole
+        note = TextColumn("{task.fields[count]}  {task.fields[note]}",
+                          table_column=Column(no_wrap=True, overflow="ellipsis", ratio=1))
+        self.view = Progress(SpinnerColumn(), TextColumn("[bold]{task.description:<10}"), BarColumn(bar_width=16),
+                             TimeElapsedColumn(), note, console=console or Console(stderr=True), transient=True)
         self.task = None
         self._reset()
 

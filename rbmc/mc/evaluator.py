@@ -261,7 +261,7 @@ def _refine_ambiguous(batch_chunks, group_of, float64_stages, placement, timings
     if idx.size == 0:
         return
     progress = progress or NullProgress()
-    progress.stage("refining", int(idx.size), "float64 re-check of trials decided near a boundary")
+    progress.stage("refining", int(idx.size), "float64 re-check near a boundary")
     t0 = time.perf_counter()
     ends = np.cumsum([c["outcome"].size for c in batch_chunks])
     trial = np.concatenate([c["trial"] for c in batch_chunks])
