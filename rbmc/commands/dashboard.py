@@ -8,7 +8,7 @@ import os
 def add_parser(sub) -> None:
     help_ = "build the Rerun dashboard (.rrd) of a run directory (needs rbmc[dash])"
     p = sub.add_parser("dashboard", help=help_, description=help_ + ".")
-    p.add_argument("run_dir", metavar="RUN_DIR", help="run directory written by `rbmc run` (a sweep's, or one cell's)")
+    p.add_argument("run_dir", help="run directory written by `rbmc run` (a sweep's, or one cell's)")
     p.add_argument("--out", metavar="FILE", help="output .rrd file (default: RUN_DIR/dashboard.rrd)")
     p.add_argument("--serve", action="store_true", help="also serve it to the web viewer on 127.0.0.1 until Ctrl-C")
     p.add_argument("--web-port", type=int, metavar="PORT", help="web viewer HTTP port with --serve (default: a free port)")

@@ -25,16 +25,16 @@ def add_parser(subparsers) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value (with CONFIG), e.g. --set caves.count=2")
     p.add_argument("--sites", metavar="FILE", help="plan one stance for this sites file (JSON list of sites)")
-    p.add_argument("--method", default="optimal", choices=["optimal", "naive", "heuristic"],
-                   help="stance planner (default optimal)")
-    p.add_argument("--formulation", default="fast", choices=["fast", "paper"],
-                   help="optimal planner: exact branch and bound (fast) or the paper's MILP (paper) (default fast)")
-    p.add_argument("--quality", default="unit", choices=["unit", "limit-surface"],
-                   help="site quality: all sites good (unit) or from the limit surface (default unit)")
+    # Values are checked by plan_stance (one-line errors naming the field), not by argparse choices.
+    p.add_argument("--method", default="optimal", help="stance planner: optimal, naive or heuristic (default optimal)")
+    p.add_argument("--formulation", default="fast",
+                   help="optimal planner: fast (exact branch and bound) or paper (the paper's MILP) (default fast)")
+    p.add_argument("--quality", default="unit",
+                   help="site quality: unit (all sites good) or limit-surface (default unit)")
     p.add_argument("--confidence", type=float, default=0.95, metavar="P",
                    help="confidence of the limit-surface strength bound, in (0.5, 1) (default 0.95)")
-    p.add_argument("--solver", default="highs", choices=["highs", "scip"],
-                   help="MILP solver of the paper formulation and the naive planner (default highs)")
+    p.add_argument("--solver", default="highs",
+                   help="MILP solver of the paper formulation and the naive planner: highs or scip (default highs)")
     p.add_argument("--time-limit", type=float, default=300.0, metavar="S",
                    help="planning time limit per stance, seconds (default 300)")
     p.add_argument("--cache-dir", default=None, metavar="DIR", help="reuse and store plans in this folder (default: no cache)")

@@ -10,7 +10,7 @@ import sys
 def add_parser(sub) -> None:
     help_ = "print the failure table of a finished (or partial) run directory"
     p = sub.add_parser("summary", help=help_, description=help_ + ".")
-    p.add_argument("run_dir", metavar="RUN_DIR", help="run directory written by `rbmc run`, e.g. runs/default")
+    p.add_argument("run_dir", help="run directory written by `rbmc run`, e.g. runs/default")
     p.add_argument("--format", choices=FORMATS, default="table",
                    help="table (terminal; plain text in a pipe), markdown or csv (default table)")
     p.set_defaults(func=run)
