@@ -4,6 +4,7 @@ import numpy as np
 
 from rbmc.config import load_config
 from rbmc.mc.evaluator import evaluate_cell
+from rbmc.mc.outcomes import Outcome
 from rbmc.mc.progress import Progress, StageLog, as_progress
 
 TINY = ["caves.count=2", "caves.sites=10", "tasks.trials=50", "evaluation.progress=false", "evaluation.chunk_size=64",
@@ -43,7 +44,15 @@ def test_stage_sequence_and_counts_add_up(tmp_path):
     # carries the cell's total and their advances add up to it (several chunks per batch: chunk 64)
     assert [e[2] for e in ev if e[0] == "compiling"] == [f"single_pose/{m}: sample, geometry, tensions"
                                                           for m in ("cable", "boom")]
-    assert names[1:-1] == ["compiling", "evaluating", "refining"] * 2, names
+    # (a batch whose stances include ones with nothing to evaluate, e.g. infeasible, first advances
+    # their trials as not evaluated, under "evaluating" with a detail saying so)
+    skipped = sum(s["status"] not in ("optimal", "time_limit", "gap_limit", "feasible") for s in result.stances)
+    per_batch = (["evaluating"] if skipped else []) + ["compiling", "evaluating", "refining"]
+    assert names[1:-1] == per_batch * 2, names
+    if skipped:
+        not_evaluable = [e for e in ev if e[0] == "evaluating" and "not evaluable" in e[2]]
+        assert [e[3] for e in not_evaluable] == [skipped * 50] * 2
+        assert np.count_nonzero(result.records["outcome"] == Outcome.NOT_EVALUATED) == 2 * skipped * 50
     assert all(e[3] == 0 for e in ev if e[0] == "compiling")
     assert {e[1] for e in ev if e[0] == "evaluating"} == {n_trials}
     assert sum(e[3] for e in ev if e[0] == "evaluating") == n_trials
