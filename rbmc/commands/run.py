@@ -12,6 +12,9 @@ def add_parser(sub) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. --set tasks.trials=100 (sweep axes: --set sweep.caves.sites=[10,20])")
     p.add_argument("--output", help="run directory (default: the config's output)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the results in --output if they are of another config (or start it afresh); "
+                        "never applies to a folder that is not an rbmc run directory")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--dashboard", action="store_true", help="build the Rerun dashboard (.rrd) at the end")
     p.add_argument("--executor", choices=["local", "ray"], default="local", help="where sweep cells run")
@@ -21,17 +24,23 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from rbmc.config import load_config
+    from rbmc.mc.rundir import RunDirLocked
 
     cfg = load_config(args.config, args.overrides)
     output = args.output or cfg.output
-    if args.executor == "ray":
-        from rbmc.mc.ray_executor import run_ray
+    try:
+        if args.executor == "ray":
+            from rbmc.mc.ray_executor import run_ray
 
-        top = run_ray(cfg, output, address=args.address, log=_log)
-    else:
-        from rbmc.mc.run import run as run_local
+            top = run_ray(cfg, output, address=args.address, log=_log, overwrite=args.overwrite)
+        else:
+            from rbmc.mc.run import run as run_local
 
-        top = run_local(cfg, output, progress=False if args.no_progress else None, log=_log)
+            top = run_local(cfg, output, progress=False if args.no_progress else None, log=_log,
+                            overwrite=args.overwrite)
+    except RunDirLocked as e:  # exit 1, not 2: the input is fine, the same command works once the other run ends
+        print(f"rbmc: error: {e}", file=sys.stderr)
+        return 1
     from rbmc.commands.summary import print_summary
 
     print_summary(top)

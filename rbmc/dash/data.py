@@ -14,6 +14,7 @@ import os
 
 import numpy as np
 
+from rbmc.results.io import verify_cell_files
 from rbmc.results.summary import wilson
 
 OUTCOMES = ("success", "geometric_failure", "stochastic_failure")
@@ -132,7 +133,11 @@ def load_run(run_dir: str, *, bins: int = 40, max_samples: int = 2000, seed: int
     top_path = os.path.join(run_dir, "summary.json")
     if os.path.isdir(os.path.join(run_dir, "cells")) and os.path.exists(top_path):
         top = _read_json(top_path)
-        entries = [(c["cell"], os.path.join(run_dir, "cells", c["cell"]), c) for c in top.get("cells", [])]
+        cells_of = top.get("cells") if isinstance(top, dict) else None
+        if not isinstance(cells_of, list) or not all(isinstance(c, dict) and _plain_name(c.get("cell"))
+                                                     for c in cells_of):
+            raise ValueError(f"{top_path}: not a run summary (expected a list of cells with plain names)")
+        entries = [(c["cell"], os.path.join(run_dir, "cells", c["cell"]), c) for c in cells_of]
         name = top.get("name", os.path.basename(run_dir))
         sweep = top.get("sweep", {}) or {}
     elif os.path.exists(os.path.join(run_dir, "records.parquet")) and os.path.exists(top_path):
@@ -151,6 +156,10 @@ def load_run(run_dir: str, *, bins: int = 40, max_samples: int = 2000, seed: int
     if not cells:
         raise ValueError(f"run_dir: {run_dir!r} has no finished cell (status 'done' with records.parquet)")
     return Run(name=name, path=run_dir, sweep=sweep, cells=cells, summary=top)
+
+
+def _plain_name(name) -> bool:
+    return isinstance(name, str) and name not in ("", ".", "..") and os.sep not in name and "/" not in name
 
 
 def _edges(x: np.ndarray, bins: int) -> np.ndarray:
@@ -172,8 +181,12 @@ def _binned(x: np.ndarray, gidx: np.ndarray, n_groups: int, edges: np.ndarray, k
 
 
 def load_cell(path: str, summ: dict | None = None, *, bins: int = 40, max_samples: int = 2000, seed: int = 0) -> Cell:
-    """Aggregate one finished cell directory (see rbmc.mc.run for its files)."""
-    summ = summ if summ is not None and "groups" in summ else _read_json(os.path.join(path, "summary.json"))
+    """Aggregate one finished cell directory (see rbmc.mc.run for its files). Every file of the
+    cell is first checked against its seal (checksums.json): a damaged, edited or swapped file
+    raises ValueError naming it. The cell's own (verified) summary.json is the authority; ``summ``
+    (its entry in the run's summary) is only used to skip cells that are not done."""
+    verify_cell_files(path)
+    summ = _read_json(os.path.join(path, "summary.json"))
     config = _read_json(os.path.join(path, "config.json")) if os.path.exists(os.path.join(path, "config.json")) else {}
     stances_path = os.path.join(path, "stances.json")
     stances = _read_json(stances_path) if os.path.exists(stances_path) else []

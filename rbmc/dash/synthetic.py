@@ -9,7 +9,7 @@ import os
 
 import numpy as np
 
-from rbmc.results import RESULTS_FORMAT, summarise, write_json, write_parquet
+from rbmc.results import RESULTS_FORMAT, seal_cell, summarise, write_json, write_parquet
 
 LABELS = {"planner": ["naive", "optimal"], "morphology": ["cable", "boom"], "family": ["single_pose", "pick_and_place"]}
 
@@ -83,6 +83,7 @@ def write_synthetic_run(path: str, *, n_trials: int = 4000, sweep_sites: tuple =
                    "groups": summarise({k: v for k, v in rec.items() if k != "physics_outcome"}, LABELS), "stances": {"naive:feasible": 2 * n_caves,
                                                                    "optimal:optimal": 2 * n_caves}}
         write_json(os.path.join(cdir, "summary.json"), summary)
+        seal_cell(cdir, name, "synthetic", ["config.json", "stances.json", "records.parquet", "summary.json"])
         if rollouts:
             write_synthetic_rollouts(cdir, stances, sites, rng)
         cells.append(summary)

@@ -35,8 +35,8 @@ import traceback
 import uuid
 
 from rbmc.config import Config
-from rbmc.mc.run import CellJob, finished, prepare, run_cell, write_top
-from rbmc.results import RESULTS_FORMAT, write_json
+from rbmc.mc.run import CellJob, finished, opened, run_cell, write_top
+from rbmc.results import RESULTS_FORMAT, SEAL, write_json
 
 TOKEN_FILE = ".rbmc-ray-token"
 MAX_RETRIES = 3
@@ -168,10 +168,10 @@ def _evaluate(job: CellJob, out: str, token: str, cache_files: dict[str, bytes],
 
 def _store_cell(job: CellJob, files: dict[str, bytes]) -> None:
     for name, data in files.items():
-        if name != "summary.json":
+        if name != SEAL:
             _write_bytes(os.path.join(job.cell_dir, name), data)
-    if "summary.json" in files:  # last: it marks the cell finished
-        _write_bytes(os.path.join(job.cell_dir, "summary.json"), files["summary.json"])
+    if SEAL in files:  # last: it marks the cell finished
+        _write_bytes(os.path.join(job.cell_dir, SEAL), files[SEAL])
 
 
 def _store_cache(out: str, files: dict[str, bytes] | None) -> None:
@@ -188,7 +188,7 @@ def _error_summary(job: CellJob, e: BaseException) -> dict:
 
 def run_ray(cfg: Config, output: str | None = None, *, address: str | None = None, log=print,
             max_retries: int = MAX_RETRIES, gpus_per_cell: float | None = None, _fault_dir: str | None = None,
-            _unshared: bool = False) -> dict:
+            _unshared: bool = False, overwrite: bool = False) -> dict:
     """Evaluate every sweep cell of ``cfg`` into ``output`` on a Ray cluster; return the
     top-level summary (the dict of ``rbmc.mc.run.run``).
 
@@ -201,20 +201,26 @@ def run_ray(cfg: Config, output: str | None = None, *, address: str | None = Non
       _fault_dir: testing only: kill the first attempt of every cell task (see ``_crash_once``).
       _unshared: testing only: tasks act as if the run directory were not visible to them (they
         work in temporary folders and ship their files back to the driver).
+      overwrite: replace a run directory of another config (rbmc.mc.rundir); the driver holds
+        the run directory's lock for the whole run.
     """
     if not isinstance(max_retries, int) or max_retries < 0:
         raise ValueError(f"max_retries: {max_retries!r} must be an integer >= 0")
     if gpus_per_cell is not None and not (0 <= gpus_per_cell <= 64):
         raise ValueError(f"gpus_per_cell: {gpus_per_cell!r} must be in [0, 64]")
     ray = _import_ray()
-    out, jobs = prepare(cfg, output)
+    with opened(cfg, output, overwrite=overwrite) as (out, jobs, done, _):
+        return _drive(ray, cfg, out, jobs, done, address, log, max_retries, gpus_per_cell, _fault_dir, _unshared)
+
+
+def _drive(ray, cfg, out, jobs, done, address, log, max_retries, gpus_per_cell, _fault_dir, _unshared) -> dict:
+    """run_ray's work once the run directory is held: submit the unfinished cells, collect them."""
     summaries: dict[str, dict] = {}
     todo = []
     for job in jobs:
-        done = finished(job)
-        if done is not None:
+        if job.name in done:
             log(f"[{job.index + 1}/{len(jobs)}] {job.name} {_fmt(job.point)}: finished earlier, kept")
-            summaries[job.name] = done
+            summaries[job.name] = done[job.name]
         else:
             todo.append(job)
     if not todo:

@@ -1,20 +1,29 @@
 """Running a config: sweep cells into a run directory, resumable, never losing finished work.
 
-Layout of a run directory (all files written atomically):
+Layout of a run directory (all files written atomically; see rbmc.mc.rundir for the first two):
+    .rbmc-run                marker: results format and config hash (a folder without it is never written)
+    .rbmc-lock               advisory lock (flock) held by the running ``rbmc run``
     config.json              the fully resolved config, sweep table included
-    summary.json             every cell's summary (written after each cell)
+    summary.json             the finished cells' summaries, "complete" false until all are done;
+                             written when the run starts and after each cell, so it is consistent
+                             wherever the run is killed
     cells/<cell>/config.json the resolved config of the cell
     cells/<cell>/stances.json  the stance of every (cave, family, task, planner)
     cells/<cell>/records.parquet  one row per trial
     cells/<cell>/timings.json per-stage timings, trials/s, device, versions (vary run to run)
-    cells/<cell>/summary.json failure rates; written last: it marks the cell finished. Holds only
-                             results, so the same config gives the same bytes.
-A cell whose summary.json carries the same content hash (cell config + rbmc version + results
-format) is kept on a re-run; anything else is redone.
+    cells/<cell>/summary.json failure rates. Holds only results, so the same config gives the same
+                             bytes (resumed or not, any chunking or executor).
+    cells/<cell>/checksums.json  sha256 of each file above, the cell's name and content hash;
+                             written last: it seals the cell as finished.
+A cell whose seal carries the same content hash (cell config + rbmc version + results format) and
+whose files all match their sha256 is kept on a re-run; anything else is redone. (The records'
+hash lives in the seal, not in summary.json: float columns differ at 1e-15 with the chunk size, so
+the records' bytes do too, while summary.json must not.)
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -29,7 +38,8 @@ import numpy as np
 import rbmc
 from rbmc.config import Config, expand_sweep
 from rbmc.mc.evaluator import LABELS, evaluate_cell
-from rbmc.results import RESULTS_FORMAT, read_json, summarise, write_json, write_parquet
+from rbmc.mc.rundir import claim, remove_derived
+from rbmc.results import RESULTS_FORMAT, SEAL, read_json, seal_cell, seal_problem, summarise, write_json, write_parquet
 
 
 #: Keys that only say where and how the trials are executed; the results do not depend on them
@@ -38,16 +48,30 @@ from rbmc.results import RESULTS_FORMAT, read_json, summarise, write_json, write
 EXECUTION_ONLY = ("output", "evaluation.chunk_size", "evaluation.shard", "evaluation.progress")
 
 
-def cell_hash(cell_cfg: Config) -> str:
-    data = cell_cfg.model_dump(mode="json")
+def _results_keys(cfg: Config) -> dict:
+    """The resolved config as a dict without the EXECUTION_ONLY keys."""
+    data = cfg.model_dump(mode="json")
     for dotted in EXECUTION_ONLY:
         *parents, leaf = dotted.split(".")
         node = data
         for part in parents:
             node = node[part]
         node.pop(leaf)
-    payload = json.dumps({"config": data, "version": rbmc.__version__, "format": RESULTS_FORMAT}, sort_keys=True)
+    return data
+
+
+def cell_hash(cell_cfg: Config) -> str:
+    """Content hash of a cell: its config (execution-only keys aside), rbmc version, results format."""
+    payload = json.dumps({"config": _results_keys(cell_cfg), "version": rbmc.__version__, "format": RESULTS_FORMAT},
+                         sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+
+def config_hash(cfg: Config) -> str:
+    """Hash of a run's resolved config (sweep included, execution-only keys aside): the identity a
+    run directory's marker records. Another rbmc version with the same config is the same run
+    (its cells are redone by their cell hash)."""
+    return hashlib.sha256(json.dumps(_results_keys(cfg), sort_keys=True).encode()).hexdigest()[:16]
 
 
 def cell_name(index: int, point: dict) -> str:
@@ -62,21 +86,31 @@ def _versions() -> dict:
             "cvxpy": cvxpy.__version__, "python": platform.python_version()}
 
 
-def _cell_done(cell_dir: str, digest: str) -> dict | None:
+#: The files of a finished cell, all sealed by checksums.json.
+CELL_FILES = ("config.json", "stances.json", "records.parquet", "timings.json", "summary.json")
+
+
+def _cell_done(cell_dir: str, digest: str, name: str | None = None) -> tuple[dict | None, str | None]:
+    """(summary, None) when the cell finished with this content hash and every file matches its
+    seal; else (None, why not)."""
+    problem = seal_problem(cell_dir, CELL_FILES, cell=name, digest=digest)
+    if problem is not None:
+        return None, problem
     path = os.path.join(cell_dir, "summary.json")
-    if not os.path.exists(path):
-        return None
     try:
         summary = read_json(path)
-    except (OSError, ValueError):
-        return None  # unreadable: redo the cell
+    except (OSError, ValueError, RecursionError):
+        return None, f"{path}: unreadable"
     if not isinstance(summary, dict):
-        return None
+        return None, f"{path}: not a summary"
     if summary.get("format") != RESULTS_FORMAT or summary.get("hash") != digest or summary.get("status") != "done":
-        return None
+        return None, f"{path}: of another format, config or not done"
     if not _records_ok(os.path.join(cell_dir, "records.parquet"), summary.get("n_trials")):
-        return None
-    return summary
+        return None, f"{os.path.join(cell_dir, 'records.parquet')}: not the records of this summary"
+    failed = sorted(k for k in (summary.get("stances") or {}) if k.endswith(":error"))
+    if failed:  # a crashed stance solve is never cached: redoing the cell retries it
+        return None, f"{path}: stance solves failed earlier ({', '.join(failed)})"
+    return summary, None
 
 
 def _records_ok(path: str, n_trials) -> bool:
@@ -104,70 +138,73 @@ class CellJob:
     cache_dir: str
 
 
-def prepare(cfg: Config, output: str | None = None) -> tuple[str, list[CellJob]]:
-    """Create the run directory, store the resolved config, and list the sweep's cells."""
+@contextlib.contextmanager
+def opened(cfg: Config, output: str | None = None, *, overwrite: bool = False):
+    """Claim the run directory (rbmc.mc.rundir.claim: marker, lock, --overwrite) for the ``with``
+    block, store the resolved config, and write the top-level summary of the cells finished so
+    far (0 of N for a new run). Yields (out, jobs, done, why): the absolute run directory, every
+    sweep cell's CellJob, the summaries of the cells finished earlier by cell name, and why each
+    other cell that has a folder is redone (damaged, unfinished, another config, ...)."""
     out = os.path.abspath(output or cfg.output)
-    if os.path.exists(out) and not os.path.isdir(out):
-        raise ValueError(f"output {out!r}: exists and is not a directory")
-    os.makedirs(out, exist_ok=True)
-    _check_existing(out)
-    write_json(os.path.join(out, "config.json"), cfg.model_dump(mode="json"))
-    jobs = []
-    for index, (point, cell_cfg) in enumerate(expand_sweep(cfg)):
-        name = cell_name(index, point)
-        jobs.append(CellJob(index, name, point, cell_cfg, cell_hash(cell_cfg), os.path.join(out, "cells", name),
-                            os.path.join(out, "stance-cache")))
-    return out, jobs
+    with claim(out, config_hash(cfg), overwrite=overwrite):
+        write_json(os.path.join(out, "config.json"), cfg.model_dump(mode="json"))
+        jobs = []
+        for index, (point, cell_cfg) in enumerate(expand_sweep(cfg)):
+            name = cell_name(index, point)
+            jobs.append(CellJob(index, name, point, cell_cfg, cell_hash(cell_cfg), os.path.join(out, "cells", name),
+                                os.path.join(out, "stance-cache")))
+        done, why = {}, {}
+        for job in jobs:
+            summary, problem = _cell_done(job.cell_dir, job.digest, job.name)
+            if summary is not None:
+                done[job.name] = summary
+            elif os.path.isdir(job.cell_dir):
+                why[job.name] = problem
+        if len(done) < len(jobs):
+            remove_derived(out)
+        write_top(out, cfg, list(done.values()), len(jobs))
+        yield out, jobs, done, why
 
 
 def finished(job: CellJob) -> dict | None:
-    """The cell's summary if it finished earlier with the same content hash, else None."""
-    return _cell_done(job.cell_dir, job.digest)
+    """The cell's summary if it finished earlier with the same content hash (files verified), else None."""
+    return _cell_done(job.cell_dir, job.digest, job.name)[0]
 
 
-def run(cfg: Config, output: str | None = None, *, progress: bool | None = None, log=print) -> dict:
+def run(cfg: Config, output: str | None = None, *, progress: bool | None = None, log=print,
+        overwrite: bool = False) -> dict:
     """Evaluate every sweep cell of ``cfg`` into ``output`` (default cfg.output); return the
-    top-level summary. Finished cells with a matching hash are reused."""
-    out, jobs = prepare(cfg, output)
+    top-level summary. Finished cells with a matching hash and checksums are reused; ``overwrite``
+    replaces a run directory of another config (see rbmc.mc.rundir)."""
     show = cfg.evaluation.progress if progress is None else progress
-    summaries = []
-    for job in jobs:
-        done = finished(job)
-        tag = f"[{job.index + 1}/{len(jobs)}] {job.name} {_fmt(job.point)}"
-        if done is not None:
-            log(f"{tag}: finished earlier, kept")
-            summaries.append(done)
-            continue
-        log(f"{tag}: evaluating")
-        summaries.append(run_cell(job, progress=show, log=log))
-        write_top(out, cfg, summaries, len(jobs))
-    return write_top(out, cfg, summaries, len(jobs))
+    with opened(cfg, output, overwrite=overwrite) as (out, jobs, done, why):
+        summaries = dict(done)
+        top = None
+        for job in jobs:
+            tag = f"[{job.index + 1}/{len(jobs)}] {job.name} {_fmt(job.point)}"
+            if job.name in done:
+                log(f"{tag}: finished earlier, kept")
+                continue
+            log(f"{tag}: evaluating" + (f" (redone: {why[job.name]})" if job.name in why else ""))
+            summaries[job.name] = run_cell(job, progress=show, log=log)
+            top = write_top(out, cfg, list(summaries.values()), len(jobs))
+        return top or write_top(out, cfg, list(summaries.values()), len(jobs))
 
 
 def _fmt(point: dict) -> str:
     return " ".join(f"{k}={v}" for k, v in point.items())
 
 
-def _check_existing(out: str) -> None:
-    path = os.path.join(out, "summary.json")
-    if os.path.exists(path):
-        try:
-            top = read_json(path)
-        except (OSError, ValueError):
-            return
-        fmt = top.get("format") if isinstance(top, dict) else None
-        if fmt != RESULTS_FORMAT:
-            raise ValueError(f"output {out!r}: holds results of format {fmt!r} (this rbmc writes format "
-                             f"{RESULTS_FORMAT}); choose another output folder")
-
-
 def run_cell(job: CellJob, *, progress: bool = False, log=print) -> dict:
-    """Evaluate one cell and write its files (summary.json last); return its summary. A failing
-    cell is recorded with status "error" and its message, never raised."""
+    """Evaluate one cell and write its files (summary.json, then the seal checksums.json last);
+    return its summary. A failing cell is recorded with status "error" and its message (unsealed,
+    so a re-run redoes it), never raised."""
     cell_cfg, cell_dir, name, point, digest, cache_dir = (job.config, job.cell_dir, job.name, job.point, job.digest,
                                                           job.cache_dir)
     show = progress
     os.makedirs(cell_dir, exist_ok=True)
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(os.path.join(cell_dir, SEAL))  # unsealed until every file of this attempt is written
     write_json(os.path.join(cell_dir, "config.json"), cell_cfg.model_dump(mode="json"))
     bar = None
     if show:
@@ -200,14 +237,19 @@ def run_cell(job: CellJob, *, progress: bool = False, log=print) -> dict:
     timings["reporting"] = time.perf_counter() - t_report
     timings["total"] = time.perf_counter() - t0
     n = int(rec["outcome"].size) if rec else 0
+    rejected = [s["details"]["cache_rejected"] for s in result.stances if "cache_rejected" in (s.get("details") or {})]
+    if rejected:
+        log(f"  {name}: {len(rejected)} bad stance-cache entries re-planned and overwritten ({rejected[0]})")
     # summary.json holds only results, so the same config gives the same bytes (resumed or not,
     # any chunking); what varies between runs (timings, device, versions) goes to timings.json.
     write_json(os.path.join(cell_dir, "timings.json"), {
         "cell": name, "timings_s": timings, "trials_per_s": n / max(timings["total"] - timings["planning"], 1e-9),
+        "stance_cache_rejected": len(rejected),
         "dtype": result.dtype, "device": result.device, "versions": _versions(), "machine": _machine()})
     summary = {**base, "status": "done", "dtype": result.dtype, "n_trials": n, "groups": groups,
                "stances": _stance_status_counts(result.stances)}
     write_json(os.path.join(cell_dir, "summary.json"), summary)
+    seal_cell(cell_dir, name, digest, list(CELL_FILES))  # last: it marks the cell finished
     return summary
 
 

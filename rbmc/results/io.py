@@ -1,7 +1,9 @@
-"""Atomic file writes (temp file in the same folder + os.replace) and the records format."""
+"""Atomic file writes (temp file in the same folder + os.replace), the records format, and the
+checksums that seal a finished cell."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import tempfile
@@ -9,7 +11,12 @@ from typing import Any
 
 import numpy as np
 
-RESULTS_FORMAT = 1  # bump when the on-disk layout changes
+#: Bump when the on-disk layout changes. 2: the run-directory marker (.rbmc-run), the lock file
+#: (.rbmc-lock) and each cell's checksums.json (sha256 of its files, written last).
+RESULTS_FORMAT = 2
+
+#: The file that seals a finished cell: the sha256 of every other file of the cell, written last.
+SEAL = "checksums.json"
 
 
 def _atomic(path: str, write) -> None:
@@ -92,3 +99,64 @@ def read_parquet(path: str) -> dict[str, np.ndarray]:
         else:
             out[name] = col.to_numpy(zero_copy_only=False)
     return out
+
+
+def sha256_file(path: str) -> str:
+    """Hex sha256 of the file's bytes (read in 1 MiB blocks)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def seal_cell(cell_dir: str, cell: str, digest: str, names: list[str]) -> dict:
+    """Write ``cell_dir/checksums.json`` (atomically, last): the cell's name, its config hash and
+    the sha256 of each of ``names`` (files of the cell). Returns what was written."""
+    seal = {"format": RESULTS_FORMAT, "cell": cell, "hash": digest,
+            "files": {n: sha256_file(os.path.join(cell_dir, n)) for n in sorted(names)}}
+    write_json(os.path.join(cell_dir, SEAL), seal)
+    return seal
+
+
+def seal_problem(cell_dir: str, names: tuple[str, ...] | list[str] | None = None, *, cell: str | None = None,
+                 digest: str | None = None) -> str | None:
+    """Why the files ``names`` (None: every file the seal lists) of a sealed cell cannot be
+    trusted, or None when they can: the seal (checksums.json) is missing, unreadable, of another
+    format, cell or config hash (``cell`` and ``digest`` when given), does not list a file, or a
+    file's sha256 differs (damaged, hand-edited, or another cell's)."""
+    path = os.path.join(cell_dir, SEAL)
+    try:
+        seal = read_json(path)
+    except FileNotFoundError:
+        return f"{path}: missing (the cell did not finish)"
+    except (OSError, ValueError, RecursionError) as e:
+        return f"{path}: unreadable ({type(e).__name__})"
+    if not isinstance(seal, dict) or not isinstance(seal.get("files"), dict):
+        return f"{path}: not a checksums file"
+    if seal.get("format") != RESULTS_FORMAT:
+        return f"{path}: format {seal.get('format')!r}, this rbmc reads format {RESULTS_FORMAT}"
+    if cell is not None and seal.get("cell") != cell:
+        return f"{path}: seals cell {seal.get('cell')!r}, not {cell!r}"
+    if digest is not None and seal.get("hash") != digest:
+        return f"{path}: of another config (hash {seal.get('hash')!r})"
+    for name in seal["files"] if names is None else names:
+        want = seal["files"].get(name)
+        file = os.path.join(cell_dir, name)
+        if want is None:
+            return f"{path}: lists no checksum for {name}"
+        try:
+            got = sha256_file(file)
+        except OSError as e:
+            return f"{file}: unreadable ({type(e).__name__})"
+        if got != want:
+            return f"{file}: sha256 {got[:12]}... differs from {want[:12]}... in {SEAL} (damaged, edited or another cell's)"
+    return None
+
+
+def verify_cell_files(cell_dir: str, names: tuple[str, ...] | list[str] | None = None) -> None:
+    """Raise ValueError (one line naming the file) unless ``names`` (None: every file the seal
+    lists) match the cell's seal."""
+    problem = seal_problem(cell_dir, names)
+    if problem is not None:
+        raise ValueError(f"{problem}; re-run the same `rbmc run` command to redo the cell")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import time
 
@@ -24,6 +25,8 @@ FORMULATIONS = ("fast", "paper")
 #: solved to optimality of *its* objective, heuristic never claims anything); "infeasible": no
 #: stance satisfies the constraints; "error": the solver failed.
 STATUSES = ("optimal", "time_limit", "gap_limit", "feasible", "infeasible", "error")
+
+_log = logging.getLogger("rbmc.stance")
 
 
 def _name(field: str, value, allowed) -> str:
@@ -159,7 +162,7 @@ def plan_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *
     n_starts = integer("n_starts", n_starts, lo=1)
     if method != "optimal":
         formulation = "-"
-    key = None
+    key = rejected = None
     if cache_dir is not None:
         key = _cache.content_key(
             robot={"attachments": robot.attachments, "cone_axes": robot.cone_axes, "cone": robot.cone_half_angle,
@@ -169,12 +172,63 @@ def plan_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *
             task=[task.positions, task.quats, task.wrenches, task.directions], method=method,
             formulation=formulation, quality=quality, confidence=confidence if quality != "unit" else None,
             solver=solver, time_limit=time_limit, seed=seed, n_starts=n_starts)
-        hit = _cache.load(cache_dir, key)
-        if hit is not None:
-            return StancePlan.from_dict(hit, cached=True)
+        try:
+            hit = _cache.load(cache_dir, key)
+            if hit is not None:
+                return _valid_cached(hit, robot, cave, method, formulation, quality, _cache.entry_path(cache_dir, key))
+        except _cache.BadEntry as e:
+            rejected = str(e)
+            _log.warning("stance cache: %s; re-planned and overwritten", rejected)
     plan = _plan(robot, cave, task, method, formulation, quality, confidence, solver, time_limit, seed, n_starts)
-    if key is not None:
+    if key is not None and plan.status != "error":  # a failed solve is retried, never cached
         _cache.store(cache_dir, key, plan.to_dict())
+    elif rejected is not None:
+        _cache.discard(cache_dir, key)
+    if rejected is not None:  # reported in the plan (stances.json) and counted in the cell's timings.json
+        plan = dataclasses.replace(plan, details={**plan.details, "cache_rejected": rejected})
+    return plan
+
+
+#: Statuses a plan with a stance (every boom on a site) can carry; the others carry none.
+_WITH_STANCE = ("optimal", "time_limit", "gap_limit", "feasible")
+_NO_STANCE = ("time_limit", "gap_limit", "infeasible")
+
+
+def _valid_cached(d: dict, robot: Robot, cave: Cave, method: str, formulation: str, quality: str,
+                  path: str) -> StancePlan:
+    """The cached plan ``d`` as a StancePlan if it is a possible plan of this problem, else raise
+    BadEntry: this method/formulation/quality model, a known status ("error" is never cached), one
+    site index per boom, either all -1 (no stance, metric -inf) or distinct sites in range with a
+    metric that is a number < inf (-inf: the stance cannot hold the task, which the naive and
+    heuristic planners can return), and per-boom bounds 0 <= upper = t_max * quality <= t_max."""
+    def bad(why):
+        return _cache.BadEntry(f"{path}: invalid cached plan ({why})")
+
+    try:
+        plan = StancePlan.from_dict(d, cached=True)
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
+        raise bad(f"{type(e).__name__}: {e}") from None
+    if (plan.method, plan.formulation, plan.quality_model) != (method, formulation, quality):
+        raise bad(f"made by {plan.method}/{plan.formulation}/{plan.quality_model}")
+    nb, ns = robot.n_booms, cave.n_sites
+    a, up, q = plan.assignment, plan.upper, plan.quality
+    if a.shape != (nb,) or up.shape != (nb,) or q.shape != (nb,):
+        raise bad(f"assignment, upper and quality must have {nb} entries (one per boom)")
+    if np.all(a == -1):
+        if plan.status not in _NO_STANCE or plan.metric != -math.inf:
+            raise bad(f"no stance with status {plan.status!r} and metric {plan.metric}")
+        return plan
+    if plan.status not in _WITH_STANCE:
+        raise bad(f"status {plan.status!r} with a stance")
+    if np.any(a < 0) or np.any(a >= ns):
+        raise bad(f"site indices must be in [0, {ns - 1}], got {a.tolist()}")
+    if np.unique(a).size != nb:
+        raise bad(f"booms must be on distinct sites, got {a.tolist()}")
+    if math.isnan(plan.metric) or plan.metric == math.inf:  # -inf: a stance that cannot hold the task (naive)
+        raise bad(f"metric {plan.metric} is not a number below inf")
+    if not (np.all(np.isfinite(up)) and np.all(up >= 0) and np.all(up <= robot.t_max * (1 + 1e-12))
+            and np.allclose(q * robot.t_max, up, rtol=1e-12, atol=0)):
+        raise bad(f"tension bounds {up.tolist()} are not t_max * quality in [0, {robot.t_max}]")
     return plan
 
 

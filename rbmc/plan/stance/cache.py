@@ -1,4 +1,12 @@
-"""On-disk cache of stance plans keyed by a content hash of everything that determines them."""
+"""On-disk cache of stance plans keyed by a content hash of everything that determines them.
+
+An entry ``stance-<key>.json`` is ``{"key": key, "sha256": sha256 of the plan's canonical JSON,
+"plan": StancePlan.to_dict()}``. ``load`` returns the plan only when the file parses, names its own
+key and matches its checksum; anything else (random bytes, ``{}``, a truncated or hand-edited file)
+raises ``BadEntry`` so the caller re-plans and overwrites it. The caller also validates the plan
+as an input (``rbmc.plan.stance.api``): a well-formed entry is still only trusted if it is a
+possible plan for the problem.
+"""
 
 from __future__ import annotations
 
@@ -9,8 +17,14 @@ import tempfile
 
 import numpy as np
 
-#: Bump when a change to the planners can change a plan for the same inputs.
-CODE_VERSION = "stance-3"  # 3: batched level-by-level search with three cut subsets (ties may resolve differently)
+#: Bump when a change to the planners can change a plan for the same inputs, or the entry format
+#: changes. 4: entries carry their key and a sha256 of the plan (3: batched level-by-level search
+#: with three cut subsets, ties may resolve differently).
+CODE_VERSION = "stance-4"
+
+
+class BadEntry(ValueError):
+    """A cache entry that exists but cannot be trusted; the message says why."""
 
 
 def _canon(obj):
@@ -35,25 +49,60 @@ def content_key(**parts) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
+def _checksum(plan: dict) -> str:
+    return hashlib.sha256(json.dumps(plan, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def entry_path(cache_dir, key: str) -> str:
+    return os.path.join(os.fspath(cache_dir), f"stance-{key}.json")
+
+
 def load(cache_dir, key: str) -> dict | None:
-    path = os.path.join(os.fspath(cache_dir), f"stance-{key}.json")
+    """The cached plan dict of ``key``; None when there is no entry. Raises BadEntry (message:
+    the path and why) for an entry that does not parse, is not of this format, names another key
+    or fails its checksum."""
+    path = entry_path(cache_dir, key)
     try:
-        with open(path) as f:
-            return json.load(f)
-    except (FileNotFoundError, json.JSONDecodeError):
+        with open(path, "rb") as f:
+            raw = f.read()
+    except FileNotFoundError:
         return None
+    except OSError as e:
+        raise BadEntry(f"{path}: unreadable ({type(e).__name__})") from None
+    try:
+        entry = json.loads(raw.decode("utf-8"))
+    except (ValueError, RecursionError):  # UnicodeDecodeError and JSONDecodeError are ValueErrors
+        raise BadEntry(f"{path}: not JSON") from None
+    if not isinstance(entry, dict) or not isinstance(entry.get("plan"), dict) or "sha256" not in entry:
+        raise BadEntry(f"{path}: not a stance-cache entry of {CODE_VERSION}")
+    if entry.get("key") != key:
+        raise BadEntry(f"{path}: holds the entry of another key")
+    if entry["sha256"] != _checksum(entry["plan"]):
+        raise BadEntry(f"{path}: checksum mismatch (damaged or edited)")
+    return entry["plan"]
 
 
 def store(cache_dir, key: str, record: dict) -> None:
-    """Atomic write: a temp file in the same folder, then os.replace."""
+    """Write the entry of ``key`` (the plan dict ``record`` with its checksum). Atomic: a temp
+    file in the same folder, then os.replace (which also replaces a bad entry)."""
     cache_dir = os.fspath(cache_dir)
     os.makedirs(cache_dir, exist_ok=True)
+    record = json.loads(json.dumps(record))  # as load will see it (str keys, lists), so the checksum matches
+    entry = {"key": key, "sha256": _checksum(record), "plan": record}
     fd, tmp = tempfile.mkstemp(dir=cache_dir, prefix=".stance-", suffix=".tmp")
     try:
         with os.fdopen(fd, "w") as f:
-            json.dump(record, f)
-        os.replace(tmp, os.path.join(cache_dir, f"stance-{key}.json"))
+            json.dump(entry, f)
+        os.replace(tmp, entry_path(cache_dir, key))
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def discard(cache_dir, key: str) -> None:
+    """Remove the entry of ``key`` if there is one."""
+    try:
+        os.unlink(entry_path(cache_dir, key))
+    except FileNotFoundError:
+        pass
