@@ -90,9 +90,13 @@ def _lock(out: str) -> int:
     except BaseException:
         os.close(fd)
         raise
+    return fd
+
+
+def _sign(fd: int) -> None:
+    """Write the holder's pid and host into the lock file (for another run's refusal message)."""
     os.ftruncate(fd, 0)
     os.pwrite(fd, json.dumps({"pid": os.getpid(), "host": socket.gethostname()}).encode(), 0)
-    return fd
 
 
 def _clear(out: str, config_hash: str) -> None:
@@ -169,6 +173,7 @@ def claim(out: str, config_hash: str, *, overwrite: bool = False) -> Iterator[bo
             if overwrite:
                 _clear(out, config_hash)
                 fresh = True
+        _sign(fd)  # only once claimed: a refused run leaves every byte as it was
         _remove_temporaries(out)
         if fresh:
             write_json(os.path.join(out, MARKER), {"format": RESULTS_FORMAT, "config_hash": config_hash})
