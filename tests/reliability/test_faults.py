@@ -167,3 +167,25 @@ def test_cli_exit_code_is_1_when_a_cell_failed(tmp_path, monkeypatch, capsys):
     assert main(args) == 1
     out = capsys.readouterr()
     assert "injected OOM" in out.out + out.err and "Traceback" not in out.err
+
+
+def test_a_cell_with_a_crashed_stance_solve_is_redone_by_the_rerun(tmp_path, monkeypatch):
+    # A crashed solve is never cached ("error" plans are retried): the re-run must redo the cell
+    # rather than keep it as finished, and then every stance is planned.
+    calls = _faulty_planner(monkeypatch, "raise")
+    out = tmp_path / "r"
+    top = run(_cfg(), str(out), log=_quiet)
+    assert calls["n"] == 1 and top["cells"][0]["stances"] == {"optimal:error": 1}
+    assert not list((out / "stance-cache").glob("stance-*.json"))  # nothing cached for the crashed solve
+    monkeypatch.setattr(evaluator, "plan_stance", _real_plan_stance())
+    log = []
+    top = run(_cfg(), str(out), log=log.append)
+    assert len(log) == 1 and "evaluating (redone:" in log[0] and "stance solves failed earlier (optimal:error)" in log[0]
+    assert top["cells"][0]["stances"] == {"optimal:optimal": 1} and top["complete"]
+    assert np.all(_records(out)["outcome"] != Outcome.NOT_EVALUATED)
+
+
+def _real_plan_stance():
+    from rbmc.plan.stance import plan_stance
+
+    return plan_stance
