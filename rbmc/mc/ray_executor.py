@@ -9,7 +9,7 @@ How the work is split (Ray schedules it; the driver only submits tasks and write
      on-disk plan cache (``<output>/stance-cache``; writes are atomic). Identical planning inputs
      in several cells (a sweep over trials or task uncertainty, say) are planned once.
   2. Trial evaluation, one Ray task per cell once its caves are planned: ``rbmc.mc.run.run_cell``,
-     which finds every stance in the cache and writes the cell's files, summary.json last. It asks
+     which finds every stance in the cache and writes the cell's files, checksums.json (the seal) last. It asks
      for one GPU when the cluster has GPUs (``num_gpus=1``), else one CPU.
 Results are those of the local executor: the same layout and, for the same config, the same
 summary.json bytes and records (timings.json and the plans' solve times differ run to run, as they
@@ -21,7 +21,7 @@ loses no finished cell.
 Shared file system or not: the driver writes a random token into the run directory; a task that
 can read it writes straight into the run directory (NFS, one machine). A task on a node that
 cannot see it works in a local temporary folder and ships the files back, and the driver writes
-them (summary.json last); then a killed driver loses the cells whose files it had not yet written.
+them (checksums.json last); then a killed driver loses the cells whose files it had not yet written.
 """
 
 from __future__ import annotations

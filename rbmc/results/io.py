@@ -150,7 +150,8 @@ def seal_problem(cell_dir: str, names: tuple[str, ...] | list[str] | None = None
         except OSError as e:
             return f"{file}: unreadable ({type(e).__name__})"
         if got != want:
-            return f"{file}: sha256 {got[:12]}... differs from {want[:12]}... in {SEAL} (damaged, edited or another cell's)"
+            return (f"{file}: sha256 {got[:12]}... differs from {want[:12]}... in {SEAL} "
+                    "(damaged, edited or another cell's)")
     return None
 
 

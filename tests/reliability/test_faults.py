@@ -180,7 +180,8 @@ def test_a_cell_with_a_crashed_stance_solve_is_redone_by_the_rerun(tmp_path, mon
     monkeypatch.setattr(evaluator, "plan_stance", _real_plan_stance())
     log = []
     top = run(_cfg(), str(out), log=log.append)
-    assert len(log) == 1 and "evaluating (redone:" in log[0] and "stance solves failed earlier (optimal:error)" in log[0]
+    assert len(log) == 1 and "evaluating (redone:" in log[0], log
+    assert "stance solves failed earlier (optimal:error)" in log[0], log
     assert top["cells"][0]["stances"] == {"optimal:optimal": 1} and top["complete"]
     assert np.all(_records(out)["outcome"] != Outcome.NOT_EVALUATED)
 
