@@ -16,6 +16,9 @@ def add_parser(sub) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value, e.g. --set tasks.trials=100 or --set sweep.caves.sites=[10,20]")
     p.add_argument("--output", metavar="DIR", help="run directory (default: the config's output, e.g. runs/default)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the results in --output if they are of another config (never applies to a folder "
+                        "that is not an rbmc run directory)")
     p.add_argument("--no-progress", action="store_true", help="do not show the stage progress")
     p.add_argument("--format", choices=FORMATS, default="table",
                    help="final table: table (terminal), markdown or csv (default table)")
@@ -28,27 +31,32 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from rbmc.config import load_config
+    from rbmc.mc.rundir import RunDirLocked
 
     if args.executor == "ray":
         _require_ray()
     cfg = load_config(args.config, args.overrides)
     output = args.output or cfg.output
-    if args.executor == "ray":
-        from rbmc.mc.ray_executor import run_ray
+    try:
+        if args.executor == "ray":
+            from rbmc.mc.ray_executor import run_ray
 
-        top = run_ray(cfg, output, address=args.address, log=_log)
-    else:
-        from rbmc.mc.run import run as run_local
-
-        if args.no_progress or not cfg.evaluation.progress:
-            top = run_local(cfg, output, progress=False, log=_log)
-        elif sys.stderr.isatty():  # a live rich view; elsewhere one plain line per stage (progress=True)
-            from rbmc.commands.progress_view import RichStages
-
-            with RichStages() as view:
-                top = run_local(cfg, output, progress=view, log=_log)
+            top = run_ray(cfg, output, address=args.address, log=_log, overwrite=args.overwrite)
         else:
-            top = run_local(cfg, output, progress=True, log=_log)
+            from rbmc.mc.run import run as run_local
+
+            if args.no_progress or not cfg.evaluation.progress:
+                top = run_local(cfg, output, progress=False, log=_log, overwrite=args.overwrite)
+            elif sys.stderr.isatty():  # a live rich view; elsewhere one plain line per stage (progress=True)
+                from rbmc.commands.progress_view import RichStages
+
+                with RichStages() as view:
+                    top = run_local(cfg, output, progress=view, log=_log, overwrite=args.overwrite)
+            else:
+                top = run_local(cfg, output, progress=True, log=_log, overwrite=args.overwrite)
+    except RunDirLocked as e:  # exit 1, not 2: the input is fine, the same command works once the other run ends
+        print(f"rbmc: error: {e}", file=sys.stderr)
+        return 1
     from rbmc.commands.summary import print_summary
 
     print_summary(top, args.format)
