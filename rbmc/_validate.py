@@ -1,4 +1,31 @@
-"""Host-side input validation shared by the models: one clear ValueError naming the field."""
+"""Host-side input validation shared by the whole package: one InputError naming the field.
+
+Every number a user gives (model arguments, sites files, configs, planner options) goes through
+``number``, ``integer`` or ``finite_array``. They reject booleans (``True`` is not 1.0 here),
+numeric strings (``"40"``), None and anything else that is not an int/float (numpy numbers and
+arrays included), non-finite values, and values outside the field's range.
+
+Documented ranges (``LIMITS``): physical quantities are bounded so that every planner, metric and
+sampler stays far from float64 overflow and underflow (squares of positions, products of forces):
+
+==================  ======================  ==========================================
+quantity            range                   fields
+==================  ======================  ==========================================
+length / position   abs(x) <= 1e6 m         site positions, attachments, body size,
+                                            cave radius/length/centre, task positions
+force (strength)    [1e-6, 1e7] N           site normal/transverse force and stdev,
+                                            strength priors, t_max
+wrench              abs(w) <= 1e9 N, Nm     task wrenches, tension-solver w and mu
+moment              [0, 1e7] Nm             shoulder moment
+mass                [1e-6, 1e6] kg          body mass, object mass (>= 0)
+gravity             [0, 1e3] m/s^2
+variance            <= 1e14 (N^2), 1e12 m^2 wrench / position noise; orientation <= 100 rad^2
+weights             [1e-6, 1e6]             task polytope sigma
+time limit          (0, 1e6] s              planner time limits
+direction vectors   finite, non-zero        normals, cone axes, axes, basis, quaternions:
+                                            normalised (overflow-free) on input
+==================  ======================  ==========================================
+"""
 
 from __future__ import annotations
 
@@ -7,49 +34,140 @@ from typing import Any
 
 import numpy as np
 
+from rbmc.errors import InputError
 
-def finite_array(name: str, value: Any, shape: tuple[int | None, ...] | None = None) -> np.ndarray:
-    """Return ``value`` as a read-only float64 array; raise ValueError naming ``name`` if it is
-    not numeric, not finite, or not of ``shape`` (None entries match any size)."""
+#: (lo, hi) of each documented quantity (see the module docstring).
+LIMITS = {
+    "length": (-1e6, 1e6),
+    "size": (0.0, 1e6),
+    "force": (1e-6, 1e7),
+    "wrench": (-1e9, 1e9),
+    "moment": (0.0, 1e7),
+    "mass": (1e-6, 1e6),
+    "object_mass": (0.0, 1e6),
+    "gravity": (0.0, 1e3),
+    "force_var": (0.0, 1e14),
+    "length_var": (0.0, 1e12),
+    "angle_var": (0.0, 1e2),
+    "weight": (1e-6, 1e6),
+    "time": (0.0, 1e6),
+}
+
+
+def _fmt(x) -> str:
+    return f"{x:g}" if isinstance(x, float) else str(x)
+
+
+def _bad_type(value) -> bool:
+    """Is ``value`` (a scalar) something other than a real int/float (bool and str included)?"""
+    if isinstance(value, (bool, np.bool_)):
+        return True
+    return not isinstance(value, (int, float, np.integer, np.floating))
+
+
+def _check_types(name: str, value: Any) -> None:
+    """Raise InputError if any leaf of ``value`` (nested lists/tuples/arrays) is not a real number."""
+    if isinstance(value, np.ndarray) or (hasattr(value, "__array__") and not isinstance(value, (list, tuple, str))):
+        kind = np.asarray(value).dtype.kind
+        if kind not in "iuf":
+            raise InputError(f"{name}: expected numbers, got an array of {np.asarray(value).dtype}")
+        return
+    if isinstance(value, (list, tuple)):
+        for v in value:
+            _check_types(name, v)
+        return
+    if _bad_type(value):
+        raise InputError(f"{name}: expected a number, got {value!r}"[:300])
+
+
+def finite_array(name: str, value: Any, shape: tuple[int | None, ...] | None = None, *,
+                 lo: float | None = None, hi: float | None = None, lo_open: bool = False,
+                 unit: str = "") -> np.ndarray:
+    """Return ``value`` as a read-only float64 array; raise InputError naming ``name`` if it is
+    not numeric (booleans and strings included), not finite, not of ``shape`` (None entries match
+    any size), or has an entry outside [lo, hi] (``lo_open``: (lo, hi])."""
+    _check_types(name, value)
     try:
         arr = np.array(value, dtype=np.float64)
+    except OverflowError:
+        raise InputError(f"{name}: a number is too large for float64") from None
     except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected an array of numbers, got {value!r}") from None
+        raise InputError(f"{name}: expected an array of numbers, got {value!r}"[:300]) from None
     if shape is not None:
         ok = arr.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, arr.shape))
         if not ok:
             want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
-            raise ValueError(f"{name}: expected shape {want}, got {arr.shape}")
+            raise InputError(f"{name}: expected shape {want}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}: must be finite (no NaN or Inf)")
+        raise InputError(f"{name}: must be finite (no NaN or Inf)")
+    if arr.size and (lo is not None or hi is not None):
+        rng = f"{'(' if lo_open else '['}{_fmt(lo) if lo is not None else '-inf'}, {_fmt(hi) if hi is not None else 'inf'}]"
+        u = f" {unit}" if unit else ""
+        bad_lo = lo is not None and (np.any(arr < lo) or (lo_open and np.any(arr == lo)))
+        bad_hi = hi is not None and np.any(arr > hi)
+        if bad_lo or bad_hi:
+            worst = float(arr.min()) if bad_lo else float(arr.max())
+            raise InputError(f"{name}: {worst:g}{u} is outside the allowed range {rng}{u}")
     arr.setflags(write=False)
     return arr
 
 
+def bounded(name: str, value: Any, shape, quantity: str, *, unit: str = "", lo_open: bool = False) -> np.ndarray:
+    """``finite_array`` with the documented range of ``quantity`` (a key of ``LIMITS``)."""
+    lo, hi = LIMITS[quantity]
+    return finite_array(name, value, shape, lo=lo, hi=hi, unit=unit, lo_open=lo_open)
+
+
+def directions(name: str, value: Any, shape: tuple[int | None, ...]) -> np.ndarray:
+    """Finite non-zero vectors along the last axis, normalised without overflow or underflow
+    (each row is scaled by its largest entry first); read-only float64."""
+    arr = finite_array(name, value, shape)
+    if arr.size == 0:
+        return arr
+    m = np.max(np.abs(arr), axis=-1, keepdims=True)
+    if np.any(m == 0):
+        raise InputError(f"{name}: every vector must be non-zero")
+    scaled = arr / m
+    out = scaled / np.linalg.norm(scaled, axis=-1, keepdims=True)
+    out.setflags(write=False)
+    return out
+
+
 def number(name: str, value: Any, *, lo: float | None = None, hi: float | None = None,
-           lo_open: bool = False, hi_open: bool = False) -> float:
-    """Return ``value`` as a finite float inside the given range, else ValueError naming the field."""
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected a number, got {value!r}") from None
+           lo_open: bool = False, hi_open: bool = False, unit: str = "") -> float:
+    """Return ``value`` as a finite float inside the given range, else InputError naming the
+    field. Booleans, strings and None are not numbers."""
     lo_s = "(" if lo_open else "["
     hi_s = ")" if hi_open else "]"
-    rng = f"{lo_s}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}{hi_s}"
+    u = f" {unit}" if unit else ""
+    rng = f"{lo_s}{'-inf' if lo is None else _fmt(lo)}, {'inf' if hi is None else _fmt(hi)}{hi_s}{u}"
+    if _bad_type(value) and not (hasattr(value, "__array__") and np.ndim(value) == 0
+                                 and np.asarray(value).dtype.kind in "iuf"):
+        raise InputError(f"{name}: expected a number in {rng}, got {value!r}"[:300])
+    try:
+        x = float(value)
+    except OverflowError:
+        raise InputError(f"{name}: too large for float64; allowed range {rng}") from None
     if not math.isfinite(x):
-        raise ValueError(f"{name}: must be finite, got {x}; allowed range {rng}")
+        raise InputError(f"{name}: must be finite, got {x}; allowed range {rng}")
     if lo is not None and (x < lo or (lo_open and x == lo)):
-        raise ValueError(f"{name}: {x} is outside the allowed range {rng}")
+        raise InputError(f"{name}: {x:g}{u} is outside the allowed range {rng}")
     if hi is not None and (x > hi or (hi_open and x == hi)):
-        raise ValueError(f"{name}: {x} is outside the allowed range {rng}")
+        raise InputError(f"{name}: {x:g}{u} is outside the allowed range {rng}")
     return x
 
 
+def quantity(name: str, value: Any, kind: str, *, lo_open: bool = False, unit: str = "") -> float:
+    """``number`` with the documented range of ``kind`` (a key of ``LIMITS``)."""
+    lo, hi = LIMITS[kind]
+    return number(name, value, lo=lo, hi=hi, lo_open=lo_open, unit=unit)
+
+
 def integer(name: str, value: Any, *, lo: int | None = None, hi: int | None = None) -> int:
-    """Return ``value`` as an int inside [lo, hi], else ValueError naming the field."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name}: expected an integer, got {value!r}")
+    """Return ``value`` as an int inside [lo, hi], else InputError naming the field."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise InputError(f"{name}: expected an integer, got {value!r}"[:300])
     x = int(value)
     if (lo is not None and x < lo) or (hi is not None and x > hi):
-        raise ValueError(f"{name}: {x} is outside the allowed range [{lo}, {'inf' if hi is None else hi}]")
+        raise InputError(f"{name}: {x} is outside the allowed range [{lo}, {'inf' if hi is None else hi}]")
     return x

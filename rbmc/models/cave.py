@@ -10,7 +10,8 @@ import os
 import numpy as np
 from scipy.stats import qmc
 
-from rbmc._validate import finite_array, integer, number
+from rbmc._validate import LIMITS, bounded, directions, finite_array, integer, number, quantity
+from rbmc.errors import InputError
 
 SITE_FIELDS = ("position", "normal", "normal_force", "transverse_force", "normal_stdev", "transverse_stdev")
 
@@ -27,9 +28,11 @@ class StrengthPriors:
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
+            if not isinstance(getattr(self, f.name), (tuple, list)) or len(getattr(self, f.name)) != 2:
+                raise InputError(f"cave.priors.{f.name}: expected (mean, stdev)")
             mean, std = getattr(self, f.name)
-            number(f"cave.priors.{f.name}[0] (mean)", mean, lo=0.0, lo_open=True)
-            number(f"cave.priors.{f.name}[1] (stdev)", std, lo=0.0)
+            quantity(f"cave.priors.{f.name}[0] (mean)", mean, "force", unit="N")
+            number(f"cave.priors.{f.name}[1] (stdev)", std, lo=0.0, hi=LIMITS["force"][1], unit="N")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,35 +64,21 @@ class Cave:
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        pos = finite_array("cave.positions", self.positions, (None, 3))
+        pos = bounded("cave.positions", self.positions, (None, 3), "length", unit="m")
         n = pos.shape[0]
         if n < 1:
-            raise ValueError("cave.positions: a cave needs at least 1 grasp site, got 0")
+            raise InputError("cave.positions: a cave needs at least 1 grasp site, got 0")
         set_("positions", pos)
-        normals = finite_array("cave.normals", self.normals, (n, 3))
-        norm = np.linalg.norm(normals, axis=1, keepdims=True)
-        if np.any(norm < 1e-12):
-            raise ValueError("cave.normals: every site normal must be non-zero")
-        normals = normals / norm
-        normals.setflags(write=False)
-        set_("normals", normals)
+        set_("normals", directions("cave.normals", self.normals, (n, 3)))
         for name in ("normal_force", "transverse_force", "normal_stdev", "transverse_stdev"):
-            arr = finite_array(f"cave.{name}", getattr(self, name), (n,))
-            if name.endswith("force") and np.any(arr <= 0):
-                raise ValueError(f"cave.{name}: must be > 0 N at every site")
-            if name.endswith("stdev") and np.any(arr <= 0):
-                raise ValueError(f"cave.{name}: must be > 0 N at every site")
-            set_(name, arr)
+            set_(name, bounded(f"cave.{name}", getattr(self, name), (n,), "force", unit="N"))
         _, counts = np.unique(np.round(pos, 9), axis=0, return_counts=True)
         if np.any(counts > 1):
-            raise ValueError("cave.positions: duplicate grasp sites (two sites at the same position)")
-        set_("radius", number("cave.radius", self.radius, lo=0.0, lo_open=True))
-        set_("length", number("cave.length", self.length, lo=0.0, lo_open=True))
-        set_("center", finite_array("cave.center", self.center, (3,)))
-        ax = finite_array("cave.axis", self.axis, (3,))
-        if np.linalg.norm(ax) < 1e-12:
-            raise ValueError("cave.axis: must be non-zero")
-        set_("axis", ax / np.linalg.norm(ax))
+            raise InputError("cave.positions: duplicate grasp sites (two sites at the same position)")
+        set_("radius", quantity("cave.radius", self.radius, "size", lo_open=True, unit="m"))
+        set_("length", quantity("cave.length", self.length, "size", lo_open=True, unit="m"))
+        set_("center", bounded("cave.center", self.center, (3,), "length", unit="m"))
+        set_("axis", directions("cave.axis", self.axis, (3,)))
 
     @property
     def n_sites(self) -> int:
@@ -115,23 +104,26 @@ class Cave:
                    axis=(1.0, 0.0, 0.0), source: str = "sites") -> "Cave":
         """Build a cave from a list of site dicts (see ``SITE_FIELDS``); errors name the site index."""
         if not isinstance(sites, list):
-            raise ValueError(f"{source}: expected a JSON list of sites, got {type(sites).__name__}")
+            raise InputError(f"{source}: expected a JSON list of sites, got {type(sites).__name__}")
         if not sites:
-            raise ValueError(f"{source}: the sites list is empty (a cave needs at least 1 site)")
+            raise InputError(f"{source}: the sites list is empty (a cave needs at least 1 site)")
         cols = {k: [] for k in SITE_FIELDS}
         for j, site in enumerate(sites):
             if not isinstance(site, dict):
-                raise ValueError(f"{source}[{j}]: expected an object with fields {list(SITE_FIELDS)}")
+                raise InputError(f"{source}[{j}]: expected an object with fields {list(SITE_FIELDS)}")
             unknown = sorted(set(site) - set(SITE_FIELDS))
             if unknown:
-                raise ValueError(f"{source}[{j}]: unknown field(s) {unknown}; allowed: {list(SITE_FIELDS)}")
+                raise InputError(f"{source}[{j}]: unknown field(s) {unknown}; allowed: {list(SITE_FIELDS)}")
             for k in SITE_FIELDS:
                 if k not in site:
-                    raise ValueError(f"{source}[{j}].{k}: missing")
-                shape = (3,) if k in ("position", "normal") else ()
-                val = finite_array(f"{source}[{j}].{k}", site[k], shape)
-                if k not in ("position", "normal") and val <= 0:
-                    raise ValueError(f"{source}[{j}].{k}: must be > 0 N, got {float(val)}")
+                    raise InputError(f"{source}[{j}].{k}: missing")
+                field = f"{source}[{j}].{k}"
+                if k == "position":
+                    val = bounded(field, site[k], (3,), "length", unit="m")
+                elif k == "normal":
+                    val = directions(field, site[k], (3,))
+                else:
+                    val = quantity(field, site[k], "force", unit="N")
                 cols[k].append(val)
         return cls(
             positions=np.stack(cols["position"]), normals=np.stack(cols["normal"]),
@@ -142,20 +134,52 @@ class Cave:
 
     @classmethod
     def load(cls, path: str | os.PathLike, **kwargs) -> "Cave":
-        """Load a sites file (JSON list of sites); a missing or malformed file is a ValueError."""
+        """Load a sites file (JSON list of sites); a missing, undecodable or malformed file is an
+        InputError naming the path (other I/O errors, e.g. permission denied, are OSErrors)."""
         p = os.fspath(path)
         try:
-            with open(p) as f:
-                sites = json.load(f)
+            with open(p, "rb") as f:
+                text = f.read()
         except FileNotFoundError:
-            raise ValueError(f"sites file {p!r}: no such file") from None
-        except json.JSONDecodeError as e:
-            raise ValueError(f"sites file {p!r}: not valid JSON ({e.msg} at line {e.lineno})") from None
+            raise InputError(f"sites file {p!r}: no such file") from None
+        except IsADirectoryError:
+            raise InputError(f"sites file {p!r}: is a directory, expected a JSON file") from None
+        sites = _decode_json(text, f"sites file {p!r}")
         return cls.from_sites(sites, source=f"sites file {p!r}", **kwargs)
 
     def save(self, path: str | os.PathLike) -> None:
         with open(path, "w") as f:
             json.dump(self.to_sites(), f, indent=1)
+
+
+def _decode_json(data: bytes, source: str):
+    """Parse JSON text; every decode failure (bad UTF-8, syntax, numbers beyond float64 such as
+    10**400 or 1e400, nesting too deep for the parser) is an InputError naming ``source``."""
+    def big_int(text: str):
+        x = int(text)
+        if abs(x) > 2**1023:
+            raise InputError(f"{source}: number {text[:20]}{'...' if len(text) > 20 else ''} is too large for float64")
+        return x
+
+    def big_float(text: str):
+        x = float(text)
+        if not math.isfinite(x):
+            raise InputError(f"{source}: number {text[:20]} is not finite in float64")
+        return x
+
+    try:
+        return json.loads(data.decode("utf-8"), parse_int=big_int, parse_float=big_float,
+                          parse_constant=lambda c: big_float(c))
+    except UnicodeDecodeError as e:
+        raise InputError(f"{source}: not UTF-8 text (byte {e.start})") from None
+    except json.JSONDecodeError as e:
+        raise InputError(f"{source}: not valid JSON ({e.msg} at line {e.lineno})") from None
+    except RecursionError:
+        raise InputError(f"{source}: JSON nested too deeply") from None
+    except ValueError as e:  # int() of more digits than Python converts (sys.get_int_max_str_digits)
+        if isinstance(e, InputError):
+            raise
+        raise InputError(f"{source}: a number has too many digits") from None
 
 
 def _frame_from_axis(axis: np.ndarray) -> np.ndarray:
@@ -179,7 +203,7 @@ def _positive_normal(rng: np.random.Generator, mean: float, std: float, n: int, 
         if not bad.any():
             return x
         x[bad] = rng.normal(mean, std, int(bad.sum()))
-    raise ValueError(f"cave.priors.{name}: could not draw positive values (mean {mean}, stdev {std})")
+    raise InputError(f"cave.priors.{name}: could not draw positive values (mean {mean}, stdev {std})")
 
 
 def sample_cave(n_sites: int = 20, seed: int = 0, *, radius: float = 10.0, length: float = 40.0,
@@ -194,13 +218,11 @@ def sample_cave(n_sites: int = 20, seed: int = 0, *, radius: float = 10.0, lengt
     """
     n_sites = integer("cave.sites", n_sites, lo=1)
     seed = integer("cave.seed", seed, lo=0)
-    radius = number("cave.radius", radius, lo=0.0, lo_open=True)
-    length = number("cave.length", length, lo=0.0, lo_open=True)
-    normal_noise = number("cave.normal_noise", normal_noise, lo=0.0, lo_open=True)
-    center = finite_array("cave.center", center, (3,))
-    axis = finite_array("cave.axis", axis, (3,))
-    if np.linalg.norm(axis) < 1e-12:
-        raise ValueError("cave.axis: must be non-zero")
+    radius = quantity("cave.radius", radius, "size", lo_open=True, unit="m")
+    length = quantity("cave.length", length, "size", lo_open=True, unit="m")
+    normal_noise = number("cave.normal_noise", normal_noise, lo=1e-6, hi=10.0)
+    center = bounded("cave.center", center, (3,), "length", unit="m")
+    axis = directions("cave.axis", axis, (3,))
     rng = np.random.default_rng(seed)
     u = qmc.Halton(d=2, scramble=True, seed=rng).random(n_sites)
     theta = 2.0 * math.pi * u[:, 0]

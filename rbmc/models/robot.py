@@ -9,7 +9,8 @@ import math
 
 import numpy as np
 
-from rbmc._validate import finite_array, number
+from rbmc._validate import bounded, directions, number, quantity
+from rbmc.errors import InputError
 
 
 class Morphology(str, enum.Enum):
@@ -31,7 +32,7 @@ class Morphology(str, enum.Enum):
         try:
             return cls(value)
         except ValueError:
-            raise ValueError(f"morphology: {value!r} is not one of {[m.value for m in cls]}") from None
+            raise InputError(f"morphology: {value!r} is not one of {[m.value for m in cls]}") from None
 
 
 def cube_corners(size: float = 1.0) -> np.ndarray:
@@ -48,7 +49,9 @@ class Robot:
     Attributes:
       morphology: cable or boom.
       attachments: boom attachment points, body frame, m (n_booms, 3).
-      cone_axes: unit axes of each boom's non-interference cone, body frame (n_booms, 3).
+      cone_axes: axes of each boom's non-interference cone, body frame (n_booms, 3); normalised.
+    Ranges (rbmc._validate.LIMITS): attachments within 1e6 m, t_max in [1e-6, 1e7] N, shoulder
+    moment in [0, 1e7] Nm, mass in [1e-6, 1e6] kg, gravity in [0, 1e3] m/s^2, body size in (0, 1e6] m.
       cone_half_angle: half-angle of the cones, rad, in (0, pi]; pi/2 = a half-space (the paper's runs).
       t_max: maximum boom tension, N.
       shoulder_moment: maximum shoulder moment per boom, Nm (booms only). The paper's model bounds
@@ -71,32 +74,24 @@ class Robot:
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
         set_("morphology", Morphology.parse(self.morphology))
-        att = finite_array("robot.attachments", self.attachments, (None, 3))
+        att = bounded("robot.attachments", self.attachments, (None, 3), "length", unit="m")
         if att.shape[0] < 1:
-            raise ValueError("robot.attachments: need at least 1 boom, got 0")
+            raise InputError("robot.attachments: need at least 1 boom, got 0")
         set_("attachments", att)
         if self.cone_axes is None:
-            norms = np.linalg.norm(att, axis=1, keepdims=True)
-            if np.any(norms < 1e-12):
-                raise ValueError("robot.cone_axes: an attachment point is at the body origin; give cone_axes explicitly")
-            axes = att / norms
+            if np.any(np.all(att == 0.0, axis=1)):
+                raise InputError("robot.cone_axes: an attachment point is at the body origin; give cone_axes explicitly")
+            axes = directions("robot.attachments", att, (None, 3))
         else:
-            axes = finite_array("robot.cone_axes", self.cone_axes, (att.shape[0], 3))
-            n = np.linalg.norm(axes, axis=1, keepdims=True)
-            if np.any(n < 1e-12):
-                raise ValueError("robot.cone_axes: every axis must be non-zero")
-            axes = axes / n
-        axes = np.array(axes)
-        axes.setflags(write=False)
+            axes = directions("robot.cone_axes", self.cone_axes, (att.shape[0], 3))
         set_("cone_axes", axes)
-        set_("cone_half_angle", number("robot.cone_half_angle", self.cone_half_angle, lo=0.0, hi=math.pi, lo_open=True))
-        set_("t_max", number("robot.t_max", self.t_max, lo=0.0, lo_open=True))
-        set_("shoulder_moment", number("robot.shoulder_moment", self.shoulder_moment, lo=0.0))
-        set_("mass", number("robot.mass", self.mass, lo=0.0, lo_open=True))
-        set_("gravity", number("robot.gravity", self.gravity, lo=0.0))
-        size = finite_array("robot.body_size", self.body_size, (3,))
-        if np.any(size <= 0):
-            raise ValueError("robot.body_size: every edge must be > 0 m")
+        set_("cone_half_angle", number("robot.cone_half_angle", self.cone_half_angle, lo=0.0, hi=math.pi, lo_open=True,
+                                       unit="rad"))
+        set_("t_max", quantity("robot.t_max", self.t_max, "force", unit="N"))
+        set_("shoulder_moment", quantity("robot.shoulder_moment", self.shoulder_moment, "moment", unit="Nm"))
+        set_("mass", quantity("robot.mass", self.mass, "mass", unit="kg"))
+        set_("gravity", quantity("robot.gravity", self.gravity, "gravity", unit="m/s^2"))
+        size = bounded("robot.body_size", self.body_size, (3,), "size", unit="m", lo_open=True)
         set_("body_size", size)
 
     @property

@@ -15,7 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rbmc._validate import finite_array, number
+from rbmc._validate import bounded, directions, number, quantity
+from rbmc.errors import InputError
 from rbmc.models.robot import Robot
 from rbmc.rotations import axis_angle_to_quat, quat_multiply
 
@@ -65,41 +66,31 @@ class Task:
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        pos = finite_array("task.positions", self.positions, (None, 3))
+        pos = bounded("task.positions", self.positions, (None, 3), "length", unit="m")
         n = pos.shape[0]
         if n < 1:
-            raise ValueError("task.positions: a task needs at least 1 pose")
+            raise InputError("task.positions: a task needs at least 1 pose")
         set_("positions", pos)
-        q = finite_array("task.quats", self.quats, (n, 4))
-        qn = np.linalg.norm(q, axis=1, keepdims=True)
-        if np.any(qn < 1e-12):
-            raise ValueError("task.quats: quaternions must be non-zero")
-        set_("quats", q / qn)
-        set_("wrenches", finite_array("task.wrenches", self.wrenches, (n, 6)))
-        wv = finite_array("task.wrench_var", self.wrench_var, (6,))
-        if np.any(wv < 0):
-            raise ValueError("task.wrench_var: variances must be >= 0")
-        set_("wrench_var", wv)
-        pv = finite_array("task.position_var", self.position_var, (3,))
-        if np.any(pv < 0):
-            raise ValueError("task.position_var: variances must be >= 0")
-        set_("position_var", pv)
-        set_("orientation_var", number("task.orientation_var", self.orientation_var, lo=0.0))
-        b = finite_array("task.basis", self.basis, (None, 6))
+        set_("quats", directions("task.quats", self.quats, (n, 4)))
+        set_("wrenches", bounded("task.wrenches", self.wrenches, (n, 6), "wrench", unit="N/Nm"))
+        set_("wrench_var", bounded("task.wrench_var", self.wrench_var, (6,), "force_var"))
+        set_("position_var", bounded("task.position_var", self.position_var, (3,), "length_var", unit="m^2"))
+        set_("orientation_var", quantity("task.orientation_var", self.orientation_var, "angle_var", unit="rad^2"))
+        b = directions("task.basis", self.basis, (None, 6))
         if b.shape[0] < 1:
-            raise ValueError("task.basis: need at least 1 basis wrench")
-        bn = np.linalg.norm(b, axis=1, keepdims=True)
-        if np.any(bn < 1e-12):
-            raise ValueError("task.basis: basis wrenches must be non-zero")
-        set_("basis", b / bn)
+            raise InputError("task.basis: need at least 1 basis wrench")
+        set_("basis", b)
         sig = np.ones(b.shape[0]) if self.sigma is None else self.sigma
-        sig = finite_array("task.sigma", sig, (b.shape[0],))
-        if np.any(sig <= 0):
-            raise ValueError("task.sigma: task polytope weights must be > 0")
-        set_("sigma", sig)
+        set_("sigma", bounded("task.sigma", sig, (b.shape[0],), "weight"))
         if self.orientation_error is not None:
-            set_("orientation_error", number("task.orientation_error", self.orientation_error, lo=0.0))
-        set_("family", TaskFamily(self.family))
+            set_("orientation_error", number("task.orientation_error", self.orientation_error, lo=0.0, hi=math.pi,
+                                             unit="rad"))
+        if not isinstance(self.orientation_heuristic, (bool, np.bool_)):
+            raise InputError(f"task.orientation_heuristic: expected true or false, got {self.orientation_heuristic!r}")
+        try:
+            set_("family", TaskFamily(self.family))
+        except ValueError:
+            raise InputError(f"task.family: {self.family!r} is not one of {[f.value for f in TaskFamily]}") from None
 
     @property
     def n_poses(self) -> int:
@@ -147,11 +138,13 @@ def hold_task(robot: Robot, position=(0.0, 0.0, 0.0), quat=IDENTITY_QUAT, *, obj
               orientation_var: float = 0.0, sigma=None, basis=None, orientation_heuristic: bool = False) -> Task:
     """Single-pose task: hold the body (plus a grasped object of ``object_mass`` kg) steady at one
     pose while rejecting disturbance wrenches of variance ``wrench_var``."""
-    object_mass = number("task.object_mass", object_mass, lo=0.0)
+    object_mass = quantity("task.object_mass", object_mass, "object_mass", unit="kg")
     w = np.zeros(6)
     w[2] = (robot.mass + object_mass) * robot.gravity
-    return Task(positions=np.asarray(position, float)[None], quats=np.asarray(quat, float)[None], wrenches=w[None],
-                wrench_var=np.asarray(wrench_var, float), position_var=np.asarray(position_var, float),
+    position = bounded("task.positions", position, (3,), "length", unit="m")
+    quat = directions("task.quat", quat, (4,))
+    return Task(positions=position[None], quats=quat[None], wrenches=w[None],
+                wrench_var=wrench_var, position_var=position_var,
                 orientation_var=orientation_var, basis=default_basis() if basis is None else basis, sigma=sigma,
                 orientation_heuristic=orientation_heuristic, family=TaskFamily.SINGLE_POSE)
 
@@ -166,18 +159,19 @@ def pick_and_place_task(robot: Robot, pick=(-2.0, 0.0, -8.0), place=(2.0, 0.0, -
 
     Poses, in order: pick + lift z, pick, place + lift z, place. Defaults: pick (-2, 0, -8), place
     (2, 0, -8), lift 1 m, a 1 kg object (the original's values)."""
-    lift = number("task.lift", lift, lo=0.0)
-    object_mass = number("task.object_mass", object_mass, lo=0.0)
-    pick = finite_array("task.pick", pick, (3,))
-    place = finite_array("task.place", place, (3,))
+    lift = quantity("task.lift", lift, "size", unit="m")
+    object_mass = quantity("task.object_mass", object_mass, "object_mass", unit="kg")
+    pick = bounded("task.pick", pick, (3,), "length", unit="m")
+    place = bounded("task.place", place, (3,), "length", unit="m")
     up = np.array([0.0, 0.0, lift])
     positions = np.stack([pick + up, pick, place + up, place])
     g = robot.gravity
     masses = np.array([robot.mass, robot.mass + object_mass, robot.mass + object_mass, robot.mass + object_mass])
     w = np.zeros((4, 6))
     w[:, 2] = masses * g
-    return Task(positions=positions, quats=np.tile(np.asarray(quat, float), (4, 1)), wrenches=w,
-                wrench_var=np.asarray(wrench_var, float), position_var=np.asarray(position_var, float),
+    quat = directions("task.quat", quat, (4,))
+    return Task(positions=positions, quats=np.tile(quat, (4, 1)), wrenches=w,
+                wrench_var=wrench_var, position_var=position_var,
                 orientation_var=orientation_var, basis=default_basis() if basis is None else basis, sigma=sigma,
                 orientation_heuristic=orientation_heuristic, family=TaskFamily.PICK_AND_PLACE)
 
