@@ -8,9 +8,11 @@ import time
 
 import numpy as np
 
-from rbmc._validate import integer, number
+from rbmc._validate import LIMITS, integer, number
+from rbmc.errors import InputError
 from rbmc.models import Cave, Robot, Task
 from rbmc.plan.stance import cache as _cache
+from rbmc.plan.stance.deadline import Deadline
 from rbmc.plan.stance.evaluate import reported_metric
 from rbmc.plan.stance.problem import StanceProblem, build_problem
 from rbmc.plan.stance.quality import check_quality, site_qualities
@@ -29,7 +31,7 @@ STATUSES = ("optimal", "time_limit", "gap_limit", "feasible", "infeasible", "err
 def _name(field: str, value, allowed) -> str:
     name = str(value).strip().lower()
     if name not in allowed:
-        raise ValueError(f"{field}: {value!r} is not one of {list(allowed)}")
+        raise InputError(f"{field}: {value!r} is not one of {list(allowed)}")
     return name
 
 
@@ -128,7 +130,7 @@ def _none_plan(prob, method, formulation, solver, status, t0, quality_model, det
 
 def plan_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *, formulation: str = "fast",
                 quality: str = "unit", confidence: float = 0.95, solver: str = "highs", time_limit: float = 300.0,
-                cache_dir=None, seed: int = 0, n_starts: int = 6) -> StancePlan:
+                cache_dir=None, seed: int = 0, n_starts: int = 6, clock=None) -> StancePlan:
     """Plan a stance.
 
     Main arguments:
@@ -141,7 +143,11 @@ def plan_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *
       confidence: the confidence of that bound, in (0, 1).
       solver: "highs" | "scip": the MILP solver of the paper formulation and the naive planner
         (the fast formulation solves by its own exact search and records solver "bnb").
-      time_limit: solver wall-clock limit, s (> 0). A plan stopped by it is "time_limit".
+      time_limit: planning wall-clock limit, s, in (0, 1e6]. A plan stopped by it is "time_limit".
+        Every phase consults it (``rbmc.plan.stance.deadline``: what it bounds and what not);
+        ``details["deadline"]`` records the consultations per phase and where it stopped.
+      clock: callable returning seconds, for the time limit (default time.perf_counter; tests
+        inject a deterministic one).
       cache_dir: folder of the on-disk plan cache (None: no caching).
       seed, n_starts: the local search's random starts.
     Returns:
@@ -153,7 +159,10 @@ def plan_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *
     formulation = _name("formulation", formulation, FORMULATIONS)
     quality = check_quality(quality)
     solver = check_solver(solver)
-    time_limit = number("time_limit", time_limit, lo=0.0, lo_open=True)
+    time_limit = number("time_limit", time_limit, lo=0.0, hi=LIMITS["time"][1], lo_open=True, unit="s")
+    for name, obj, cls in (("robot", robot, Robot), ("cave", cave, Cave), ("task", task, Task)):
+        if not isinstance(obj, cls):
+            raise InputError(f"{name}: expected an rbmc.models.{cls.__name__}, got {type(obj).__name__}")
     confidence = number("confidence", confidence, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
     seed = integer("seed", seed, lo=0)
     n_starts = integer("n_starts", n_starts, lo=1)
@@ -172,13 +181,14 @@ def plan_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *
         hit = _cache.load(cache_dir, key)
         if hit is not None:
             return StancePlan.from_dict(hit, cached=True)
-    plan = _plan(robot, cave, task, method, formulation, quality, confidence, solver, time_limit, seed, n_starts)
+    plan = _plan(robot, cave, task, method, formulation, quality, confidence, solver, Deadline(time_limit, clock),
+                 seed, n_starts)
     if key is not None:
         _cache.store(cache_dir, key, plan.to_dict())
     return plan
 
 
-def _plan(robot, cave, task, method, formulation, quality, confidence, solver, time_limit, seed, n_starts):
+def _plan(robot, cave, task, method, formulation, quality, confidence, solver, deadline, seed, n_starts):
     from rbmc.plan.stance import fast, heuristic
     from rbmc.plan.stance.naive import naive_problem
     from rbmc.plan.stance.paper import paper_problem
@@ -190,17 +200,38 @@ def _plan(robot, cave, task, method, formulation, quality, confidence, solver, t
         # No assignment respects the cones and one-boom-per-site (e.g. fewer allowed sites than booms).
         return _none_plan(prob, method, formulation, solver, "infeasible", t0, quality,
                           {"reason": "no assignment of every boom to a distinct allowed site"})
-    details: dict = {"n_pairs": prob.n_pairs}
+    details: dict = {"n_pairs": prob.n_pairs, "deadline": deadline.report()}
+    plan = _plan_method(robot, cave, task, prob, method, formulation, quality, solver, deadline, seed, n_starts,
+                        t0, details)
+    plan.details["deadline"] = deadline.report()
+    return plan
+
+
+def _milp(problem, solver, deadline, phase):
+    """Solve a built MILP with the time left (the build itself cannot be interrupted)."""
+    from rbmc.plan.stance.solve import MilpOutcome
+
+    left = deadline.remaining(phase)
+    if left <= 0:
+        return MilpOutcome("time_limit", math.nan, math.nan, math.inf, False, 0.0, "time limit reached before the solve")
+    return solve_milp(problem, solver, left)
+
+
+def _plan_method(robot, cave, task, prob, method, formulation, quality, solver, deadline, seed, n_starts, t0, details):
+    from rbmc.plan.stance import fast, heuristic
+    from rbmc.plan.stance.naive import naive_problem
+    from rbmc.plan.stance.paper import paper_problem
+
     bound, gap, source = math.nan, math.nan, "solver"
     if method == "heuristic":
-        res = heuristic.search(prob, n_starts=n_starts, seed=seed)
+        res = heuristic.search(prob, n_starts=n_starts, seed=seed, deadline=deadline)
         details.update(evaluations=res.evaluations)
         if res.pairs is None or not math.isfinite(res.metric):
             return _none_plan(prob, method, formulation, solver, "infeasible", t0, quality, details)
         assignment, status, source = prob.site_of[res.pairs], "feasible", "heuristic"
     elif method == "naive":
         problem, x = naive_problem(prob)
-        out = solve_milp(problem, solver, time_limit)
+        out = _milp(problem, solver, deadline, "naive")
         details.update(solver_status=out.message, naive_objective=out.objective, naive_gap=out.gap)
         if not out.has_solution:
             return _none_plan(prob, method, formulation, solver, out.status, t0, quality, details)
@@ -208,14 +239,14 @@ def _plan(robot, cave, task, method, formulation, quality, confidence, solver, t
         status = {"optimal": "feasible"}.get(out.status, out.status)
     elif formulation == "paper":
         problem, x = paper_problem(prob)
-        out = solve_milp(problem, solver, time_limit)
+        out = _milp(problem, solver, deadline, "paper")
         details.update(solver_status=out.message, solver_objective=out.objective)
         if not out.has_solution:
             return _none_plan(prob, method, formulation, solver, out.status, t0, quality, details)
         assignment = _assignment_from_x(prob, x.value)
         status, bound, gap = out.status, out.bound, out.gap
     else:
-        res = fast.solve(prob, time_limit=time_limit, seed=seed, n_starts=n_starts)
+        res = fast.solve(prob, seed=seed, n_starts=n_starts, deadline=deadline)
         solver = "bnb"  # the fast formulation needs no LP/MILP solver
         details.update(res.details)
         if res.pairs is None:

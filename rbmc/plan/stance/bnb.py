@@ -39,6 +39,7 @@ import time
 import numpy as np
 
 from rbmc.plan.stance.cuts import exact_metric, stance_facets
+from rbmc.plan.stance.deadline import Deadline, TimeUp
 from rbmc.plan.stance.problem import StanceProblem
 from rbmc.plan.stance.solve import MIP_REL_GAP
 
@@ -135,7 +136,8 @@ class BnbResult:
     tuples: int = 0
 
 
-def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps: float = MIP_REL_GAP / 2,
+def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | None = None,
+                     deadline: Deadline | None = None, eps: float = MIP_REL_GAP / 2,
                      stops=(2, 4, 6), warm_stops=(6,), h1: int = 12, hot_size: int = 96, warm: int = 256,
                      hot_every: int = 16, chunk: int = 64, max_elems: int = 1 << 22, pin: bool = True) -> BnbResult:
     """Exact search (module docstring). ``incumbents``: (pairs, metric) from the local search.
@@ -145,8 +147,13 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
     the whole pool);
     h1, hot_size, warm: sizes of the three cut subsets; pin: add each item's own tightest hot
     cut to its first filter; hot_every: chunks between their
-    re-selections; chunk: items extended together; max_elems: cap on one filter array."""
+    re-selections; chunk: items extended together; max_elems: cap on one filter array.
+    deadline (or time_limit s from now): consulted (phase "bnb") before every expansion, every
+    level of an expansion and every filter block and leaf batch; on expiry the items in hand go
+    back to the open set, so the reported bound stays valid."""
     t0 = time.perf_counter()
+    if deadline is None:
+        deadline = Deadline(math.inf if time_limit is None else time_limit)
     nb, ns = prob.n_booms, prob.n_sites
     boom_of, site_of = prob.boom_of, prob.site_of
     if np.any(np.bincount(boom_of, minlength=nb) == 0):  # a boom with no allowed site
@@ -298,6 +305,7 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
             const, M = hot["warm_M"][d2]
             part = [_gather_sum(const, M, ids) if d else np.repeat(const[None, :], N, axis=0), np.arange(N), d]
         for l in range(d, d2):
+            deadline.check("bnb")
             c, cs = cands[l], csite[l]
             C = lev[l]
             C1, C2 = C[:, :k1], C[:, k1:]
@@ -311,6 +319,8 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
             step = max(1, max_elems // (c.size * k1))
             TI, SI, V = [], [], []
             for s0 in range(0, bt.shape[0], step):
+                if s0:
+                    deadline.check("bnb")
                 v = _min_plus(bt[s0:s0 + step, :k1], C1T)
                 if pin and C2.shape[1]:
                     v = np.minimum(v, pv[s0:s0 + step, None] + CT1[pc[s0:s0 + step]])
@@ -361,7 +371,7 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
     stack = [(np.zeros((1, 0), np.int64), np.array([_INF]), 0)]
     timed_out = False
     while stack:
-        if time.perf_counter() - t0 > time_limit:
+        if deadline.expired("bnb"):
             timed_out = True
             break
         ids, bnds, d = stack.pop()
@@ -377,23 +387,34 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float, eps:
         if st["exp"] % hot_every == 0 or pool.size - hot["q"] > 64:
             refresh_hot()
         d2 = next(s for s in stops if s > d)
-        nids, nb_ = expand(ids, d, d2)
+        try:
+            nids, nb_ = expand(ids, d, d2)
+        except TimeUp:  # the items in hand stay open with their bounds
+            stack.append((ids, bnds, d))
+            timed_out = True
+            break
         if d2 < nb:
             if nids.shape[0]:
                 stack.append((nids, nb_, d2))
             continue
         q_seen = pool.r.size
-        for row, b in zip(nids, nb_.tolist()):
+        for i, (row, b) in enumerate(zip(nids, nb_.tolist())):
             if b <= target():
                 break  # sorted decreasing
+            if i % 8 == 0 and deadline.expired("bnb"):
+                stack.append((nids[i:], nb_[i:], nb))  # unscored leaves stay open
+                timed_out = True
+                break
             if pool.size != q_seen:
                 pool.flush()
                 b = min(b, float(np.min(pool.r[q_seen:] + pool.CT[row, q_seen:].sum(0))))
                 if b <= target():
                     continue
             score_leaf(row, b)
+        if timed_out:
+            break
     if timed_out:
-        open_b = max([float(b[0]) for _, b, _ in stack if b.size] + [lb])
+        open_b = max([float(np.max(b)) for _, b, _ in stack if b.size] + [lb])
         ub, status = open_b, "time_limit"
     else:
         ub = target()

@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 
 import numpy as np
 
 from rbmc.plan.stance import heuristic
 from rbmc.plan.stance.bnb import branch_and_bound
+from rbmc.plan.stance.deadline import Deadline
 from rbmc.plan.stance.problem import StanceProblem
 
 
@@ -31,13 +31,16 @@ class FastResult:
     details: dict
 
 
-def solve(prob: StanceProblem, *, time_limit: float = 300.0, seed: int = 0, n_starts: int = 6) -> FastResult:
-    t0 = time.perf_counter()
-    inc = heuristic.search(prob, n_starts=n_starts, seed=seed)
+def solve(prob: StanceProblem, *, time_limit: float = 300.0, seed: int = 0, n_starts: int = 6,
+          deadline: Deadline | None = None) -> FastResult:
+    """Local search, then the exact search, both under ``deadline`` (default: ``time_limit`` s
+    from now)."""
+    deadline = deadline or Deadline(time_limit)
+    inc = heuristic.search(prob, n_starts=n_starts, seed=seed, deadline=deadline)
     details = {"heuristic_metric": inc.metric if math.isfinite(inc.metric) else None,
                "heuristic_time_s": inc.solve_time_s, "heuristic_evaluations": inc.evaluations}
     starts = [(np.array(k), v) for k, v in inc.local_optima if v > -1e5]
-    res = branch_and_bound(prob, starts, time_limit=max(time_limit - (time.perf_counter() - t0), 1e-3))
+    res = branch_and_bound(prob, starts, deadline=deadline)
     details.update(nodes=res.nodes, leaves=res.leaves, cuts=res.cuts, tuples=res.tuples, search_time_s=res.time_s)
     if res.pairs is None:
         return FastResult(None, res.status, math.nan, math.inf, "search", details)

@@ -16,6 +16,7 @@ import time
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from rbmc.plan.stance.deadline import Deadline, unlimited
 from rbmc.plan.stance.evaluate import batch_metric
 from rbmc.plan.stance.problem import StanceProblem
 
@@ -26,13 +27,14 @@ _FORBIDDEN = 1e9
 class SearchResult:
     """pairs: best pair index per boom (n_booms,) or None; metric: its metric (-inf: none feasible);
     evaluations: stances scored; solve_time_s: wall time; local_optima: distinct local optima
-    (pair-index tuples with metric) found, best first."""
+    (pair-index tuples with metric) found, best first; timed_out: the deadline stopped it."""
 
     pairs: np.ndarray | None
     metric: float
     evaluations: int
     solve_time_s: float
     local_optima: tuple = ()
+    timed_out: bool = False
 
 
 def _assign(prob: StanceProblem, cost: np.ndarray) -> np.ndarray | None:
@@ -84,13 +86,18 @@ def _best_row(scores: np.ndarray) -> int:
     return int(order[-1])
 
 
-def local_search(prob: StanceProblem, start: np.ndarray, *, max_steps: int = 200):
-    """Lexicographic steepest ascent from ``start``; returns (pairs, metric, evaluations)."""
+def local_search(prob: StanceProblem, start: np.ndarray, *, max_steps: int = 200, deadline: Deadline | None = None):
+    """Lexicographic steepest ascent from ``start``; returns (pairs, metric, evaluations). The
+    deadline is consulted before every step (phase "heuristic"); an expired one ends the climb
+    at the current stance."""
+    deadline = deadline or unlimited()
     pidx = prob.pair_index()
     cur = np.asarray(start, np.int64)
     cur_score = batch_metric(prob, cur[None], score=True)[0][0]
     evals = 1
     for _ in range(max_steps):
+        if deadline.expired("heuristic"):
+            break
         neigh = _neighbours(prob, cur, pidx)
         if neigh.shape[0] == 0:
             break
@@ -103,14 +110,19 @@ def local_search(prob: StanceProblem, start: np.ndarray, *, max_steps: int = 200
     return cur, float(cur_score[0]), evals
 
 
-def search(prob: StanceProblem, *, n_starts: int = 6, seed: int = 0, time_budget: float | None = None) -> SearchResult:
-    """Multi-start local search (the first start is the cone-cosine assignment)."""
+def search(prob: StanceProblem, *, n_starts: int = 6, seed: int = 0, time_budget: float | None = None,
+           deadline: Deadline | None = None) -> SearchResult:
+    """Multi-start local search (the first start is the cone-cosine assignment). ``deadline``
+    (or ``time_budget`` seconds) is consulted before every start and every local-search step; when
+    it has expired the search returns the best stance so far (the first start is always scored)."""
     t0 = time.perf_counter()
+    if deadline is None:
+        deadline = unlimited() if time_budget is None else Deadline(time_budget)
     rng = np.random.default_rng(seed)
     best, best_score, evals = None, -np.inf, 0
     optima = {}
     for s in range(n_starts):
-        if time_budget is not None and s > 0 and time.perf_counter() - t0 > time_budget:
+        if s > 0 and deadline.expired("heuristic"):
             break
         cost = np.zeros((prob.n_booms, prob.n_sites))
         cost[prob.pairs[:, 0], prob.pairs[:, 1]] = -prob.cone_cos
@@ -119,11 +131,12 @@ def search(prob: StanceProblem, *, n_starts: int = 6, seed: int = 0, time_budget
         start = _assign(prob, cost)
         if start is None:  # no assignment at all: the instance is infeasible
             break
-        cur, score, n = local_search(prob, start)
+        cur, score, n = local_search(prob, start, deadline=deadline)
         evals += n
         optima[tuple(int(x) for x in cur)] = score
         if score > best_score:
             best, best_score = cur, score
     metric = best_score if best_score > -1e5 else -np.inf
     ranked = tuple(sorted(optima.items(), key=lambda kv: -kv[1]))
-    return SearchResult(best, float(metric), evals, time.perf_counter() - t0, ranked)
+    return SearchResult(best, float(metric), evals, time.perf_counter() - t0, ranked,
+                        timed_out=deadline.stopped_in is not None)

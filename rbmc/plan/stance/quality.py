@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from rbmc._validate import number
+from rbmc.errors import InputError
 from rbmc.models import Cave, Robot, Task
 
 QUALITIES = ("unit", "limit-surface")
@@ -19,7 +20,7 @@ QUALITIES = ("unit", "limit-surface")
 def check_quality(quality: str) -> str:
     name = str(quality).strip().lower().replace("_", "-")
     if name not in QUALITIES:
-        raise ValueError(f"quality: {quality!r} is not one of {list(QUALITIES)}")
+        raise InputError(f"quality: {quality!r} is not one of {list(QUALITIES)}")
     return name
 
 

@@ -16,6 +16,8 @@ import time
 
 import cvxpy as cp
 
+from rbmc.errors import InputError
+
 SOLVERS = ("highs", "scip")
 #: Relative MIP gap asked of the solvers (the issue's acceptance tolerance).
 MIP_REL_GAP = 1e-6
@@ -24,9 +26,9 @@ MIP_REL_GAP = 1e-6
 def check_solver(solver: str) -> str:
     name = str(solver).strip().lower()
     if name not in SOLVERS:
-        raise ValueError(f"solver: {solver!r} is not one of {list(SOLVERS)}")
+        raise InputError(f"solver: {solver!r} is not one of {list(SOLVERS)}")
     if name.upper() not in cp.installed_solvers():
-        raise ValueError(f"solver: {name!r} is not installed (installed: {cp.installed_solvers()})")
+        raise InputError(f"solver: {name!r} is not installed (installed: {cp.installed_solvers()})")
     return name
 
 
