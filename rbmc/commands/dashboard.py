@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 
+from rbmc.errors import InputError
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("dashboard", help="build the Rerun robustness dashboard (.rrd) of a run or sweep directory")
@@ -20,7 +22,7 @@ def run(args) -> int:
     from rbmc.dash import build_dashboard
 
     if args.out is not None and not args.out.endswith(".rrd"):
-        raise ValueError(f"--out: must name a .rrd file, got {args.out!r}")
+        raise InputError(f"--out: must name a .rrd file, got {args.out!r}")
     path = build_dashboard(args.run_dir, args.out, max_caves=args.max_caves)
     size = os.path.getsize(path)
     print(f"dashboard: {path} ({size / 1e6:.2f} MB)  (open with: rerun {path})")

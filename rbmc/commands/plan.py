@@ -14,6 +14,8 @@ import os
 import sys
 import tempfile
 
+from rbmc.errors import InputError
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("plan", help="plan stances (optimal / naive) and print the stance table",
@@ -50,7 +52,7 @@ def run(args) -> int:
     if args.sites is None:
         if args.config is not None:
             return _run_config(args, print_table)
-        raise ValueError("plan: give a CONFIG or --sites FILE")
+        raise InputError("plan: give a CONFIG or --sites FILE")
     cave = Cave.load(args.sites)
     robot = Robot()
     task = hold_task(robot)

@@ -7,17 +7,22 @@ import itertools
 import json
 import os
 import tomllib
-import types
-import typing
 from typing import Any
 
-from pydantic import BaseModel, ValidationError
+from pydantic import ValidationError
 
 from rbmc.config.schema import Config
+from rbmc.errors import InputError
 
 
-class ConfigError(ValueError):
+class ConfigError(InputError):
     """A bad config: the message names the key and the allowed values."""
+
+
+#: Keys that cannot be sweep axes: they name or place the run, or only change how it executes
+#: (chunking, progress, sharding, caching), never its numbers, so every cell would be identical.
+NOT_SWEEPABLE = ("name", "output", "evaluation.chunk_size", "evaluation.progress",
+                 "evaluation.shard", "physics.chunk_size", "planning.cache")
 
 
 def _format_validation_error(err: ValidationError, source: str) -> str:
@@ -35,7 +40,6 @@ def _format_validation_error(err: ValidationError, source: str) -> str:
 
 def _model(data: dict, source: str) -> Config:
     """The schema check of one config dict (types, ranges, unknown keys, files)."""
-    _reject_bools(Config, data, source)
     try:
         cfg = Config.model_validate(data)
     except ValidationError as e:
@@ -47,6 +51,10 @@ def _model(data: dict, source: str) -> Config:
 def validate(data: dict, source: str = "config") -> Config:
     """Validate a config dict; raise ConfigError naming every bad key."""
     cfg = _model(data, source)
+    for key in cfg.sweep:
+        if key == "sweep" or key.startswith("sweep.") or key in NOT_SWEEPABLE:
+            raise ConfigError(f"{source}: sweep.{key}: cannot be a sweep axis (it does not change the results; "
+                              f"not sweepable: {list(NOT_SWEEPABLE)} and the sweep table itself)")
     for key, values in cfg.sweep.items():
         for v in values:
             try:
@@ -108,34 +116,6 @@ def apply_overrides(data: dict, overrides: dict[str, Any], source: str = "--set"
     return cfg
 
 
-def _numeric(t) -> bool:
-    """Does the annotation ``t`` hold numbers (int/float, possibly inside lists, tuples, unions)?"""
-    origin = typing.get_origin(t)
-    if origin is typing.Annotated:
-        return _numeric(typing.get_args(t)[0])
-    if t in (int, float):
-        return True
-    if origin in (list, tuple, typing.Union, types.UnionType):
-        return any(_numeric(a) for a in typing.get_args(t) if a is not type(None))
-    return False
-
-
-def _reject_bools(model, data, source: str, path: str = "") -> None:
-    """pydantic's lax mode reads true/false as 1/0; a boolean where a number belongs is a mistake."""
-    if not isinstance(data, dict):
-        return
-    for key, value in data.items():
-        field = model.model_fields.get(key)
-        if field is None:
-            continue
-        ann, dotted = field.annotation, f"{path}{key}"
-        if isinstance(ann, type) and issubclass(ann, BaseModel):
-            _reject_bools(ann, value, source, dotted + ".")
-        elif _numeric(ann) and (isinstance(value, bool) or (
-                isinstance(value, (list, tuple)) and any(isinstance(v, bool) for v in value))):
-            raise ConfigError(f"{source}: {dotted}: expected a number, got {value!r}")
-
-
 def _check_files(cfg: Config, source: str) -> None:
     """A config's paths: the output is not empty; files it names load now, not hours later
     inside a sweep cell."""
@@ -183,6 +163,8 @@ def load_config(path: str | os.PathLike | None = None, overrides: list[str] | No
         key, text = item.split("=", 1)
         key = key.strip()
         val = parse_value(text)
+        if key == "sweep":
+            raise ConfigError(f"--set {item!r}: the sweep table is not a value; give axes as --set sweep.KEY=[v1, v2]")
         if key.startswith("sweep."):
             sweep[key[len("sweep."):]] = val if isinstance(val, list) else [val]
         else:

@@ -34,6 +34,7 @@ import numpy as np
 
 from rbmc.dash import data as dd
 from rbmc.dash import rollouts as ro
+from rbmc.errors import InputError
 
 OUTCOME_COLORS = {"success": (46, 160, 67), "geometric_failure": (214, 39, 40), "stochastic_failure": (255, 127, 14),
                   "held": (31, 119, 180), "recovered": (148, 103, 189), "unsettled": (188, 189, 34),
@@ -367,11 +368,11 @@ def build(run_dir: str, out: str | None = None, *, max_caves: int = 4, max_frame
     for name, v, lo in (("max_caves", max_caves, 0), ("max_frames", max_frames, 2), ("max_samples", max_samples, 0),
                         ("bins", bins, 1)):
         if not isinstance(v, (int, np.integer)) or v < lo:
-            raise ValueError(f"{name}: must be an integer >= {lo}, got {v!r}")
+            raise InputError(f"{name}: must be an integer >= {lo}, got {v!r}")
     run = dd.load_run(run_dir, bins=bins, max_samples=max_samples)
     out = os.path.abspath(out or os.path.join(run.path, "dashboard.rrd"))
     if not out.endswith(".rrd"):
-        raise ValueError(f"out: must name a .rrd file, got {out!r}")
+        raise InputError(f"out: must name a .rrd file, got {out!r}")
     os.makedirs(os.path.dirname(out), exist_ok=True)
     tmp = out + ".tmp"
     rec = rr.RecordingStream("rbmc_dashboard", recording_id=f"rbmc-{run.name}", send_properties=False)

@@ -14,6 +14,7 @@ import os
 
 import numpy as np
 
+from rbmc.errors import InputError
 from rbmc.results.summary import wilson
 
 OUTCOMES = ("success", "geometric_failure", "stochastic_failure")
@@ -128,7 +129,7 @@ def load_run(run_dir: str, *, bins: int = 40, max_samples: int = 2000, seed: int
     """
     run_dir = os.path.abspath(run_dir)
     if not os.path.isdir(run_dir):
-        raise ValueError(f"run_dir: {run_dir!r} is not a directory")
+        raise InputError(f"run_dir: {run_dir!r} is not a directory")
     top_path = os.path.join(run_dir, "summary.json")
     if os.path.isdir(os.path.join(run_dir, "cells")) and os.path.exists(top_path):
         top = _read_json(top_path)
@@ -141,7 +142,7 @@ def load_run(run_dir: str, *, bins: int = 40, max_samples: int = 2000, seed: int
         top = {"name": summ.get("cell"), "cells": [summ], "sweep": {}}
         name, sweep = os.path.basename(run_dir), {}
     else:
-        raise ValueError(f"run_dir: {run_dir!r} holds no run (expected summary.json and cells/, or a cell's "
+        raise InputError(f"run_dir: {run_dir!r} holds no run (expected summary.json and cells/, or a cell's "
                          "summary.json and records.parquet)")
     cells = []
     for i, (cell, path, summ) in enumerate(entries):
@@ -149,7 +150,7 @@ def load_run(run_dir: str, *, bins: int = 40, max_samples: int = 2000, seed: int
             continue
         cells.append(load_cell(path, summ, bins=bins, max_samples=max_samples, seed=seed + i))
     if not cells:
-        raise ValueError(f"run_dir: {run_dir!r} has no finished cell (status 'done' with records.parquet)")
+        raise InputError(f"run_dir: {run_dir!r} has no finished cell (status 'done' with records.parquet)")
     return Run(name=name, path=run_dir, sweep=sweep, cells=cells, summary=top)
 
 

@@ -26,6 +26,8 @@ import os
 
 import numpy as np
 
+from rbmc.errors import InputError
+
 FILENAME = "rollouts.npz"
 INT_FIELDS = ("planner", "morphology", "family", "cave", "task", "trial", "outcome")
 FLOAT_FIELDS = ("time", "position", "quat", "sites", "attachments", "detach_time", "peak_position_error")
@@ -49,38 +51,38 @@ def load_rollouts(cell_dir: str) -> dict[str, np.ndarray] | None:
 def validate(d: dict[str, np.ndarray], source: str = "rollouts") -> dict[str, np.ndarray]:
     missing = [k for k in INT_FIELDS + FLOAT_FIELDS if k not in d]
     if missing:
-        raise ValueError(f"{source}: missing fields {missing}")
+        raise InputError(f"{source}: missing fields {missing}")
     time = np.asarray(d["time"], float)
     if time.ndim != 1 or time.size < 1 or np.any(np.diff(time) <= 0) or not np.all(np.isfinite(time)):
-        raise ValueError(f"{source}: time must be a finite increasing (T,) array, got shape {time.shape}")
+        raise InputError(f"{source}: time must be a finite increasing (T,) array, got shape {time.shape}")
     T = time.size
     pos = np.asarray(d["position"], float)
     if pos.ndim != 3 or pos.shape[1:] != (T, 3):
-        raise ValueError(f"{source}: position must be (R, {T}, 3), got {pos.shape}")
+        raise InputError(f"{source}: position must be (R, {T}, 3), got {pos.shape}")
     R = pos.shape[0]
     att = np.asarray(d["attachments"], float)
     if att.ndim != 2 or att.shape[1] != 3:
-        raise ValueError(f"{source}: attachments must be (n_booms, 3), got {att.shape}")
+        raise InputError(f"{source}: attachments must be (n_booms, 3), got {att.shape}")
     n = att.shape[0]
     shapes = {"quat": (R, T, 4), "sites": (R, n, 3), "detach_time": (R, n), "peak_position_error": (R,)}
     out = {"time": time, "position": pos, "attachments": att}
     for k, shape in shapes.items():
         v = np.asarray(d[k], float)
         if v.shape != shape:
-            raise ValueError(f"{source}: {k} must have shape {shape}, got {v.shape}")
+            raise InputError(f"{source}: {k} must have shape {shape}, got {v.shape}")
         out[k] = v
     q = out["quat"]
     norm = np.linalg.norm(q, axis=-1, keepdims=True)
     if np.any(~np.isfinite(norm)) or np.any(norm < 1e-9):
-        raise ValueError(f"{source}: quat must hold finite non-zero quaternions")
+        raise InputError(f"{source}: quat must hold finite non-zero quaternions")
     out["quat"] = q / norm
     for k in INT_FIELDS:
         v = np.asarray(d[k])
         if v.shape != (R,) or not np.issubdtype(v.dtype, np.integer):
-            raise ValueError(f"{source}: {k} must be an integer (R,) = ({R},) array, got {v.dtype} {v.shape}")
+            raise InputError(f"{source}: {k} must be an integer (R,) = ({R},) array, got {v.dtype} {v.shape}")
         out[k] = v.astype(np.int64)
     if np.any((out["outcome"] < 0) | (out["outcome"] > 3)):
-        raise ValueError(f"{source}: outcome codes must lie in [0, 3]")
+        raise InputError(f"{source}: outcome codes must lie in [0, 3]")
     return out
 
 

@@ -13,6 +13,8 @@ import subprocess
 import sys
 import time
 
+from rbmc.errors import InputError
+
 HOST = "127.0.0.1"
 
 
@@ -58,10 +60,10 @@ def start(path: str, web_port: int | None = None, grpc_port: int | None = None, 
     """Start serving ``path``; return (process, viewer URL). The caller terminates the process."""
     path = os.path.abspath(path)
     if not os.path.isfile(path) or not path.endswith(".rrd"):
-        raise ValueError(f"path: {path!r} is not an existing .rrd file")
+        raise InputError(f"path: {path!r} is not an existing .rrd file")
     for name, p in (("web_port", web_port), ("grpc_port", grpc_port)):
         if p is not None and not (isinstance(p, int) and 1 <= p <= 65535):
-            raise ValueError(f"{name}: must be an integer port in [1, 65535], got {p!r}")
+            raise InputError(f"{name}: must be an integer port in [1, 65535], got {p!r}")
     web_port = web_port or free_port()
     grpc_port = grpc_port or free_port()
     cmd = rerun_executable() + [path, "--serve-web", "--bind", HOST, "--web-viewer-port", str(web_port),

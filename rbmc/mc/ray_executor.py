@@ -35,6 +35,7 @@ import traceback
 import uuid
 
 from rbmc.config import Config
+from rbmc.errors import InputError
 from rbmc.mc.run import CellJob, finished, prepare, run_cell, write_top
 from rbmc.results import RESULTS_FORMAT, write_json
 
@@ -203,9 +204,9 @@ def run_ray(cfg: Config, output: str | None = None, *, address: str | None = Non
         work in temporary folders and ship their files back to the driver).
     """
     if not isinstance(max_retries, int) or max_retries < 0:
-        raise ValueError(f"max_retries: {max_retries!r} must be an integer >= 0")
+        raise InputError(f"max_retries: {max_retries!r} must be an integer >= 0")
     if gpus_per_cell is not None and not (0 <= gpus_per_cell <= 64):
-        raise ValueError(f"gpus_per_cell: {gpus_per_cell!r} must be in [0, 64]")
+        raise InputError(f"gpus_per_cell: {gpus_per_cell!r} must be in [0, 64]")
     ray = _import_ray()
     out, jobs = prepare(cfg, output)
     summaries: dict[str, dict] = {}

@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rbmc.errors import InputError
 from rbmc.models import Cave, Morphology, Robot
 from rbmc.sim._mjx import mujoco, mjx
 
@@ -67,7 +68,7 @@ def build_mjcf(robot: Robot, cave: Cave | None = None, sites=None, *, position=(
         for i in range(n):
             lines.append(f'    <site name="grasp{i}" pos="{_fmt(sites[i])}" size="0.1"/>')
     elif tendons:
-        raise ValueError("sites: tendons=True needs the grasp-site position of every boom (n_booms, 3)")
+        raise InputError("sites: tendons=True needs the grasp-site position of every boom (n_booms, 3)")
     lines.append(f'    <body name="{BODY_NAME}" pos="{_fmt(position)}" quat="{_fmt(quat)}">')
     lines.append('      <freejoint name="root"/>')
     lines.append(f'      <inertial pos="0 0 0" mass="{robot.mass:.17g}" diaginertia="{_fmt(robot.inertia)}"/>')

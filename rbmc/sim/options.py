@@ -6,6 +6,7 @@ import dataclasses
 import math
 
 from rbmc._validate import integer, number
+from rbmc.errors import InputError
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,7 +69,7 @@ class PhysicsOptions:
         set_("control_rate", number(f"{p}.control_rate", self.control_rate, lo=0.0, lo_open=True))
         ratio = 1.0 / (self.physics_dt * self.control_rate)
         if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
-            raise ValueError(
+            raise InputError(
                 f"{p}.control_rate: 1 / (physics_dt * control_rate) must be a positive integer "
                 f"(physics steps per control step), got {ratio:.6g} for physics_dt {self.physics_dt} s "
                 f"and control_rate {self.control_rate} Hz")

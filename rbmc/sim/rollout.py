@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rbmc.errors import InputError
 from rbmc.models import Cave, Robot, Task, sample_task_instances
 from rbmc.models.task import standard_normal
 from rbmc.rotations import quat_angle, quat_to_matrix
@@ -110,11 +111,11 @@ def make_trials(model: SimModel, options: PhysicsOptions, cave: Cave, assignment
     a = np.asarray(assignment)
     n = model.n_booms
     if a.shape != (n,) or not np.issubdtype(a.dtype, np.integer):
-        raise ValueError(f"assignment: expected {n} integer site indices, got {a.tolist()}")
+        raise InputError(f"assignment: expected {n} integer site indices, got {a.tolist()}")
     if np.any(a < 0) or np.any(a >= cave.n_sites):
-        raise ValueError(f"assignment: site indices must be in [0, {cave.n_sites - 1}], got {a.tolist()}")
+        raise InputError(f"assignment: site indices must be in [0, {cave.n_sites - 1}], got {a.tolist()}")
     if robot is not None and robot.n_booms != n:
-        raise ValueError(f"robot.attachments: {robot.n_booms} booms, but the model has {n}")
+        raise InputError(f"robot.attachments: {robot.n_booms} booms, but the model has {n}")
     k_task, k_z, k_imp, k_vib = jax.random.split(key, 4)
     b = lambda x: jnp.broadcast_to(jnp.asarray(x, dtype), (n_trials,) + np.shape(x))  # noqa: E731
     if sample_task:
@@ -128,10 +129,10 @@ def make_trials(model: SimModel, options: PhysicsOptions, cave: Cave, assignment
         strength_z = standard_normal(k_z, (n_trials, n), dtype)
     strength_z = jnp.asarray(strength_z, dtype)
     if strength_z.shape != (n_trials, n):
-        raise ValueError(f"strength_z: expected shape ({n_trials}, {n}), got {strength_z.shape}")
+        raise InputError(f"strength_z: expected shape ({n_trials}, {n}), got {strength_z.shape}")
     up = jnp.full((n,), model.t_max, dtype) if upper is None else jnp.asarray(upper, dtype)
     if up.shape != (n,):
-        raise ValueError(f"upper: expected shape ({n},), got {up.shape}")
+        raise InputError(f"upper: expected shape ({n},), got {up.shape}")
     att = jnp.ones((n,), bool) if attached is None else jnp.asarray(attached, bool)
     att = jnp.broadcast_to(att, (n_trials, n))
     times, imps = jax.vmap(lambda k: dist.sample_impulses(k, options, dtype))(jax.random.split(k_imp, n_trials))
@@ -303,7 +304,7 @@ def rollout_batch(model: SimModel, options: PhysicsOptions, trials: TrialInputs,
       SimOutcome with (n_trials,) fields (detached: (n_trials, n_booms)).
     """
     if not isinstance(options, PhysicsOptions):
-        raise ValueError(f"options: expected PhysicsOptions, got {type(options).__name__}")
+        raise InputError(f"options: expected PhysicsOptions, got {type(options).__name__}")
     if trials.sites.ndim != 3 or trials.sites.shape[1:] != (model.n_booms, 3):
-        raise ValueError(f"trials.sites: expected shape (n_trials, {model.n_booms}, 3), got {trials.sites.shape}")
+        raise InputError(f"trials.sites: expected shape (n_trials, {model.n_booms}, 3), got {trials.sites.shape}")
     return _rollout_batch(model, trials, options, default_planner() if planner is None else planner)

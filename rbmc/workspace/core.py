@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rbmc._validate import finite_array, integer, number
+from rbmc.errors import InputError
 from rbmc.models import Cave, Morphology, Robot
 from rbmc.rotations import quat_to_matrix
 from rbmc.wrench import cone_cosines, default_tol, signed_distance, unit_wrenches
@@ -66,9 +67,9 @@ class WorkspaceOptions:
         if self.max_reach is not None:
             object.__setattr__(self, "max_reach", number("options.max_reach", self.max_reach, lo=0.0, lo_open=True))
         if self.cave not in CAVE_CHECKS:
-            raise ValueError(f"options.cave: {self.cave!r} is not one of {list(CAVE_CHECKS)}")
+            raise InputError(f"options.cave: {self.cave!r} is not one of {list(CAVE_CHECKS)}")
         if self.orientation_mode not in ORIENTATION_MODES:
-            raise ValueError(f"options.orientation_mode: {self.orientation_mode!r} is not one of {list(ORIENTATION_MODES)}")
+            raise InputError(f"options.orientation_mode: {self.orientation_mode!r} is not one of {list(ORIENTATION_MODES)}")
         if self.tol is not None:
             object.__setattr__(self, "tol", number("options.tol", self.tol, lo=0.0))
         object.__setattr__(self, "chunk", integer("options.chunk", self.chunk, lo=1, hi=1 << 22))
@@ -180,14 +181,14 @@ def stance_arrays(robot: Robot, cave: Cave, assignment, upper=None, dtype=None):
     sites (n_booms, 3), upper (n_booms,), body size, cave centre, axis, radius, length)."""
     assignment = np.asarray(assignment)
     if assignment.shape != (robot.n_booms,):
-        raise ValueError(f"assignment: expected {robot.n_booms} site indices (one per boom), got shape {assignment.shape}")
+        raise InputError(f"assignment: expected {robot.n_booms} site indices (one per boom), got shape {assignment.shape}")
     if np.any(assignment < 0) or np.any(assignment >= cave.n_sites):
-        raise ValueError(f"assignment: site indices must be in [0, {cave.n_sites - 1}]")
+        raise InputError(f"assignment: site indices must be in [0, {cave.n_sites - 1}]")
     if len(set(assignment.tolist())) != assignment.size:
-        raise ValueError("assignment: a site can hold at most one boom")
+        raise InputError("assignment: a site can hold at most one boom")
     upper = np.full(robot.n_booms, robot.t_max) if upper is None else finite_array("upper", upper, (robot.n_booms,))
     if np.any(upper < 0):
-        raise ValueError("upper: tension bounds must be >= 0 N")
+        raise InputError("upper: tension bounds must be >= 0 N")
     dtype = _default_dtype(dtype)
     arrs = (robot.attachments, robot.cone_axes, math.cos(robot.cone_half_angle), cave.positions[assignment], upper,
             robot.body_size, cave.center, cave.axis, cave.radius, cave.length)
@@ -258,12 +259,12 @@ def grid_points(limits, spacing):
     """
     lim = finite_array("grid.limits", limits, (3, 2))
     if np.any(lim[:, 1] < lim[:, 0]):
-        raise ValueError("grid.limits: each axis needs lo <= hi")
+        raise InputError("grid.limits: each axis needs lo <= hi")
     h = number("grid.spacing", spacing, lo=0.0, lo_open=True)
     axes = [lo + h * np.arange(int(math.floor((hi - lo) / h + 1e-9)) + 1) for lo, hi in lim]
     shape = tuple(len(a) for a in axes)
     if math.prod(shape) > 50_000_000:
-        raise ValueError(f"grid.spacing: {h} m gives {math.prod(shape)} points (> 5e7); use a coarser grid")
+        raise InputError(f"grid.spacing: {h} m gives {math.prod(shape)} points (> 5e7); use a coarser grid")
     pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     return pts, shape
 

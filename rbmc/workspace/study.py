@@ -16,7 +16,8 @@ import tomllib
 
 import numpy as np
 
-from rbmc._validate import integer, number
+from rbmc._validate import LIMITS, bounded, integer, number, quantity
+from rbmc.errors import InputError
 from rbmc.models import Robot, hold_task, sample_cave
 from rbmc.workspace.core import WorkspaceOptions, workspace
 
@@ -38,54 +39,69 @@ def load_config(path) -> dict:
         with open(p, "rb") as f:
             raw = tomllib.load(f)
     except FileNotFoundError:
-        raise ValueError(f"config {p!r}: no such file") from None
+        raise InputError(f"config {p!r}: no such file") from None
+    except IsADirectoryError:
+        raise InputError(f"config {p!r}: is a directory, expected a TOML file") from None
+    except UnicodeDecodeError:
+        raise InputError(f"config {p!r}: not a text file") from None
     except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"config {p!r}: not valid TOML ({e})") from None
+        raise InputError(f"config {p!r}: not valid TOML ({e})") from None
+    return validate(raw, source=f"config {p!r}")
+
+
+def validate(raw: dict, source: str = "config") -> dict:
+    """Validate a parsed workspace-study config; InputError naming the key on bad input."""
     unknown = sorted(set(raw) - set(_KEYS) - {"variants"})
     if unknown:
-        raise ValueError(f"config: unknown section(s) {unknown}; allowed: {sorted(_KEYS) + ['variants']}")
+        raise InputError(f"{source}: unknown section(s) {unknown}; allowed: {sorted(_KEYS) + ['variants']}")
     for sec, keys in _KEYS.items():
+        if not isinstance(raw.get(sec, {}), dict):
+            raise InputError(f"{sec}: expected a table ([{sec}]), got {raw[sec]!r}"[:300])
         bad = sorted(set(raw.get(sec, {})) - keys)
         if bad:
-            raise ValueError(f"{sec}: unknown key(s) {bad}; allowed: {sorted(keys)}")
+            raise InputError(f"{sec}: unknown key(s) {bad}; allowed: {sorted(keys)}")
     c, r, pl, g = (raw.get(k, {}) for k in ("caves", "robot", "planner", "grid"))
+    cache_dir = pl.get("cache_dir")
+    if cache_dir is not None and (not isinstance(cache_dir, str) or not cache_dir.strip()):
+        raise InputError(f"planner.cache_dir: expected a folder path (string), got {cache_dir!r}")
     cfg = {
         "caves": {"count": integer("caves.count", c.get("count", 1), lo=1, hi=1000),
                   "seed": integer("caves.seed", c.get("seed", 0), lo=0),
                   "sites": integer("caves.sites", c.get("sites", 20), lo=8, hi=200)},
-        "robot": {"t_max": number("robot.t_max", r.get("t_max", 30.0), lo=0.0, lo_open=True),
+        "robot": {"t_max": quantity("robot.t_max", r.get("t_max", 30.0), "force", unit="N"),
                   "cone_half_angle_deg": number("robot.cone_half_angle_deg", r.get("cone_half_angle_deg", 90.0),
                                                 lo=0.0, hi=180.0, lo_open=True),
-                  "shoulder_moment": number("robot.shoulder_moment", r.get("shoulder_moment", 1.0), lo=0.0),
-                  "mass": number("robot.mass", r.get("mass", 10.0), lo=0.0, lo_open=True)},
-        "planner": {"time_limit": number("planner.time_limit", pl.get("time_limit", 60.0), lo=0.0, lo_open=True),
-                    "cache_dir": pl.get("cache_dir")},
+                  "shoulder_moment": quantity("robot.shoulder_moment", r.get("shoulder_moment", 1.0), "moment",
+                                              unit="Nm"),
+                  "mass": quantity("robot.mass", r.get("mass", 10.0), "mass", unit="kg")},
+        "planner": {"time_limit": number("planner.time_limit", pl.get("time_limit", 60.0), lo=0.0,
+                                         hi=LIMITS["time"][1], lo_open=True, unit="s"),
+                    "cache_dir": cache_dir},
         "grid": {"spacing": number("grid.spacing", g.get("spacing", 1.0), lo=0.05, hi=20.0),
                  "limits": g.get("limits", [[-10.0, 10.0]] * 3)},
     }
-    lim = np.asarray(cfg["grid"]["limits"], dtype=object)
-    try:
-        lim = np.asarray(cfg["grid"]["limits"], float)
-    except (TypeError, ValueError):
-        raise ValueError(f"grid.limits: expected [[x_lo, x_hi], [y_lo, y_hi], [z_lo, z_hi]], got {cfg['grid']['limits']!r}") from None
-    if lim.shape != (3, 2) or np.any(lim[:, 1] <= lim[:, 0]) or not np.all(np.isfinite(lim)):
-        raise ValueError(f"grid.limits: expected 3 finite [lo, hi] pairs with lo < hi, got {cfg['grid']['limits']!r}")
+    lim = bounded("grid.limits", cfg["grid"]["limits"], (3, 2), "length", unit="m")
+    if np.any(lim[:, 1] <= lim[:, 0]):
+        raise InputError(f"grid.limits: expected 3 [lo, hi] pairs with lo < hi, got {cfg['grid']['limits']!r}")
+    cfg["grid"]["limits"] = lim.tolist()
     variants = raw.get("variants", [{"name": "paper", "cone": False, "cave": "center"}])
-    if not isinstance(variants, list) or not variants:
-        raise ValueError("variants: expected a non-empty array of tables ([[variants]])")
+    if not isinstance(variants, list) or not variants or not all(isinstance(v, dict) for v in variants):
+        raise InputError("variants: expected a non-empty array of tables ([[variants]])")
     out = []
     for i, v in enumerate(variants):
         bad = sorted(set(v) - _VARIANT_KEYS)
         if bad:
-            raise ValueError(f"variants[{i}]: unknown key(s) {bad}; allowed: {sorted(_VARIANT_KEYS)}")
+            raise InputError(f"variants[{i}]: unknown key(s) {bad}; allowed: {sorted(_VARIANT_KEYS)}")
         if not isinstance(v.get("name"), str) or not v["name"]:
-            raise ValueError(f"variants[{i}].name: a non-empty string is required")
+            raise InputError(f"variants[{i}].name: a non-empty string is required")
         if not isinstance(v.get("cone", False), bool):
-            raise ValueError(f"variants[{i}].cone: expected true or false")
+            raise InputError(f"variants[{i}].cone: expected true or false")
+        if not isinstance(v.get("cave", "center"), str):
+            raise InputError(f"variants[{i}].cave: expected a string, got {v['cave']!r}")
         try:
             opts = WorkspaceOptions(cone=v.get("cone", False), cave=v.get("cave", "center"), max_reach=v.get("max_reach"))
         except ValueError as e:
-            raise ValueError(f"variants[{i}].{e}") from None
+            raise InputError(f"variants[{i}].{e}") from None
         out.append((v["name"], opts))
     cfg["variants"] = out
     return cfg

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from rbmc.errors import InputError
 from rbmc.models import Cave, Robot, Task
 
 #: Slack on the cone test d.n >= cos(half angle): a pair exactly on the cone boundary is allowed
@@ -112,7 +113,7 @@ class StanceProblem:
         """Scaled generators u_i g_i of an assignment (site per boom) (n_poses, 6, n_booms)."""
         idx = self.pair_index()[np.arange(self.n_booms), np.asarray(assignment)]
         if np.any(idx < 0):
-            raise ValueError("assignment: uses a (boom, site) pair outside its cone")
+            raise InputError("assignment: uses a (boom, site) pair outside its cone")
         return self.g[:, :, idx] * self.upper[idx]
 
     def incidence(self) -> tuple[np.ndarray, np.ndarray]:

@@ -20,6 +20,7 @@ import numpy as np
 import scipy.optimize
 import scipy.special
 
+from rbmc.errors import InputError
 from rbmc.plan.tension.solver import TensionPlan, TensionStatus
 
 
@@ -36,24 +37,24 @@ def _mills(x):
 def _check(G, w, upper, mu, sigma, shoulder):
     G = np.asarray(G, np.float64)
     if G.ndim != 2 or G.shape[0] != 6:
-        raise ValueError(f"G: expected shape (6, n_booms) (one instance), got {G.shape}")
+        raise InputError(f"G: expected shape (6, n_booms) (one instance), got {G.shape}")
     n = G.shape[1]
     w = np.asarray(w, np.float64)
     if w.shape != (6,):
-        raise ValueError(f"w: expected shape (6,), got {w.shape}")
+        raise InputError(f"w: expected shape (6,), got {w.shape}")
     out = []
     for name, x in (("upper", upper), ("mu", mu), ("sigma", sigma)):
         x = np.broadcast_to(np.asarray(x, np.float64), (n,)).copy()
         out.append(x)
     upper, mu, sigma = out
     if np.any(upper < 0):
-        raise ValueError("upper: must be >= 0 (0 marks a detached boom)")
+        raise InputError("upper: must be >= 0 (0 marks a detached boom)")
     if np.any(sigma <= 0):
-        raise ValueError("sigma: must be > 0")
+        raise InputError("sigma: must be > 0")
     if shoulder is not None:
         shoulder = float(shoulder)
         if shoulder < 0:
-            raise ValueError("shoulder: must be >= 0")
+            raise InputError("shoulder: must be >= 0")
     return G, w, upper, mu, sigma, shoulder
 
 

@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rbmc.errors import InputError
 from rbmc.plan.tension import ipm
 from rbmc.plan.tension.log_phi import log_ndtr
 
@@ -209,7 +210,35 @@ def _is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
+#: Allowed magnitudes of concrete inputs (lo, hi), so that squares and products stay far from
+#: float overflow: G's torque rows are lever arms (m), w and mu N/Nm, sigma N, shoulder Nm.
+INPUT_RANGES = {"G": (-1e6, 1e6), "w": (-1e9, 1e9), "upper": (0.0, 1e7), "mu": (-1e9, 1e9),
+                "sigma": (1e-9, 1e9), "shoulder": (0.0, 1e7)}
+
+
+def _check_range(name: str, xv: np.ndarray) -> None:
+    if not np.all(np.isfinite(xv)):
+        raise InputError(f"{name}: must be finite (no NaN or Inf)")
+    lo, hi = INPUT_RANGES[name]
+    if xv.size and (xv.min() < lo or xv.max() > hi):
+        worst = xv.min() if xv.min() < lo else xv.max()
+        raise InputError(f"{name}: {float(worst):g} is outside the allowed range [{lo:g}, {hi:g}]")
+
+
 def _prepare(G, w, upper, mu, sigma, shoulder, need_objective: bool):
+    from rbmc._validate import _check_types
+
+    for name, a in (("G", G), ("w", w), ("upper", upper), ("mu", mu), ("sigma", sigma), ("shoulder", shoulder)):
+        if a is None or not _is_concrete(a):
+            continue
+        try:  # booleans and strings are not numbers
+            _check_types(name, a)
+            xv = np.asarray(a, dtype=np.float64)
+        except InputError:
+            raise
+        except Exception:  # e.g. a list holding tracers: its values are checked where traced
+            continue
+        _check_range(name, xv)
     args = [G, w, upper] + ([mu, sigma] if need_objective else []) + (
         [] if shoulder is None else [shoulder])
     dtype = jnp.result_type(*[jnp.asarray(a) for a in args], 1.0)
@@ -218,15 +247,15 @@ def _prepare(G, w, upper, mu, sigma, shoulder, need_objective: bool):
     G = jnp.asarray(G, dtype)
     w = jnp.asarray(w, dtype)
     if G.ndim < 2 or G.shape[-2] != 6 or G.shape[-1] < 1:
-        raise ValueError(f"G: expected shape (..., 6, n_booms) with n_booms >= 1, got {G.shape}")
+        raise InputError(f"G: expected shape (..., 6, n_booms) with n_booms >= 1, got {G.shape}")
     if w.ndim < 1 or w.shape[-1] != 6:
-        raise ValueError(f"w: expected shape (..., 6), got {w.shape}")
+        raise InputError(f"w: expected shape (..., 6), got {w.shape}")
     n = G.shape[-1]
 
     def vec(name, x):
         x = jnp.asarray(x, dtype)
         if x.ndim >= 1 and x.shape[-1] not in (1, n):
-            raise ValueError(f"{name}: expected shape (..., {n}) or a scalar, got {x.shape}")
+            raise InputError(f"{name}: expected shape (..., {n}) or a scalar, got {x.shape}")
         return x
 
     upper = vec("upper", upper)
@@ -241,16 +270,17 @@ def _prepare(G, w, upper, mu, sigma, shoulder, need_objective: bool):
             continue
         xv = np.asarray(x)
         if not np.all(np.isfinite(xv)):
-            raise ValueError(f"{name}: must be finite (no NaN or Inf)")
+            raise InputError(f"{name}: must be finite (no NaN or Inf)")
         if kind == "nonneg" and np.any(xv < 0):
-            raise ValueError(f"{name}: must be >= 0 (0 marks a detached boom), got min {xv.min()}")
+            raise InputError(f"{name}: must be >= 0 (0 marks a detached boom), got min {xv.min()}")
         if kind == "pos" and np.any(xv <= 0):
-            raise ValueError(f"{name}: must be > 0, got min {xv.min()}")
+            raise InputError(f"{name}: must be > 0, got min {xv.min()}")
+        _check_range(name, xv)
     try:
         batch = jnp.broadcast_shapes(G.shape[:-2], w.shape[:-1], upper.shape[:-1],
                                      mu.shape[:-1], sigma.shape[:-1], sh.shape)
     except ValueError:
-        raise ValueError(
+        raise InputError(
             f"batch shapes do not broadcast: G {G.shape}, w {w.shape}, upper {upper.shape}, "
             f"mu {mu.shape}, sigma {sigma.shape}, shoulder {sh.shape}") from None
     B = int(np.prod(batch)) if batch else 1
@@ -275,7 +305,7 @@ def _batched(fn, args, chunk_size):
     if chunk_size == "auto":
         chunk_size = CPU_CHUNK if jax.default_backend() == "cpu" else None
     if chunk_size is not None and (not isinstance(chunk_size, int) or chunk_size < 1):
-        raise ValueError(f"chunk_size: expected a positive int, 'auto' or None, got {chunk_size!r}")
+        raise InputError(f"chunk_size: expected a positive int, 'auto' or None, got {chunk_size!r}")
     if chunk_size is None or B <= chunk_size:
         return jax.vmap(fn)(*args)
     # Pad to whole blocks with copies of instance 0 (valid data), so that one block program is
@@ -363,5 +393,5 @@ def wrench_feasible(G, w, upper, shoulder=None, *, max_iter: int = 40, chunk_siz
 def boom_wrench_feasible(G, w, upper, shoulder, *, max_iter: int = 40, chunk_size="auto"):
     """Geometric check for booms: `wrench_feasible` with the torque ball |tau| <= shoulder."""
     if shoulder is None:
-        raise ValueError("shoulder: required for booms (use wrench_feasible for cables)")
+        raise InputError("shoulder: required for booms (use wrench_feasible for cables)")
     return wrench_feasible(G, w, upper, shoulder, max_iter=max_iter, chunk_size=chunk_size)
