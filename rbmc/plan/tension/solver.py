@@ -219,6 +219,10 @@ INPUT_RANGES = {"G": (-1e6, 1e6), "w": (-1e9, 1e9), "upper": (0.0, 1e7), "mu": (
 def _check_range(name: str, xv: np.ndarray) -> None:
     if not np.all(np.isfinite(xv)):
         raise InputError(f"{name}: must be finite (no NaN or Inf)")
+    if name in ("upper", "shoulder") and xv.size and xv.min() < 0:
+        raise InputError(f"{name}: must be >= 0 (0 marks a detached boom), got min {xv.min()}")
+    if name == "sigma" and xv.size and xv.min() <= 0:
+        raise InputError(f"{name}: must be > 0, got min {xv.min()}")
     lo, hi = INPUT_RANGES[name]
     if xv.size and (xv.min() < lo or xv.max() > hi):
         worst = xv.min() if xv.min() < lo else xv.max()
