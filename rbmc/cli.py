@@ -5,8 +5,11 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import sys
+
+from rbmc.errors import InputError
 
 COMMANDS = {
     "run": "rbmc.commands.run",
@@ -36,13 +39,40 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: OSErrors that mean the user named the wrong thing (bad input, exit 2); every other OSError
+#: (permission denied, read-only file system, disk full, ...) is the environment (exit 1).
+INPUT_ERRNOS = {errno.ENOENT, errno.EISDIR, errno.ENOTDIR, errno.ENAMETOOLONG, errno.ELOOP}
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def os_error_line(e: OSError) -> str:
+    """'PATH: cause' of an OSError (both paths of a rename), without the errno noise."""
+    cause = e.strerror or str(e)
+    paths = [p for p in (e.filename, e.filename2) if p is not None]
+    return _one_line(f"{' -> '.join(str(p) for p in paths)}: {cause}" if paths else cause)
+
+
+def exit_code(e: OSError) -> int:
+    return 2 if e.errno in INPUT_ERRNOS else 1
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one subcommand. Bad input (``InputError``) and I/O errors become one line on stderr:
+    exit 2 for bad input (including a missing path or a directory where a file belongs), exit 1
+    for the environment (permissions, read-only or full disk). Any other exception, an internal
+    ValueError included, is a bug and keeps its traceback."""
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except ValueError as e:  # bad input anywhere below: one line, exit code 2
-        print(f"rbmc: error: {e}", file=sys.stderr)
+    except InputError as e:  # a validation error: it names the field or file
+        print(f"rbmc: error: {_one_line(e)}", file=sys.stderr)
         return 2
+    except OSError as e:
+        print(f"rbmc: error: {os_error_line(e)}", file=sys.stderr)
+        return exit_code(e)
     except KeyboardInterrupt:
         print("rbmc: interrupted", file=sys.stderr)
         return 130

@@ -9,10 +9,8 @@ and writes it as JSON (``--json``, default ``<output>/stances.json``).
 
 from __future__ import annotations
 
-import json
 import os
 import sys
-import tempfile
 
 from rbmc.errors import InputError
 
@@ -35,13 +33,20 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _write_json(path: str, obj) -> None:
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".plan-", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=1)
-    os.replace(tmp, path)
+def write_json_file(path: str, obj, option: str) -> None:
+    """Write ``obj`` as JSON to ``path`` atomically (rbmc.results.io: temp file beside it, removed
+    on any failure, so nothing partial is left). A directory at ``path`` is an InputError naming
+    ``option``; I/O failures are OSErrors naming the path."""
+    from rbmc.results.io import write_json
+
+    if os.path.isdir(path):
+        raise InputError(f"{option} {path!r}: is a directory, expected a file path")
+    try:
+        write_json(path, obj)
+    except OSError as e:
+        if e.filename is not None:
+            raise
+        raise OSError(e.errno, e.strerror, path) from e  # e.g. ENOSPC from write(): name the file
 
 
 def run(args) -> int:
@@ -61,7 +66,7 @@ def run(args) -> int:
                        cache_dir=args.cache_dir)
     d = plan.to_dict()
     if args.json_out:
-        _write_json(args.json_out, d)
+        write_json_file(args.json_out, d, "--json")
     print_table([{"cave": os.path.basename(args.sites), **d}], file=sys.stdout)
     return 0
 
@@ -82,5 +87,5 @@ def _run_config(args, print_table) -> int:
             rows.append({"cave": f"{ci} {fam}[{ti}] {tag}".strip(), "family": fam, "task": ti, "point": point,
                          **plan.to_dict()})
     print_table(rows, title=f"Stance plans of {cfg.name}", file=sys.stdout)
-    _write_json(args.json_out or os.path.join(out, "stances.json"), rows)
+    write_json_file(args.json_out or os.path.join(out, "stances.json"), rows, "--json")
     return 0

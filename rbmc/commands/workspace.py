@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
-import json
+import os
 import sys
+
+from rbmc.errors import InputError
 
 
 def add_parser(subparsers):
@@ -21,12 +23,14 @@ def run(args) -> int:
     jax.config.update("jax_enable_x64", True)
     from rbmc.workspace.study import format_table, load_config, run_study
 
+    if args.json and os.path.isdir(args.json):  # before hours of work
+        raise InputError(f"--json {args.json!r}: is a directory, expected a file path")
     cfg = load_config(args.config)
     log = (lambda *a, **k: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
     result = run_study(cfg, log=log)
     print(format_table(result))
     if args.json:
-        out = {k: v for k, v in result.items() if k != "grids"}
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=1)
+        from rbmc.commands.plan import write_json_file
+
+        write_json_file(args.json, {k: v for k, v in result.items() if k != "grids"}, "--json")
     return 0

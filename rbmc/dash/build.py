@@ -373,8 +373,24 @@ def build(run_dir: str, out: str | None = None, *, max_caves: int = 4, max_frame
     out = os.path.abspath(out or os.path.join(run.path, "dashboard.rrd"))
     if not out.endswith(".rrd"):
         raise InputError(f"out: must name a .rrd file, got {out!r}")
+    if os.path.isdir(out):
+        raise InputError(f"out {out!r}: is a directory, expected a .rrd file path")
     os.makedirs(os.path.dirname(out), exist_ok=True)
     tmp = out + ".tmp"
+    with open(tmp, "wb"):  # an unwritable folder fails here, as an OSError naming the file, before any work
+        pass
+    try:
+        _write(rr, rrb, run, tmp, max_caves, max_frames)
+        os.replace(tmp, out)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return out
+
+
+def _write(rr, rrb, run, tmp: str, max_caves: int, max_frames: int) -> None:
+    """Record the whole dashboard of ``run`` into the file ``tmp``."""
     rec = rr.RecordingStream("rbmc_dashboard", recording_id=f"rbmc-{run.name}", send_properties=False)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
@@ -397,5 +413,3 @@ def build(run_dir: str, out: str | None = None, *, max_caves: int = 4, max_frame
     rec.send_blueprint(blueprint(rrb, run, axes, cave_paths, rollout_paths), make_active=True, make_default=True)
     rec.flush()
     rec.disconnect()
-    os.replace(tmp, out)
-    return out
