@@ -13,13 +13,13 @@ quantity            range                   fields
 ==================  ======================  ==========================================
 length / position   abs(x) <= 1e6 m         site positions, attachments, body size,
                                             cave radius/length/centre, task positions
-force (strength)    [1e-6, 1e7] N           site normal/transverse force and stdev,
-                                            strength priors, t_max
-wrench              abs(w) <= 1e9 N, Nm     task wrenches, tension-solver w and mu
-moment              [0, 1e7] Nm             shoulder moment
+force (strength)    [1e-6, 1e10] N          site normal/transverse force and stdev,
+                                            t_max; priors: mean <= 1e9, stdev <= 1e8
+wrench              abs(w) <= 1e12 N, Nm    task wrenches, tension-solver w and mu
+moment              [0, 1e9] Nm             shoulder moment
 mass                [1e-6, 1e6] kg          body mass, object mass (>= 0)
 gravity             [0, 1e3] m/s^2
-variance            <= 1e14 (N^2), 1e12 m^2 wrench / position noise; orientation <= 100 rad^2
+variance            <= 1e24 (N^2), 1e12 m^2 wrench / position noise; orientation <= 100 rad^2
 weights             [1e-6, 1e6]             task polytope sigma
 time limit          (0, 1e6] s              planner time limits
 direction vectors   finite, non-zero        normals, cone axes, axes, basis, quaternions:
@@ -40,13 +40,15 @@ from rbmc.errors import InputError
 LIMITS = {
     "length": (-1e6, 1e6),
     "size": (0.0, 1e6),
-    "force": (1e-6, 1e7),
-    "wrench": (-1e9, 1e9),
-    "moment": (0.0, 1e7),
+    "force": (1e-6, 1e10),
+    "prior_mean": (1e-6, 1e9),  # sampled strengths stay below the force limit
+    "prior_stdev": (0.0, 1e8),
+    "wrench": (-1e12, 1e12),
+    "moment": (0.0, 1e9),
     "mass": (1e-6, 1e6),
     "object_mass": (0.0, 1e6),
     "gravity": (0.0, 1e3),
-    "force_var": (0.0, 1e14),
+    "force_var": (0.0, 1e24),
     "length_var": (0.0, 1e12),
     "angle_var": (0.0, 1e2),
     "weight": (1e-6, 1e6),

@@ -25,15 +25,24 @@ NOT_SWEEPABLE = ("name", "output", "evaluation.chunk_size", "evaluation.progress
                  "evaluation.shard", "physics.chunk_size", "planning.cache")
 
 
+#: One wording for the strict type errors of the schema (booleans and strings are not numbers).
+_TYPE_MESSAGES = {"float_type": "expected a number", "int_type": "expected a number (an integer)",
+                  "bool_type": "expected true or false", "string_type": "expected a string"}
+
+
 def _format_validation_error(err: ValidationError, source: str) -> str:
     lines = []
     for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"])
+        loc = ".".join(str(p) for p in e["loc"] if not isinstance(p, int))
+        entry = [str(p) for p in e["loc"] if isinstance(p, int)]
         msg = e["msg"]
         if e["type"] == "extra_forbidden":
             msg = "unknown key"
+        msg = _TYPE_MESSAGES.get(e["type"], msg)
         got = e.get("input")
-        shown = "" if e["type"] in ("extra_forbidden", "missing") or isinstance(got, dict) else f" (got {got!r})"
+        shown = "" if e["type"] in ("extra_forbidden", "missing") or isinstance(got, dict) else f"got {got!r}"
+        shown = ", ".join(([f"entry {'.'.join(entry)}"] if entry else []) + ([shown] if shown else []))
+        shown = f" ({shown})" if shown else ""
         lines.append(f"{loc}: {msg}{shown}")
     return f"{source}: " + "; ".join(lines)
 

@@ -16,12 +16,13 @@ Int = Annotated[int, Strict()]
 Float = Annotated[float, Strict(), Field(allow_inf_nan=False)]
 Bool = Annotated[bool, Strict()]
 PositiveInt = Annotated[Int, Field(gt=0)]
-NonNegFloat = Annotated[Float, Field(ge=0, le=1e7)]  # noise levels, impulses: at most 1e7 (N, Nm, N s)
-PositiveFloat = Annotated[Float, Field(gt=0, le=1e7)]
+NonNegFloat = Annotated[Float, Field(ge=0, le=1e12)]  # noise levels, impulses: at most 1e12 (N, Nm, N s)
+PositiveFloat = Annotated[Float, Field(gt=0, le=1e12)]
 # The documented physical ranges of rbmc._validate.LIMITS.
 Length = Annotated[Float, Field(ge=LIMITS["length"][0], le=LIMITS["length"][1])]  # m
 Size = Annotated[Float, Field(gt=0, le=LIMITS["size"][1])]  # m
-Force = Annotated[Float, Field(ge=LIMITS["force"][0], le=LIMITS["force"][1])]  # N
+PriorMean = Annotated[Float, Field(ge=LIMITS["prior_mean"][0], le=LIMITS["prior_mean"][1])]  # N
+PriorStdev = Annotated[Float, Field(ge=0, le=LIMITS["prior_stdev"][1])]  # N
 Vec3 = Annotated[list[Length], Field(min_length=3, max_length=3)]
 
 
@@ -38,10 +39,10 @@ class _Table(BaseModel):
 class Priors(_Table):
     """(mean, stdev) of the normal priors of each site's limit-surface parameters, N."""
 
-    normal_force: tuple[Force, NonNegFloat] = (40.0, 3.0)
-    normal_stdev: tuple[Force, NonNegFloat] = (3.0, 1.0)
-    transverse_force: tuple[Force, NonNegFloat] = (20.0, 5.0)
-    transverse_stdev: tuple[Force, NonNegFloat] = (5.0, 1.0)
+    normal_force: tuple[PriorMean, PriorStdev] = (40.0, 3.0)
+    normal_stdev: tuple[PriorMean, PriorStdev] = (3.0, 1.0)
+    transverse_force: tuple[PriorMean, PriorStdev] = (20.0, 5.0)
+    transverse_stdev: tuple[PriorMean, PriorStdev] = (5.0, 1.0)
 
 
 class Caves(_Table):
@@ -65,7 +66,7 @@ class RobotConfig(_Table):
     morphologies: Annotated[list[Literal["cable", "boom"]], Field(min_length=1), AfterValidator(_distinct)] = ["cable", "boom"]
     n_booms: Annotated[Int, Field(ge=1, le=8)] = 8  # the first n cube corners in the original order
     cone_half_angle_deg: Annotated[Float, Field(gt=0, le=180, allow_inf_nan=False)] = 90.0
-    t_max: Force = 30.0
+    t_max: Annotated[Float, Field(ge=LIMITS["force"][0], le=1e9)] = 30.0
     shoulder_moment: Annotated[Float, Field(ge=0, le=LIMITS["moment"][1])] = 1.0
     mass: Annotated[Float, Field(ge=LIMITS["mass"][0], le=LIMITS["mass"][1])] = 10.0
     gravity: Annotated[Float, Field(ge=0, le=LIMITS["gravity"][1])] = 3.71

@@ -10,7 +10,7 @@ import os
 import numpy as np
 from scipy.stats import qmc
 
-from rbmc._validate import LIMITS, bounded, directions, finite_array, integer, number, quantity
+from rbmc._validate import bounded, directions, integer, number, quantity
 from rbmc.errors import InputError
 
 SITE_FIELDS = ("position", "normal", "normal_force", "transverse_force", "normal_stdev", "transverse_stdev")
@@ -31,8 +31,8 @@ class StrengthPriors:
             if not isinstance(getattr(self, f.name), (tuple, list)) or len(getattr(self, f.name)) != 2:
                 raise InputError(f"cave.priors.{f.name}: expected (mean, stdev)")
             mean, std = getattr(self, f.name)
-            quantity(f"cave.priors.{f.name}[0] (mean)", mean, "force", unit="N")
-            number(f"cave.priors.{f.name}[1] (stdev)", std, lo=0.0, hi=LIMITS["force"][1], unit="N")
+            quantity(f"cave.priors.{f.name}[0] (mean)", mean, "prior_mean", unit="N")
+            quantity(f"cave.priors.{f.name}[1] (stdev)", std, "prior_stdev", unit="N")
 
 
 @dataclasses.dataclass(frozen=True)

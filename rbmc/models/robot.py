@@ -50,8 +50,8 @@ class Robot:
       morphology: cable or boom.
       attachments: boom attachment points, body frame, m (n_booms, 3).
       cone_axes: axes of each boom's non-interference cone, body frame (n_booms, 3); normalised.
-    Ranges (rbmc._validate.LIMITS): attachments within 1e6 m, t_max in [1e-6, 1e7] N, shoulder
-    moment in [0, 1e7] Nm, mass in [1e-6, 1e6] kg, gravity in [0, 1e3] m/s^2, body size in (0, 1e6] m.
+    Ranges (rbmc._validate.LIMITS): attachments within 1e6 m, t_max in [1e-6, 1e9] N, shoulder
+    moment in [0, 1e9] Nm, mass in [1e-6, 1e6] kg, gravity in [0, 1e3] m/s^2, body size in (0, 1e6] m.
       cone_half_angle: half-angle of the cones, rad, in (0, pi]; pi/2 = a half-space (the paper's runs).
       t_max: maximum boom tension, N.
       shoulder_moment: maximum shoulder moment per boom, Nm (booms only). The paper's model bounds

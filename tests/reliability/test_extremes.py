@@ -179,10 +179,10 @@ def test_undecodable_sites_files_are_input_errors(tmp_path, text, needle):
 
 
 def test_huge_finite_site_force_in_range_is_kept_exactly(tmp_path):
-    """1e7 N (the top of the range) loads unchanged (reference: the file's own numbers)."""
-    path = _sites_file(tmp_path, lambda s: s[2].update(normal_force=1e7, transverse_force=1e7))
+    """1e9 N (the top of the range) loads unchanged (reference: the file's own numbers)."""
+    path = _sites_file(tmp_path, lambda s: s[2].update(normal_force=1e9, transverse_force=1e9))
     cave = Cave.load(path)
-    assert cave.normal_force[2] == 1e7 and cave.transverse_force[2] == 1e7
+    assert cave.normal_force[2] == 1e9 and cave.transverse_force[2] == 1e9
 
 
 TASK_BAD = [
@@ -332,5 +332,5 @@ def test_limits_are_documented_where_the_validator_lives():
 
     for key, (lo, hi) in v.LIMITS.items():
         assert lo <= hi and math.isfinite(lo) and math.isfinite(hi), key
-    assert "1e6 m" in v.__doc__ and "1e7] N" in v.__doc__
+    assert "1e6 m" in v.__doc__ and "1e10] N" in v.__doc__
     assert os.path.basename(v.__file__) == "_validate.py"

@@ -212,8 +212,8 @@ def _is_concrete(x) -> bool:
 
 #: Allowed magnitudes of concrete inputs (lo, hi), so that squares and products stay far from
 #: float overflow: G's torque rows are lever arms (m), w and mu N/Nm, sigma N, shoulder Nm.
-INPUT_RANGES = {"G": (-1e6, 1e6), "w": (-1e9, 1e9), "upper": (0.0, 1e7), "mu": (-1e9, 1e9),
-                "sigma": (1e-9, 1e9), "shoulder": (0.0, 1e7)}
+INPUT_RANGES = {"G": (-1e6, 1e6), "w": (-1e15, 1e15), "upper": (0.0, 1e9), "mu": (-1e12, 1e12),
+                "sigma": (1e-9, 1e12), "shoulder": (0.0, 1e9)}
 
 
 def _check_range(name: str, xv: np.ndarray) -> None:
