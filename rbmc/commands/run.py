@@ -7,6 +7,7 @@ import os
 import sys
 
 from rbmc.commands.summary import FORMATS  # light: the table code imports rich only when it prints
+from rbmc.errors import InputError
 
 
 def add_parser(sub) -> None:
@@ -72,7 +73,7 @@ def run(args) -> int:
 def _require_ray() -> None:
     """--executor ray without Ray installed: one line saying how to install it."""
     if importlib.util.find_spec("ray") is None:
-        raise ValueError('--executor ray: Ray is not installed; install it with: pip install "rbmc[ray]"')
+        raise InputError('--executor ray: Ray is not installed; install it with: pip install "rbmc[ray]"')
 
 
 def _log(msg: str) -> None:

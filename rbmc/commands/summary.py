@@ -6,6 +6,9 @@ import math
 import os
 import sys
 
+from rbmc.errors import InputError
+
+
 
 def add_parser(sub) -> None:
     help_ = "print the failure table of a finished (or partial) run directory"
@@ -31,22 +34,22 @@ def read_top(run_dir: str) -> dict:
 
     path = os.path.join(run_dir, "summary.json")
     if not os.path.exists(path):
-        raise ValueError(f"run directory {run_dir!r}: no summary.json (not an rbmc run, or not started)")
+        raise InputError(f"run directory {run_dir!r}: no summary.json (not an rbmc run, or not started)")
     if not os.path.isfile(path):
-        raise ValueError(f"{path}: not a file")
+        raise InputError(f"{path}: not a file")
     try:
         top = read_json(path)
     except (ValueError, RecursionError):  # UnicodeDecodeError is a ValueError
-        raise ValueError(f"{path}: not valid JSON (a partial or foreign file)") from None
+        raise InputError(f"{path}: not valid JSON (a partial or foreign file)") from None
     if not isinstance(top, dict) or top.get("format") != RESULTS_FORMAT:
         got = top.get("format") if isinstance(top, dict) else None
-        raise ValueError(f"{path}: results format {got!r}, this rbmc reads format {RESULTS_FORMAT}")
+        raise InputError(f"{path}: results format {got!r}, this rbmc reads format {RESULTS_FORMAT}")
     _check(top, TOP, path, "")
     for i, cell in enumerate(top["cells"]):
         _check(cell, CELL, path, f"cells[{i}].")
         for key in ("point", "stances"):
             if not isinstance(cell.get(key, {}), dict):
-                raise ValueError(f"{path}: field cells[{i}].{key} is not an object")
+                raise InputError(f"{path}: field cells[{i}].{key} is not an object")
         if cell["status"] == "done":
             _check(cell, DONE_CELL, path, f"cells[{i}].")
             for j, g in enumerate(cell["groups"]):
@@ -56,9 +59,9 @@ def read_top(run_dir: str) -> dict:
                     _check(g[k], RATE, path, f"cells[{i}].groups[{j}].{k}.")
                     ci = g[k]["ci95"]
                     if g[k]["rate"] is not None and not (len(ci) == 2 and all(isinstance(x, _NUM) for x in ci)):
-                        raise ValueError(f"{path}: field cells[{i}].groups[{j}].{k}.ci95 is not two numbers")
+                        raise InputError(f"{path}: field cells[{i}].groups[{j}].{k}.ci95 is not two numbers")
     if len(top["cells"]) > top["n_cells"]:
-        raise ValueError(f"{path}: {len(top['cells'])} cells listed, more than n_cells = {top['n_cells']}")
+        raise InputError(f"{path}: {len(top['cells'])} cells listed, more than n_cells = {top['n_cells']}")
     return top
 
 
@@ -75,13 +78,13 @@ MARGIN = {"median": (*_NUM, type(None))}
 
 def _check(obj, spec: dict, path: str, where: str) -> None:
     if not isinstance(obj, dict):
-        raise ValueError(f"{path}: {where.rstrip('.') or 'the summary'} is not an object")
+        raise InputError(f"{path}: {where.rstrip('.') or 'the summary'} is not an object")
     for key, kind in spec.items():
         if key not in obj:
-            raise ValueError(f"{path}: field {where}{key} is missing")
+            raise InputError(f"{path}: field {where}{key} is missing")
         v = obj[key]
         if isinstance(v, bool) and kind is not bool or not isinstance(v, kind):
-            raise ValueError(f"{path}: field {where}{key} is {type(v).__name__}, not {_kind(kind)}")
+            raise InputError(f"{path}: field {where}{key} is {type(v).__name__}, not {_kind(kind)}")
 
 
 def _kind(kind) -> str:
@@ -209,7 +212,7 @@ def print_summary(top: dict, fmt: str = "table", *, console=None, file=None) -> 
     as wide as it needs). "markdown": a pipe table per cell. "csv": one row per group, rates as
     fractions exactly as in summary.json. ``file`` (default stdout) for markdown and csv."""
     if fmt not in FORMATS:
-        raise ValueError(f"--format: {fmt!r}, expected one of {', '.join(FORMATS)}")
+        raise InputError(f"--format: {fmt!r}, expected one of {', '.join(FORMATS)}")
     file = file or sys.stdout
     if fmt == "csv":
         return _print_csv(top, file)

@@ -35,6 +35,7 @@ import traceback
 import uuid
 
 from rbmc.config import Config
+from rbmc.errors import InputError
 from rbmc.mc.run import CellJob, finished, opened, run_cell, write_top
 from rbmc.results import RESULTS_FORMAT, SEAL, write_json
 
@@ -205,9 +206,9 @@ def run_ray(cfg: Config, output: str | None = None, *, address: str | None = Non
         the run directory's lock for the whole run.
     """
     if not isinstance(max_retries, int) or max_retries < 0:
-        raise ValueError(f"max_retries: {max_retries!r} must be an integer >= 0")
+        raise InputError(f"max_retries: {max_retries!r} must be an integer >= 0")
     if gpus_per_cell is not None and not (0 <= gpus_per_cell <= 64):
-        raise ValueError(f"gpus_per_cell: {gpus_per_cell!r} must be in [0, 64]")
+        raise InputError(f"gpus_per_cell: {gpus_per_cell!r} must be in [0, 64]")
     ray = _import_ray()
     with opened(cfg, output, overwrite=overwrite) as (out, jobs, done, _):
         return _drive(ray, cfg, out, jobs, done, address, log, max_retries, gpus_per_cell, _fault_dir, _unshared)

@@ -24,6 +24,7 @@ import shutil
 import socket
 from typing import Iterator
 
+from rbmc.errors import InputError
 from rbmc.results.io import RESULTS_FORMAT, read_json, write_json
 
 MARKER = ".rbmc-run"
@@ -138,13 +139,13 @@ def claim(out: str, config_hash: str, *, overwrite: bool = False) -> Iterator[bo
     ``overwrite``; RunDirLocked when another process holds it.
     """
     if os.path.exists(out) and not os.path.isdir(out):
-        raise ValueError(f"output {out!r}: exists and is not a directory")
+        raise InputError(f"output {out!r}: exists and is not a directory")
     if os.path.isdir(out):
         entries = os.listdir(out)
         if MARKER not in entries:
             why = _foreign(out, entries)
             if why:
-                raise ValueError(why)
+                raise InputError(why)
     os.makedirs(out, exist_ok=True)
     fd = _lock(out)
     try:
@@ -153,7 +154,7 @@ def claim(out: str, config_hash: str, *, overwrite: bool = False) -> Iterator[bo
         if marker is None and MARKER not in entries:
             why = _foreign(out, entries)  # again, under the lock: another run may have begun meanwhile
             if why:
-                raise ValueError(why)
+                raise InputError(why)
         fresh = marker is None and MARKER not in entries
         if not fresh:
             if marker is None:
@@ -168,7 +169,7 @@ def claim(out: str, config_hash: str, *, overwrite: bool = False) -> Iterator[bo
             else:
                 problem = None
             if problem and not overwrite:
-                raise ValueError(f"output {out!r}: {problem}; pass --overwrite to replace that run, or choose "
+                raise InputError(f"output {out!r}: {problem}; pass --overwrite to replace that run, or choose "
                                  "another output folder")
             if overwrite:
                 _clear(out, config_hash)

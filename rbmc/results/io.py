@@ -11,6 +11,9 @@ from typing import Any
 
 import numpy as np
 
+from rbmc.errors import InputError
+
+
 #: Bump when the on-disk layout changes. 2: the run-directory marker (.rbmc-run), the lock file
 #: (.rbmc-lock) and each cell's checksums.json (sha256 of its files, written last).
 RESULTS_FORMAT = 2
@@ -160,4 +163,4 @@ def verify_cell_files(cell_dir: str, names: tuple[str, ...] | list[str] | None =
     lists) match the cell's seal."""
     problem = seal_problem(cell_dir, names)
     if problem is not None:
-        raise ValueError(f"{problem}; re-run the same `rbmc run` command to redo the cell")
+        raise InputError(f"{problem}; re-run the same `rbmc run` command to redo the cell")
