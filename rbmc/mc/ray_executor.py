@@ -18,6 +18,16 @@ worker's task is retried by Ray (``max_retries``); a cell that still fails is re
 "error" and redone on the next run. Because each cell task writes its own files, a killed driver
 loses no finished cell.
 
+Same code everywhere: the numbers of a cell depend on the code that computes them, not only on
+its config (the cell hash holds rbmc's version, not its source). Every task is started with the
+driver's rbmc folder first on its PYTHONPATH (where that folder exists on the node) and, before it
+computes anything, compares its ``code_identity()`` (a sha256 of the rbmc source files it imported
+and the versions of the numeric libraries) with the driver's; a worker that differs refuses the
+task with a one-line error naming what differs, so its cell is recorded as "error" (and redone on
+the next run), never with other numbers. (The 2-CPU sweep benchmark that once gave another
+summary.json ran while the tension solver's source was being edited: its workers, started later,
+imported newer code than the driver.)
+
 Shared file system or not: the driver writes a random token into the run directory; a task that
 can read it writes straight into the run directory (NFS, one machine). A task on a node that
 cannot see it works in a local temporary folder and ships the files back, and the driver writes
@@ -27,19 +37,109 @@ them (summary.json last); then a killed driver loses the cells whose files it ha
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import importlib.metadata
 import os
+import platform
+import socket
 import shutil
 import tempfile
 import time
 import traceback
 import uuid
 
+import rbmc
 from rbmc.config import Config
 from rbmc.mc.run import CellJob, finished, prepare, run_cell, write_top
 from rbmc.results import RESULTS_FORMAT, write_json
 
 TOKEN_FILE = ".rbmc-ray-token"
 MAX_RETRIES = 3
+
+
+#: Distributions whose version can change a cell's numbers (checked equal on every worker).
+NUMERIC_LIBRARIES = ("jax", "jaxlib", "numpy", "scipy", "cvxpy", "highspy")
+
+
+def _source_digest(package_dir: str) -> str:
+    """sha256 of every .py file under ``package_dir`` (relative path and bytes, sorted by path)."""
+    h = hashlib.sha256()
+    files = []
+    for d, dirs, names in os.walk(package_dir):
+        dirs[:] = sorted(x for x in dirs if x != "__pycache__")
+        files += [os.path.join(d, n) for n in names if n.endswith(".py")]
+    for path in sorted(files, key=lambda f: os.path.relpath(f, package_dir)):
+        with open(path, "rb") as f:
+            data = f.read()
+        h.update(os.path.relpath(path, package_dir).encode() + b"\0" + str(len(data)).encode() + b"\0" + data)
+    return h.hexdigest()
+
+
+def _library_versions() -> dict[str, str | None]:
+    out: dict[str, str | None] = {"python": platform.python_version()}
+    for name in NUMERIC_LIBRARIES:
+        try:
+            out[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+#: This process's code identity, taken when this module is first imported: in a Ray worker that
+#: is when its first task is unpickled, right after rbmc.mc.run (and with it the evaluator, the
+#: kernels and the planners) has been imported, so it describes the code the task runs.
+CODE_IDENTITY = {"rbmc_version": rbmc.__version__, "rbmc_source_sha256": _source_digest(os.path.dirname(rbmc.__file__)),
+                 "libraries": _library_versions()}
+
+
+def code_identity() -> dict:
+    """{"rbmc_version", "rbmc_source_sha256", "libraries": {name: version}} of this process."""
+    return CODE_IDENTITY
+
+
+def _identity_differences(mine: dict, theirs: dict) -> list[str]:
+    diffs = []
+    for key in ("rbmc_version", "rbmc_source_sha256"):
+        if mine.get(key) != theirs.get(key):
+            diffs.append(f"{key} {str(mine.get(key))[:16]} (driver {str(theirs.get(key))[:16]})")
+    for name in sorted(set(mine.get("libraries", {})) | set(theirs.get("libraries", {}))):
+        a, b = mine.get("libraries", {}).get(name), theirs.get("libraries", {}).get(name)
+        if a != b:
+            diffs.append(f"{name} {a} (driver {b})")
+    return diffs
+
+
+def _worker() -> dict:
+    return {"host": socket.gethostname(), "pid": os.getpid(), "rbmc": os.path.dirname(rbmc.__file__)}
+
+
+def _check_identity(driver: dict) -> None:
+    """Raise a one-line RuntimeError when this worker's code differs from the driver's."""
+    diffs = _identity_differences(code_identity(), driver)
+    if diffs:
+        w = _worker()
+        raise RuntimeError(f"Ray worker pid {w['pid']} on {w['host']} runs other code than the driver (rbmc from "
+                           f"{w['rbmc']}): {'; '.join(diffs)}; its numbers could differ, so it refuses the task. "
+                           "Give every node the driver's rbmc source and library versions.")
+
+
+def _worker_env(extra: dict | None = None) -> dict:
+    """The tasks' runtime_env: the driver's rbmc folder first on PYTHONPATH (unless rbmc is an
+    installed package, whose site-packages must not leak into another environment)."""
+    env = dict(extra or {})
+    root = os.path.dirname(os.path.dirname(os.path.abspath(rbmc.__file__)))
+    if "PYTHONPATH" not in env and os.path.basename(root) not in ("site-packages", "dist-packages"):
+        rest = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p and p != root]
+        env["PYTHONPATH"] = os.pathsep.join([root, *rest])
+    return {"env_vars": env} if env else {}
+
+
+def _rendezvous(barrier, stage: str) -> None:
+    """Testing hook: wait at a barrier actor until its quota of ``stage`` tasks is running."""
+    if barrier is not None:
+        import ray
+
+        ray.get(barrier.arrive.remote(stage, _worker()), timeout=900)  # the timeout only guards a hang
 
 
 def _import_ray():
@@ -103,11 +203,15 @@ def plan_inputs_digests(cfg: Config) -> list[str]:
     return digests
 
 
-def _plan_cave(cfg: Config, cave_index: int, out: str, token: str, x64: bool) -> dict[str, bytes]:
+def _plan_cave(cfg: Config, cave_index: int, out: str, token: str, x64: bool, identity: dict,
+               barrier=None) -> dict[str, bytes]:
     """Ray task: plan every (family, task, planner) stance of one cave into the plan cache, with
     the arguments of ``evaluator.plan_stances`` (so the cell task hits the cache). Returns the new
-    cache files when the run directory is not visible here (else {})."""
+    cache files when the run directory is not visible here (else {}), and who planned them."""
     import jax
+
+    _check_identity(identity)
+    _rendezvous(barrier, "plan")
 
     from rbmc.mc.evaluator import enable_compilation_cache
     from rbmc.mc.scenario import build_caves, build_robot, build_tasks
@@ -127,7 +231,7 @@ def _plan_cave(cfg: Config, cave_index: int, out: str, token: str, x64: bool) ->
                     plan_stance(robot, cave, task, planner, formulation=p.formulation, quality=p.quality,
                                 confidence=p.confidence, solver=p.solver, time_limit=p.time_limit,
                                 cache_dir=cache_dir)
-        return {} if shared else _read_folder(cache_dir)
+        return ({} if shared else _read_folder(cache_dir)), _worker()
     finally:
         if not shared:
             shutil.rmtree(cache_dir, ignore_errors=True)
@@ -144,15 +248,19 @@ def _crash_once(fault_dir: str | None, name: str) -> None:
         os._exit(17)
 
 
-def _evaluate(job: CellJob, out: str, token: str, cache_files: dict[str, bytes], fault_dir: str | None):
-    """Ray task: run one cell. Returns (summary, files or None, new cache files or None): the
-    files come back only when the run directory is not visible here."""
+def _evaluate(job: CellJob, out: str, token: str, cache_files: dict[str, bytes], fault_dir: str | None,
+              identity: dict, barrier=None):
+    """Ray task: run one cell. Returns (summary, files or None, new cache files or None, worker):
+    the files come back only when the run directory is not visible here; worker says who ran it
+    (host, pid, the rbmc folder it imported)."""
+    _check_identity(identity)
     _crash_once(fault_dir, job.name)
+    _rendezvous(barrier, "cell")
     if _visible(out, token):
         done = finished(job)  # a retried task whose first attempt finished the cell
         if done is not None:
-            return done, None, None
-        return run_cell(job, progress=False, log=print), None, None
+            return done, None, None, _worker()
+        return run_cell(job, progress=False, log=print), None, None, _worker()
     tmp = tempfile.mkdtemp(prefix="rbmc-cell-")
     try:
         cache = os.path.join(tmp, "stance-cache")
@@ -161,7 +269,7 @@ def _evaluate(job: CellJob, out: str, token: str, cache_files: dict[str, bytes],
         local = dataclasses.replace(job, cell_dir=os.path.join(tmp, "cells", job.name), cache_dir=cache)
         summary = run_cell(local, progress=False, log=print)
         new = {k: v for k, v in _read_folder(cache).items() if k not in cache_files}
-        return summary, _read_folder(local.cell_dir), new
+        return summary, _read_folder(local.cell_dir), new, _worker()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -188,7 +296,7 @@ def _error_summary(job: CellJob, e: BaseException) -> dict:
 
 def run_ray(cfg: Config, output: str | None = None, *, address: str | None = None, log=print,
             max_retries: int = MAX_RETRIES, gpus_per_cell: float | None = None, _fault_dir: str | None = None,
-            _unshared: bool = False) -> dict:
+            _unshared: bool = False, _barrier=None, _worker_path: str | None = None) -> dict:
     """Evaluate every sweep cell of ``cfg`` into ``output`` on a Ray cluster; return the
     top-level summary (the dict of ``rbmc.mc.run.run``).
 
@@ -201,6 +309,10 @@ def run_ray(cfg: Config, output: str | None = None, *, address: str | None = Non
       _fault_dir: testing only: kill the first attempt of every cell task (see ``_crash_once``).
       _unshared: testing only: tasks act as if the run directory were not visible to them (they
         work in temporary folders and ship their files back to the driver).
+      _barrier: testing only: an actor whose ``arrive(stage, worker)`` each planning task and each
+        cell task calls first (to hold tasks until several run at once, in different workers).
+      _worker_path: testing only: the folder put first on the tasks' PYTHONPATH instead of the
+        driver's (a worker with another rbmc).
     """
     if not isinstance(max_retries, int) or max_retries < 0:
         raise ValueError(f"max_retries: {max_retries!r} must be an integer >= 0")
@@ -236,11 +348,14 @@ def run_ray(cfg: Config, output: str | None = None, *, address: str | None = Non
         log(f"ray: {len(todo)} cells to evaluate on {res.get('CPU', 0):g} CPUs, {res.get('GPU', 0):g} GPUs "
             f"(per cell task: 1 CPU, {cell_gpus:g} GPU; per stance-planning task: 1 CPU)")
 
-        plan_opts = dict(num_cpus=1, num_gpus=0, max_retries=max_retries)
-        if cell_gpus > 0:  # keep the planners' JAX off the GPUs the cell tasks hold
-            plan_opts["runtime_env"] = {"env_vars": {"JAX_PLATFORMS": "cpu"}}
-        plan_task = ray.remote(_plan_cave).options(**plan_opts)
-        cell_task = ray.remote(_evaluate).options(num_cpus=1, num_gpus=cell_gpus, max_retries=max_retries)
+        identity = code_identity()
+        path = {"PYTHONPATH": _worker_path} if _worker_path else {}
+        # keep the planners' JAX off the GPUs the cell tasks hold
+        plan_env = _worker_env({**({"JAX_PLATFORMS": "cpu"} if cell_gpus > 0 else {}), **path})
+        plan_task = ray.remote(_plan_cave).options(num_cpus=1, num_gpus=0, max_retries=max_retries,
+                                                   runtime_env=plan_env)
+        cell_task = ray.remote(_evaluate).options(num_cpus=1, num_gpus=cell_gpus, max_retries=max_retries,
+                                                  runtime_env=_worker_env(path))
 
         pending: dict = {}  # ObjectRef -> ("plan", digest) | ("cell", job)
         needs: dict[str, set[str]] = {}  # cell -> digests of its caves' plans
@@ -254,7 +369,7 @@ def run_ray(cfg: Config, output: str | None = None, *, address: str | None = Non
                 digest += "-x64" if x64 else ""
                 if digest not in submitted:
                     submitted.add(digest)
-                    pending[plan_task.remote(job.config, ci, out, token, x64)] = ("plan", digest)
+                    pending[plan_task.remote(job.config, ci, out, token, x64, identity, _barrier)] = ("plan", digest)
                 needs[job.name].add(digest)
         waiting = set(needs)
         by_name = {job.name: job for job in todo}
@@ -269,7 +384,7 @@ def run_ray(cfg: Config, output: str | None = None, *, address: str | None = Non
                     files = {}
                     for d in sorted(needs[name]):
                         files.update(plan_files.get(d, {}))
-                    pending[cell_task.remote(job, out, token, files, _fault_dir)] = ("cell", job)
+                    pending[cell_task.remote(job, out, token, files, _fault_dir, identity, _barrier)] = ("cell", job)
 
         submit_ready()
         t0 = time.perf_counter()
@@ -279,16 +394,17 @@ def run_ray(cfg: Config, output: str | None = None, *, address: str | None = Non
             kind, what = pending.pop(ref)
             if kind == "plan":
                 try:
-                    plan_files[what] = ray.get(ref)
+                    plan_files[what], worker = ray.get(ref)
                     _store_cache(out, plan_files[what])
+                    log(f"  stances planned by {_fmt_worker(worker)}")
                 except Exception as e:  # the cell task will plan what is missing
                     log(f"  stance planning task failed ({type(e).__name__}: {e}); its cells plan for themselves")
                 planned.add(what)
                 submit_ready()
                 continue
-            job = what
+            job, worker = what, None
             try:
-                summary, files, cache_new = ray.get(ref)
+                summary, files, cache_new, worker = ray.get(ref)
                 if files is not None:
                     _store_cell(job, files)
                     _store_cache(out, cache_new)
@@ -299,6 +415,7 @@ def run_ray(cfg: Config, output: str | None = None, *, address: str | None = Non
             status = summary.get("status")
             log(f"[{job.index + 1}/{len(jobs)}] {job.name} {_fmt(job.point)}: {status}"
                 + (f" ({summary.get('error')})" if status != "done" else "")
+                + (f" by {_fmt_worker(worker)}" if worker else "")
                 + f"  [{len(summaries)}/{len(jobs)} cells, {time.perf_counter() - t0:.1f} s]")
             write_top(out, cfg, list(summaries.values()), len(jobs))
     finally:
@@ -309,6 +426,10 @@ def run_ray(cfg: Config, output: str | None = None, *, address: str | None = Non
         if started:
             ray.shutdown()
     return write_top(out, cfg, list(summaries.values()), len(jobs))
+
+
+def _fmt_worker(w: dict) -> str:
+    return f"pid {w['pid']} on {w['host']} (rbmc {w['rbmc']})"
 
 
 def _fmt(point: dict) -> str:

@@ -2,9 +2,13 @@
 
 A tiny sweep (2 cells x 1 cave x 10 sites x 50 trials, both planners) is run by the local executor
 and by Ray; the run directories must agree: summary.json bytes (top level and per cell), config
-bytes, records, the stance-cache keys (so the Ray stance-planning tasks planned exactly what the
-cells needed) and the layout. Worker crashes (os._exit in the first attempt of each cell task)
-must be retried by Ray with no trace in the results, and a re-run must keep finished cells.
+bytes, every records.parquet column exactly (integers, outcomes and floats bit for bit, NaN where
+NaN), the stances, the stance-cache keys (so the Ray stance-planning tasks planned exactly what
+the cells needed) and the layout. A barrier actor holds the two stance-planning tasks until both
+run, and then the two cell tasks likewise, so two worker processes plan into one shared stance
+cache at once and two evaluate cells at once. Worker crashes (os._exit in the first attempt of
+each cell task) must be retried by Ray with no trace in the results, a re-run must keep finished
+cells, and a worker that imports other rbmc source than the driver must refuse its tasks.
 """
 
 import os
@@ -13,6 +17,7 @@ import os
 # with this the test cluster lives on 127.0.0.1 only. Read when ray is imported: set it first.
 os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 
+import asyncio  # noqa: E402
 import shutil  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -26,8 +31,9 @@ jax.config.update("jax_enable_x64", True)
 
 ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'rbmc[ray]')")
 
+import rbmc  # noqa: E402
 from rbmc.config import load_config  # noqa: E402
-from rbmc.mc.ray_executor import TOKEN_FILE, run_ray  # noqa: E402
+from rbmc.mc.ray_executor import TOKEN_FILE, code_identity, run_ray  # noqa: E402
 from rbmc.mc.run import run as run_local  # noqa: E402
 from rbmc.results import read_json, read_parquet  # noqa: E402
 
@@ -66,6 +72,40 @@ def cluster():
         shutil.rmtree(temp, ignore_errors=True)
 
 
+# The workers cannot import this test module: ship the Barrier class and its helper by value.
+ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+
+
+@ray.remote(num_cpus=0)
+class Barrier:
+    """Holds each stage's tasks until ``quota[stage]`` of them have arrived; records who came and,
+    with ``watch``, the (inode, mtime) of every file in that folder as the first cell task arrives."""
+
+    def __init__(self, quota, watch=None):
+        self.quota, self.seen, self.full = quota, {k: [] for k in quota}, {k: asyncio.Event() for k in quota}
+        self.watch, self.snapshot = watch, None
+
+    async def arrive(self, stage, worker):
+        if stage == "cell" and self.watch and self.snapshot is None:
+            self.snapshot = _stat_files(self.watch)
+        self.seen[stage].append(worker)
+        if len(self.seen[stage]) >= self.quota[stage]:
+            self.full[stage].set()
+        await self.full[stage].wait()
+
+    def arrivals(self):
+        return self.seen
+
+    def files_when_cells_began(self):
+        return self.snapshot
+
+
+def _stat_files(folder):
+    """name -> (inode, mtime_ns): a re-written file (atomic replace) gets a new inode."""
+    return {n: (os.stat(os.path.join(folder, n)).st_ino, os.stat(os.path.join(folder, n)).st_mtime_ns)
+            for n in sorted(os.listdir(folder))}
+
+
 def _read(path):
     with open(path, "rb") as f:
         return f.read()
@@ -83,14 +123,23 @@ def _assert_same_results(a, b):
         ca, cb = os.path.join(a, "cells", cell), os.path.join(b, "cells", cell)
         assert _read(os.path.join(ca, "summary.json")) == _read(os.path.join(cb, "summary.json"))
         assert _read(os.path.join(ca, "config.json")) == _read(os.path.join(cb, "config.json"))
-        ra, rb = read_parquet(os.path.join(ca, "records.parquet")), read_parquet(os.path.join(cb, "records.parquet"))
-        assert sorted(ra) == sorted(rb)
-        for k in ra:
-            np.testing.assert_array_equal(ra[k], rb[k], err_msg=f"{cell}: column {k}")
+        _assert_same_records(os.path.join(ca, "records.parquet"), os.path.join(cb, "records.parquet"), cell)
         # the stances themselves (their solve times vary run to run, as between local runs)
         sa, sb = read_json(os.path.join(ca, "stances.json")), read_json(os.path.join(cb, "stances.json"))
         strip = lambda ss: [{k: v for k, v in s.items() if k not in ("solve_time_s", "details")} for s in ss]  # noqa: E731
         assert strip(sa) == strip(sb)
+
+
+def _assert_same_records(pa, pb, cell):
+    """Every column: same dtype and shape, the same values bit for bit (NaN where NaN)."""
+    ra, rb = read_parquet(pa), read_parquet(pb)
+    assert sorted(ra) == sorted(rb), cell
+    for k in ra:
+        a, b = np.asarray(ra[k]), np.asarray(rb[k])
+        assert a.dtype == b.dtype and a.shape == b.shape, (cell, k)
+        # bytes, not ==: -0.0 vs 0.0 and NaN payloads count, and NaN equals NaN
+        assert a.tobytes() == b.tobytes(), f"{cell}: column {k} differs in {np.sum(a != b)} rows"
+    assert np.sum(ra["outcome"] != 3) > 0  # some trials were evaluated: real numbers compared
 
 
 def test_local_path_does_not_import_ray():
@@ -119,6 +168,42 @@ def test_ray_matches_local_despite_killed_workers_unshared(cfg, local_run, clust
     _assert_same_results(local_run, out)
 
 
+def test_two_workers_share_one_stance_cache_and_match_local(cfg, local_run, cluster, tmp_path):
+    """Two worker processes plan the two caves into one stance cache at the same time, then two
+    evaluate the two cells at the same time; every file that holds results equals the local run's."""
+    out = str(tmp_path / "run")
+    barrier = Barrier.remote({"plan": 2, "cell": 2})
+    msgs = []
+    top = run_ray(cfg, out, log=msgs.append, _barrier=barrier)
+    assert top["complete"]
+    seen = ray.get(barrier.arrivals.remote())
+    for stage in ("plan", "cell"):
+        assert len({w["pid"] for w in seen[stage]}) == 2, seen  # two processes at once, each stage
+        # the workers ran this worktree's rbmc (PYTHONPATH from the driver), not another install
+        assert {w["rbmc"] for w in seen[stage]} == {os.path.dirname(rbmc.__file__)}, seen
+    assert sum("stances planned by pid" in m for m in msgs) == 2
+    _assert_same_results(local_run, out)
+    assert sorted(os.listdir(os.path.join(out, "stance-cache"))) == sorted(
+        os.listdir(os.path.join(local_run, "stance-cache")))
+
+
+def test_worker_with_other_rbmc_source_refuses(cfg, cluster, tmp_path):
+    """A worker importing rbmc with one changed line (a copy first on its PYTHONPATH) refuses its
+    tasks: both cells are recorded as errors naming the source hash, and no records are written."""
+    other = tmp_path / "other"
+    shutil.copytree(os.path.dirname(rbmc.__file__), other / "rbmc", ignore=shutil.ignore_patterns("__pycache__"))
+    with open(other / "rbmc" / "mc" / "kernels.py", "a") as f:
+        f.write("\n# edited after the driver imported rbmc\n")
+    out, msgs = str(tmp_path / "run"), []
+    top = run_ray(cfg, out, log=msgs.append, _worker_path=str(other))
+    assert not top["complete"] and [c["status"] for c in top["cells"]] == ["error", "error"]
+    for c in top["cells"]:
+        assert "runs other code than the driver" in c["error"] and "rbmc_source_sha256" in c["error"], c["error"]
+        assert code_identity()["rbmc_source_sha256"][:16] in c["error"]
+        assert str(other / "rbmc") in c["error"]  # names the folder the worker imported
+        assert not os.path.exists(os.path.join(out, "cells", c["cell"], "records.parquet"))
+
+
 def test_ray_resumes_and_matches_local(cfg, local_run, cluster, tmp_path):
     """A run directory whose second cell never finished (a killed driver or worker): Ray keeps the
     first cell untouched, redoes the second one in place, and a further run redoes nothing."""
@@ -129,14 +214,16 @@ def test_ray_resumes_and_matches_local(cfg, local_run, cluster, tmp_path):
     kept = os.path.join(out, "cells", CELLS[0], "timings.json")
     before = os.stat(kept).st_mtime_ns
     msgs = []
-    top = run_ray(cfg, out, log=msgs.append)
+    barrier = Barrier.remote({"plan": 1, "cell": 1}, watch=os.path.join(out, "stance-cache"))
+    top = run_ray(cfg, out, log=msgs.append, _barrier=barrier)
     assert top["complete"]
     assert any(CELLS[0] in m and "finished earlier, kept" in m for m in msgs)
     assert any(CELLS[1] in m and ": done" in m for m in msgs)
     assert os.stat(kept).st_mtime_ns == before
-    redone = read_json(os.path.join(out, "cells", CELLS[1], "timings.json"))
-    assert redone["timings_s"]["planning"] < 1.0  # the cell found its stances in the cache
-    assert len(os.listdir(os.path.join(out, "stance-cache"))) == 2  # cell 1's two plans, nothing else
+    # the planning task wrote cell 1's two plans before the cell task began, and the cell found
+    # them there: no cache file was written again (same inodes), nothing else was added
+    before_cells = ray.get(barrier.files_when_cells_began.remote())
+    assert len(before_cells) == 2 and before_cells == _stat_files(os.path.join(out, "stance-cache"))
     for cell in CELLS:  # compare with the full local run (stance-cache aside: cell 0's was removed)
         for f in ("summary.json", "config.json"):
             assert _read(os.path.join(out, "cells", cell, f)) == _read(os.path.join(local_run, "cells", cell, f))
