@@ -4,8 +4,10 @@ Each cell: 1 cave of 10 sites, 1 single-pose task, both planners, cables, 50 tri
 over the seed (N cells with the same shapes, so the JAX persistent compilation cache serves every
 cell after the first compile). Runs, in order: a warm-up cell (fills the compilation cache), the
 local executor, then Ray on a fresh local cluster for each of --ray-cpus (1 CPU: Ray's overhead
-alone; all CPUs: with concurrency). Checks that every run's summary.json has the same bytes.
-Writes results/bench/sweep.json.
+alone; all CPUs: with concurrency). Checks that every run's summary.json (top level and each
+cell's) has the same bytes as the local run's and that every cell's records.parquet holds the same
+columns bit for bit. Writes results/bench/sweep.json with the machine, its load average before and
+after, and the rbmc source hash the driver and (checked by the executor) every worker ran.
 
     python experiments/bench_sweep.py [--cells 32] [--ray-cpus 1,2] [--out results/bench/sweep.json]
 """
@@ -51,6 +53,31 @@ def _read(path):
         return f.read()
 
 
+def _same_results(ref: str, out: str) -> dict:
+    """Top summary bytes, each cell's summary bytes and each cell's records, column by column, bit
+    for bit (NaN payloads included), of run directory ``out`` against ``ref``."""
+    from rbmc.results import read_parquet
+
+    cells = sorted(os.listdir(os.path.join(ref, "cells")))
+    summaries = records = True
+    for cell in cells:
+        a, b = os.path.join(ref, "cells", cell), os.path.join(out, "cells", cell)
+        summaries &= _read(os.path.join(a, "summary.json")) == _read(os.path.join(b, "summary.json"))
+        ra, rb = read_parquet(os.path.join(a, "records.parquet")), read_parquet(os.path.join(b, "records.parquet"))
+        records &= sorted(ra) == sorted(rb) and all(
+            np.asarray(ra[k]).dtype == np.asarray(rb[k]).dtype and np.asarray(ra[k]).tobytes() == np.asarray(rb[k]).tobytes()
+            for k in ra)
+    return {"summary_identical_to_local": _read(os.path.join(ref, "summary.json")) == _read(os.path.join(out, "summary.json")),
+            "cell_summaries_identical_to_local": bool(summaries), "records_identical_to_local": bool(records)}
+
+
+def _load() -> list[float] | None:
+    try:
+        return list(os.getloadavg())
+    except OSError:
+        return None
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cells", type=int, default=32)
@@ -61,8 +88,9 @@ def main(argv=None):
         raise ValueError(f"--cells: {args.cells} must be >= 1")
     import ray
 
-    from rbmc.mc.ray_executor import run_ray
+    from rbmc.mc.ray_executor import code_identity, run_ray
 
+    load_before = _load()
     work = tempfile.mkdtemp(prefix="rbmc-bench-sweep-")
     quiet = lambda m: None  # noqa: E731
     seeds = list(range(100, 100 + args.cells))
@@ -78,7 +106,6 @@ def main(argv=None):
     local = {"wall_s": local_wall, "per_cell_s": local_wall / args.cells, "complete": top_local["complete"],
              **_cell_times(os.path.join(work, "local"))}
     print(f"local: {local_wall:.1f} s ({local['per_cell_s']:.2f} s/cell)", flush=True)
-    ref = _read(os.path.join(work, "local", "summary.json"))
 
     rays = []
     for cpus in [int(c) for c in args.ray_cpus.split(",") if c]:
@@ -100,12 +127,12 @@ def main(argv=None):
                "speedup_vs_local": local_wall / wall, "ideal_wall_s": ideal,
                # worker-seconds per cell beyond the local executor's seconds per cell
                "overhead_per_cell_s": (wall * min(cpus, args.cells) - local_wall) / args.cells,
-               "complete": top["complete"], "summary_identical_to_local": _read(os.path.join(out, "summary.json")) == ref,
-               **_cell_times(out)}
+               "complete": top["complete"], **_same_results(os.path.join(work, "local"), out), **_cell_times(out)}
         rays.append(row)
         print(f"ray {cpus} CPU: start {init:.1f} s, sweep {wall:.1f} s ({row['per_cell_s']:.2f} s/cell, "
               f"x{row['speedup_vs_local']:.2f} vs local, overhead {row['overhead_per_cell_s']:.2f} worker-s/cell), "
-              f"summary identical: {row['summary_identical_to_local']}", flush=True)
+              f"summary identical: {row['summary_identical_to_local']}, records identical: "
+              f"{row['records_identical_to_local']}", flush=True)
 
     t_cell = local["per_cell_s"]
     over = min((r["overhead_per_cell_s"] for r in rays if r["ray_cpus"] == 1), default=0.0)
@@ -116,10 +143,7 @@ def main(argv=None):
             for cells in (args.cells, 1000):
                 projection.append({"machines": machines, "cores_each": cores, "cells": cells,
                                    "wall_s": float(np.ceil(cells / workers) * (t_cell + max(over, 0.0)))})
-    try:
-        load = os.getloadavg()
-    except OSError:
-        load = None
+    load = {"before": load_before, "after": _load()}
     result = {
         "benchmark": "sweep executor: local vs Ray (local cluster on this machine)",
         "cells": args.cells, "cell": {"caves": 1, "sites": 10, "families": ["single_pose"], "planners": ["naive", "optimal"],
@@ -132,10 +156,15 @@ def main(argv=None):
                   "Ray (task hops for the planning and the cell task, worker start-up, contention of concurrent "
                   "tasks on 2 cores). projection_ideal: ceil(cells / (machines x cores)) x (local s/cell + the "
                   "1-CPU overhead), i.e. perfect scaling of independent cells, a shared file system for the run "
-                  "directory, cluster start-up excluded; GPU nodes would shorten the trial stage of large cells."),
+                  "directory, cluster start-up excluded; GPU nodes would shorten the trial stage of large cells. "
+                  "The identity flags compare with the local run: the top summary.json bytes, every cell's "
+                  "summary.json bytes, every cell's records.parquet columns bit for bit. Every Ray task checks "
+                  "that it runs the driver's rbmc source (code.rbmc_source_sha256) and library versions."),
+        "code": code_identity(),
         "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(), "python": platform.python_version(),
                     "jax": jax.__version__, "ray": ray.__version__, "backend": jax.default_backend(),
-                    "device": str(jax.devices()[0]), "load": load},
+                    "device": str(jax.devices()[0]),
+                    "load": load, "load_note": "os.getloadavg() (1, 5, 15 min) before and after the benchmark"},
     }
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, "w") as f:

@@ -125,10 +125,13 @@ def _check_identity(driver: dict) -> None:
 
 def _worker_env(extra: dict | None = None) -> dict:
     """The tasks' runtime_env: the driver's rbmc folder first on PYTHONPATH (unless rbmc is an
-    installed package, whose site-packages must not leak into another environment)."""
+    installed package, whose site-packages must not leak into another environment). This matters
+    on a cluster started from another environment (``ray start`` elsewhere); note that Ray puts
+    the driver's working directory before PYTHONPATH on every worker's sys.path, so an rbmc folder
+    there wins: the identity check is what guarantees the code."""
     env = dict(extra or {})
     root = os.path.dirname(os.path.dirname(os.path.abspath(rbmc.__file__)))
-    if "PYTHONPATH" not in env and os.path.basename(root) not in ("site-packages", "dist-packages"):
+    if os.path.basename(root) not in ("site-packages", "dist-packages"):
         rest = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p and p != root]
         env["PYTHONPATH"] = os.pathsep.join([root, *rest])
     return {"env_vars": env} if env else {}
@@ -289,14 +292,21 @@ def _store_cache(out: str, files: dict[str, bytes] | None) -> None:
             _write_bytes(path, data)
 
 
+def _one_line(e: BaseException) -> str:
+    """The task's own exception in one line (a RayTaskError's str holds the remote traceback)."""
+    cause = getattr(e, "cause", None)
+    e = cause if isinstance(cause, BaseException) else e
+    return f"{type(e).__name__}: {' '.join(str(e).split())}"
+
+
 def _error_summary(job: CellJob, e: BaseException) -> dict:
     return {"format": RESULTS_FORMAT, "hash": job.digest, "cell": job.name, "point": job.point, "status": "error",
-            "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc(limit=8)}
+            "error": _one_line(e), "traceback": traceback.format_exc(limit=8)}
 
 
 def run_ray(cfg: Config, output: str | None = None, *, address: str | None = None, log=print,
             max_retries: int = MAX_RETRIES, gpus_per_cell: float | None = None, _fault_dir: str | None = None,
-            _unshared: bool = False, _barrier=None, _worker_path: str | None = None) -> dict:
+            _unshared: bool = False, _barrier=None, _driver_identity: dict | None = None) -> dict:
     """Evaluate every sweep cell of ``cfg`` into ``output`` on a Ray cluster; return the
     top-level summary (the dict of ``rbmc.mc.run.run``).
 
@@ -311,8 +321,8 @@ def run_ray(cfg: Config, output: str | None = None, *, address: str | None = Non
         work in temporary folders and ship their files back to the driver).
       _barrier: testing only: an actor whose ``arrive(stage, worker)`` each planning task and each
         cell task calls first (to hold tasks until several run at once, in different workers).
-      _worker_path: testing only: the folder put first on the tasks' PYTHONPATH instead of the
-        driver's (a worker with another rbmc).
+      _driver_identity: testing only: the identity the tasks compare theirs with, in place of
+        ``code_identity()`` (as if the driver ran other code).
     """
     if not isinstance(max_retries, int) or max_retries < 0:
         raise ValueError(f"max_retries: {max_retries!r} must be an integer >= 0")
@@ -348,14 +358,13 @@ def run_ray(cfg: Config, output: str | None = None, *, address: str | None = Non
         log(f"ray: {len(todo)} cells to evaluate on {res.get('CPU', 0):g} CPUs, {res.get('GPU', 0):g} GPUs "
             f"(per cell task: 1 CPU, {cell_gpus:g} GPU; per stance-planning task: 1 CPU)")
 
-        identity = code_identity()
-        path = {"PYTHONPATH": _worker_path} if _worker_path else {}
+        identity = code_identity() if _driver_identity is None else _driver_identity
         # keep the planners' JAX off the GPUs the cell tasks hold
-        plan_env = _worker_env({**({"JAX_PLATFORMS": "cpu"} if cell_gpus > 0 else {}), **path})
+        plan_env = _worker_env({"JAX_PLATFORMS": "cpu"} if cell_gpus > 0 else {})
         plan_task = ray.remote(_plan_cave).options(num_cpus=1, num_gpus=0, max_retries=max_retries,
                                                    runtime_env=plan_env)
         cell_task = ray.remote(_evaluate).options(num_cpus=1, num_gpus=cell_gpus, max_retries=max_retries,
-                                                  runtime_env=_worker_env(path))
+                                                  runtime_env=_worker_env())
 
         pending: dict = {}  # ObjectRef -> ("plan", digest) | ("cell", job)
         needs: dict[str, set[str]] = {}  # cell -> digests of its caves' plans
@@ -398,7 +407,7 @@ def run_ray(cfg: Config, output: str | None = None, *, address: str | None = Non
                     _store_cache(out, plan_files[what])
                     log(f"  stances planned by {_fmt_worker(worker)}")
                 except Exception as e:  # the cell task will plan what is missing
-                    log(f"  stance planning task failed ({type(e).__name__}: {e}); its cells plan for themselves")
+                    log(f"  stance planning task failed ({_one_line(e)}); its cells plan for themselves")
                 planned.add(what)
                 submit_ready()
                 continue

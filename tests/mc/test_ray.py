@@ -33,7 +33,7 @@ ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'rbmc
 
 import rbmc  # noqa: E402
 from rbmc.config import load_config  # noqa: E402
-from rbmc.mc.ray_executor import TOKEN_FILE, code_identity, run_ray  # noqa: E402
+from rbmc.mc.ray_executor import TOKEN_FILE, _source_digest, code_identity, run_ray  # noqa: E402
 from rbmc.mc.run import run as run_local  # noqa: E402
 from rbmc.results import read_json, read_parquet  # noqa: E402
 
@@ -138,7 +138,8 @@ def _assert_same_records(pa, pb, cell):
         a, b = np.asarray(ra[k]), np.asarray(rb[k])
         assert a.dtype == b.dtype and a.shape == b.shape, (cell, k)
         # bytes, not ==: -0.0 vs 0.0 and NaN payloads count, and NaN equals NaN
-        assert a.tobytes() == b.tobytes(), f"{cell}: column {k} differs in {np.sum(a != b)} rows"
+        differ = (a != b) & ~(np.isnan(a) & np.isnan(b)) if a.dtype.kind == "f" else a != b
+        assert a.tobytes() == b.tobytes(), f"{cell}: column {k} differs in {int(np.sum(differ))} values"
     assert np.sum(ra["outcome"] != 3) > 0  # some trials were evaluated: real numbers compared
 
 
@@ -187,21 +188,35 @@ def test_two_workers_share_one_stance_cache_and_match_local(cfg, local_run, clus
         os.listdir(os.path.join(local_run, "stance-cache")))
 
 
-def test_worker_with_other_rbmc_source_refuses(cfg, cluster, tmp_path):
-    """A worker importing rbmc with one changed line (a copy first on its PYTHONPATH) refuses its
-    tasks: both cells are recorded as errors naming the source hash, and no records are written."""
-    other = tmp_path / "other"
-    shutil.copytree(os.path.dirname(rbmc.__file__), other / "rbmc", ignore=shutil.ignore_patterns("__pycache__"))
-    with open(other / "rbmc" / "mc" / "kernels.py", "a") as f:
+def test_source_digest_sees_a_one_line_edit(tmp_path):
+    """The identity's source hash: equal for a copy of rbmc, different after appending a comment."""
+    copy = tmp_path / "rbmc"
+    shutil.copytree(os.path.dirname(rbmc.__file__), copy, ignore=shutil.ignore_patterns("__pycache__"))
+    assert _source_digest(str(copy)) == code_identity()["rbmc_source_sha256"]
+    with open(copy / "mc" / "kernels.py", "a") as f:
         f.write("\n# edited after the driver imported rbmc\n")
+    assert _source_digest(str(copy)) != code_identity()["rbmc_source_sha256"]
+
+
+def test_worker_with_other_code_refuses_its_tasks(cfg, cluster, tmp_path):
+    """Driver and workers differ in rbmc source and a library version: every task refuses before
+    computing anything; both cells are recorded as errors naming each difference; no records."""
+    other = {**code_identity(), "rbmc_source_sha256": "0" * 64,
+             "libraries": {**code_identity()["libraries"], "jaxlib": "0.0.1"}}
     out, msgs = str(tmp_path / "run"), []
-    top = run_ray(cfg, out, log=msgs.append, _worker_path=str(other))
+    top = run_ray(cfg, out, log=msgs.append, _driver_identity=other)
     assert not top["complete"] and [c["status"] for c in top["cells"]] == ["error", "error"]
+    mine = code_identity()
     for c in top["cells"]:
-        assert "runs other code than the driver" in c["error"] and "rbmc_source_sha256" in c["error"], c["error"]
-        assert code_identity()["rbmc_source_sha256"][:16] in c["error"]
-        assert str(other / "rbmc") in c["error"]  # names the folder the worker imported
+        err = c["error"]
+        assert "runs other code than the driver" in err and "\n" not in err, err
+        assert f"rbmc_source_sha256 {mine['rbmc_source_sha256'][:16]} (driver {'0' * 16})" in err, err
+        assert f"jaxlib {mine['libraries']['jaxlib']} (driver 0.0.1)" in err, err
+        assert "numpy" not in err  # only what differs is named
         assert not os.path.exists(os.path.join(out, "cells", c["cell"], "records.parquet"))
+    assert sum("stance planning task failed" in m for m in msgs) == 2
+    cache = os.path.join(out, "stance-cache")
+    assert not os.path.isdir(cache) or not os.listdir(cache)  # nothing was planned
 
 
 def test_ray_resumes_and_matches_local(cfg, local_run, cluster, tmp_path):
