@@ -104,14 +104,26 @@ def test_heuristic_never_beats_optimal_and_reports_no_proof():
         assert h.metric <= opt.metric * (1 + 1e-9)
 
 
+class _SteppingClock:
+    """Stands in for the ``time`` module of the search: each perf_counter() reading is 1 s later."""
+
+    def __init__(self):
+        self.t = 0.0
+
+    def perf_counter(self):
+        self.t += 1.0
+        return self.t
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["hold", "pick"])
-def test_search_settings_do_not_change_the_optimum(kind):
+def test_search_settings_do_not_change_the_optimum(kind, monkeypatch):
     # The cut subsets (h1 / hot / warm / pinned), the stop depths and the chunk size only change how much
     # work the search does, never its answer: every setting proves the same optimum, which the
-    # paper MILP (HiGHS) confirms. A tiny time limit reports "time_limit" with a bound that is
-    # never below the optimum.
-    from rbmc.plan.stance import heuristic
+    # paper MILP (HiGHS) confirms. A search stopped by its time limit reports "time_limit" with a
+    # bound that is never below the optimum (the limit is made to expire on the search's own clock,
+    # after two expansions: no race with the wall clock).
+    from rbmc.plan.stance import bnb, heuristic
     from rbmc.plan.stance.bnb import branch_and_bound
 
     robot = Robot()
@@ -132,5 +144,6 @@ def test_search_settings_do_not_change_the_optimum(kind):
     assert paper.status == "optimal"
     np.testing.assert_allclose(metrics[0], paper.metric, rtol=RTOL)
     assert metrics[0] <= paper.metric * (1 + RTOL)
-    res = branch_and_bound(prob, [], time_limit=1e-4)
+    monkeypatch.setattr(bnb, "time", _SteppingClock())
+    res = branch_and_bound(prob, [], time_limit=2.5)  # readings 1 (start), 2, 3, 4: stops at the third check
     assert res.status == "time_limit" and res.bound >= metrics[0] * (1 - 1e-9)

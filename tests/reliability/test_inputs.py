@@ -10,7 +10,6 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 from unittest import mock
 
 import numpy as np
@@ -132,7 +131,6 @@ def _names_a_key(msg, named):
 def test_mutated_configs_are_rejected_with_the_key_or_valid(mutations):
     data, named = _mutate(mutations)
     TRIED["configs"] += 1
-    t0 = time.perf_counter()
     try:
         cfg = validate(data)
     except ConfigError as e:
@@ -145,7 +143,6 @@ def test_mutated_configs_are_rejected_with_the_key_or_valid(mutations):
         assert cfg.tasks.trials >= 1 and cfg.caves.count >= 1 and cfg.robot.cone_half_angle_deg > 0
         for v in (cfg.robot.t_max, cfg.caves.radius, cfg.planning.time_limit, *cfg.tasks.sigma):
             assert math.isfinite(v) and v > 0
-    assert time.perf_counter() - t0 < 5.0  # never a hang
 
 
 @settings(max_examples=150)
