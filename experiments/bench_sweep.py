@@ -64,11 +64,11 @@ def _same_results(ref: str, out: str) -> dict:
         a, b = os.path.join(ref, "cells", cell), os.path.join(out, "cells", cell)
         summaries &= _read(os.path.join(a, "summary.json")) == _read(os.path.join(b, "summary.json"))
         ra, rb = read_parquet(os.path.join(a, "records.parquet")), read_parquet(os.path.join(b, "records.parquet"))
-        records &= sorted(ra) == sorted(rb) and all(
-            np.asarray(ra[k]).dtype == np.asarray(rb[k]).dtype and np.asarray(ra[k]).tobytes() == np.asarray(rb[k]).tobytes()
-            for k in ra)
-    return {"summary_identical_to_local": _read(os.path.join(ref, "summary.json")) == _read(os.path.join(out, "summary.json")),
-            "cell_summaries_identical_to_local": bool(summaries), "records_identical_to_local": bool(records)}
+        same = lambda x, y: x.dtype == y.dtype and x.tobytes() == y.tobytes()  # noqa: E731
+        records &= sorted(ra) == sorted(rb) and all(same(np.asarray(ra[k]), np.asarray(rb[k])) for k in ra)
+    top = _read(os.path.join(ref, "summary.json")) == _read(os.path.join(out, "summary.json"))
+    return {"summary_identical_to_local": top, "cell_summaries_identical_to_local": bool(summaries),
+            "records_identical_to_local": bool(records)}
 
 
 def _load() -> list[float] | None:

@@ -24,9 +24,9 @@ driver's rbmc folder first on its PYTHONPATH (where that folder exists on the no
 computes anything, compares its ``code_identity()`` (a sha256 of the rbmc source files it imported
 and the versions of the numeric libraries) with the driver's; a worker that differs refuses the
 task with a one-line error naming what differs, so its cell is recorded as "error" (and redone on
-the next run), never with other numbers. (The 2-CPU sweep benchmark that once gave another
-summary.json ran while the tension solver's source was being edited: its workers, started later,
-imported newer code than the driver.)
+the next run), never with other numbers. Given the same code, the results do not depend on which
+worker runs a task, in what order, or on two workers sharing the stance cache at once
+(tests/mc/test_ray.py; experiments/bench_sweep.py checks a 32-cell sweep).
 
 Shared file system or not: the driver writes a random token into the run directory; a task that
 can read it writes straight into the run directory (NFS, one machine). A task on a node that
@@ -207,7 +207,7 @@ def plan_inputs_digests(cfg: Config) -> list[str]:
 
 
 def _plan_cave(cfg: Config, cave_index: int, out: str, token: str, x64: bool, identity: dict,
-               barrier=None) -> dict[str, bytes]:
+               barrier=None) -> tuple[dict[str, bytes], dict]:
     """Ray task: plan every (family, task, planner) stance of one cave into the plan cache, with
     the arguments of ``evaluator.plan_stances`` (so the cell task hits the cache). Returns the new
     cache files when the run directory is not visible here (else {}), and who planned them."""
