@@ -63,6 +63,9 @@ def _same_results(ref: str, out: str) -> dict:
     for cell in cells:
         a, b = os.path.join(ref, "cells", cell), os.path.join(out, "cells", cell)
         summaries &= _read(os.path.join(a, "summary.json")) == _read(os.path.join(b, "summary.json"))
+        if not os.path.exists(os.path.join(b, "records.parquet")):  # a cell that failed
+            records = False
+            continue
         ra, rb = read_parquet(os.path.join(a, "records.parquet")), read_parquet(os.path.join(b, "records.parquet"))
         same = lambda x, y: x.dtype == y.dtype and x.tobytes() == y.tobytes()  # noqa: E731
         records &= sorted(ra) == sorted(rb) and all(same(np.asarray(ra[k]), np.asarray(rb[k])) for k in ra)
