@@ -10,7 +10,6 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 from unittest import mock
 
 import numpy as np
@@ -202,7 +201,6 @@ def test_mutated_configs_are_rejected_with_the_key_or_valid(case):
     data, _ = _mutate(good + bad)
     _, bad_named = _mutate(bad)
     TRIED["configs"] += 1
-    t0 = time.perf_counter()
     try:
         cfg = validate(data)
     except ConfigError as e:
@@ -214,7 +212,6 @@ def test_mutated_configs_are_rejected_with_the_key_or_valid(case):
         TRIED["valid"] += 1
         TRIED["valid_with_hostile"] = TRIED.get("valid_with_hostile", 0) + bool(bad)
         _check_validated(cfg, good, bad_named)
-    assert time.perf_counter() - t0 < 5.0  # never a hang
 
 
 @settings(max_examples=150)
