@@ -162,9 +162,10 @@ def _names_a_key(msg, named):
 
 
 def _get(d, dotted):
+    """The value at a dotted key, tuples as lists (as they were written)."""
     for k in dotted.split("."):
         d = d[k]
-    return d
+    return json.loads(json.dumps(d))
 
 
 def _expected_values(good, bad_named):
@@ -492,7 +493,7 @@ def _assert_solved_like_the_reference(args, batch):
     reference), and log_p the exact objective at t (scipy's log_ndtr)."""
     from scipy.special import log_ndtr
 
-    from rbmc.plan.tension import TensionStatus, solve_tensions, wrench_margin_reference
+    from rbmc.plan.tension import TensionStatus, ipm, solve_tensions, wrench_margin_reference
 
     plan = solve_tensions(**args)
     t, margin, feasible = np.asarray(plan.t), np.asarray(plan.margin), np.asarray(plan.feasible)
@@ -508,11 +509,14 @@ def _assert_solved_like_the_reference(args, batch):
         ref, _ = wrench_margin_reference(G, w, up, sh)
         if math.isinf(ref):  # w's forces outside the span of the attached booms
             assert status[idx] == TensionStatus.OUT_OF_SPAN and not feasible[idx]
+        elif status[idx] == TensionStatus.UNDECIDED:  # documented fail-safe non-answer (phase 1 out
+            assert ref <= 0 and not feasible[idx]     # of iterations): flagged infeasible, margin unused
         else:
-            # The interior point stops at a float64 gap of ~1e-10 (scaled by T); 1e-6 T leaves room
-            # for the SOCP solver's own accuracy (Clarabel, ~1e-8 relative).
-            assert abs(margin[idx] - ref) <= 1e-6 * T, (margin[idx], ref)
-            if abs(ref) > 1e-6 * T:
+            # Phase 1 stops at a complementarity (duality) gap <= gap1 in units of T, which bounds
+            # the margin's error; 1e-7 T more for the SOCP solver's own accuracy (Clarabel).
+            tol = (ipm.tolerances(plan.t.dtype).gap1 + 1e-7) * T
+            assert abs(margin[idx] - ref) <= tol, (margin[idx], ref, status[idx])
+            if abs(ref) > tol:
                 assert bool(feasible[idx]) == (ref > 0)
         exact = np.sum(np.where(up > 0, log_ndtr((mu - t[idx]) / sig), 0.0))
         assert log_p[idx] == pytest.approx(exact, rel=1e-9, abs=1e-12)
