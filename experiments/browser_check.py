@@ -2,7 +2,16 @@
 in headless Chromium (Debian's ``chromium``), wait for the viewer to load, take a screenshot, and
 check that the page shows the dashboard (not an error page / blank canvas).
 
-    python experiments/browser_check.py RUN_DIR_OR_RRD [--out shot.png] [--wait 40] [--tab 0]
+    python experiments/browser_check.py RUN_DIR_OR_RRD [--out shot.png] [--wait 40]
+    python experiments/browser_check.py RUN_DIR --tabs --out-dir results/paper/dashboard [--wait 40]
+
+``--tabs`` checks every tab: for each tab of the run's dashboard (Failures, Sweep, Caves,
+Distributions, Rollouts) it builds the dashboard with that tab active (the blueprint's
+``Tabs(active_tab=...)``; the viewer draws tabs on a canvas, so there is nothing to click by
+name), serves and screenshots it, and judges the view area's pixels (the viewer's top bar and
+time panel cropped off) and the tab's entity count read back from the .rrd with rerun's reader
+(rbmc.dash.contents). It writes ``<tab>.png`` (downscaled) and ``check.json`` to --out-dir and
+fails when a tab is missing, empty, or its screenshot equals another tab's.
 
 Chromium's own ``--screenshot`` fires before the viewer's WebAssembly has compiled (virtual time
 does not cover it), so this drives Chromium over the DevTools protocol (``websockets``): navigate,
@@ -81,18 +90,61 @@ async def _capture(ws_url: str, url: str, wait_s: float, out: str, clicks: list)
         return {"title": title, "text": text.get("result", {}).get("value", "")}
 
 
-def judge(png: str) -> dict:
-    """Pixel statistics of the screenshot and the pass/fail verdict."""
+def _pixels(png: str) -> np.ndarray:
     import matplotlib.image as mpimg
 
-    img = (mpimg.imread(png)[..., :3] * 255).astype(np.uint8)
+    return (mpimg.imread(png)[..., :3] * 255).astype(np.uint8)
+
+
+def pixel_stats(img: np.ndarray) -> dict:
+    """distinct colours (4 bits per channel), fraction of pixels unlike the most common
+    (background) colour, and the grey-level standard deviation of an (H, W, 3) uint8 image."""
     q = (img // 16).reshape(-1, 3).astype(np.int64)
-    colours = np.unique(q[:, 0] * 256 + q[:, 1] * 16 + q[:, 2]).size
-    # fraction of pixels differing from the most common (background) colour
-    vals, counts = np.unique(q[:, 0] * 256 + q[:, 1] * 16 + q[:, 2], return_counts=True)
-    non_bg = 1.0 - counts.max() / q.shape[0]
-    return {"distinct_colours_4bit": int(colours), "non_background_fraction": float(non_bg),
-            "ok": bool(colours >= 40 and non_bg >= 0.05), "shape": list(img.shape)}
+    code = q[:, 0] * 256 + q[:, 1] * 16 + q[:, 2]
+    _, counts = np.unique(code, return_counts=True)
+    return {"distinct_colours_4bit": int(counts.size), "non_background_fraction": float(1.0 - counts.max() / code.size),
+            "grey_std": float(img.mean(axis=2).std())}
+
+
+def judge(png: str) -> dict:
+    """Pixel statistics of the screenshot and the pass/fail verdict."""
+    img = _pixels(png)
+    st = pixel_stats(img)
+    return {**st, "ok": bool(st["distinct_colours_4bit"] >= 40 and st["non_background_fraction"] >= 0.05),
+            "shape": list(img.shape)}
+
+
+# The view area of a 1600 x 1000 screenshot: below the viewer's top bar and tab strip, above the
+# time panel (pixels; the panels' sizes in rerun 0.46's default theme, measured on screenshots).
+VIEW_TOP, VIEW_BOTTOM = 60, 0.80
+
+
+def judge_view(png: str) -> dict:
+    """Pixel statistics of the view area only (a tab with empty views fails here although the
+    viewer's chrome has many colours) and the verdict."""
+    img = _pixels(png)
+    area = img[VIEW_TOP:int(VIEW_BOTTOM * img.shape[0])]
+    st = pixel_stats(area)
+    return {**st, "ok": bool(st["distinct_colours_4bit"] >= 30 and st["non_background_fraction"] >= 0.04
+                             and st["grey_std"] >= 8.0)}
+
+
+def image_difference(a: str, b: str) -> float:
+    """Fraction of pixels whose grey level differs by more than 16 between two screenshots."""
+    x, y = _pixels(a).mean(axis=2), _pixels(b).mean(axis=2)
+    if x.shape != y.shape:
+        return 1.0
+    return float(np.mean(np.abs(x - y) > 16))
+
+
+def save_small(src: str, dst: str, width: int = 1200) -> None:
+    """Downscale a screenshot to ``width`` pixels wide (PNG)."""
+    from PIL import Image
+
+    with Image.open(src) as im:
+        im = im.convert("RGB")
+        h = round(im.height * width / im.width)
+        im.resize((width, h), Image.LANCZOS).save(dst, optimize=True)
 
 
 def check(rrd: str, out: str, wait_s: float = 40.0, clicks: list | None = None) -> dict:
@@ -134,14 +186,68 @@ def check(rrd: str, out: str, wait_s: float = 40.0, clicks: list | None = None) 
         shutil.rmtree(user_dir, ignore_errors=True)
 
 
+def _git_commit() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
+                             cwd=os.path.dirname(os.path.abspath(__file__)))
+        return out.stdout.strip() or None
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+
+
+def check_tabs(run_dir: str, out_dir: str, wait_s: float = 40.0, names=None) -> dict:
+    """Screenshot and judge every tab of the dashboard of ``run_dir`` (a directory or a list of
+    them: variants); write ``<tab>.png`` and ``check.json`` to ``out_dir``; return the report."""
+    import rbmc
+    from rbmc.dash import build_dashboard
+    from rbmc.dash.build import TABS
+    from rbmc.dash.contents import blueprint_tabs, tab_entity_counts
+
+    os.makedirs(out_dir, exist_ok=True)
+    work = tempfile.mkdtemp(prefix="rbmc-tabs-")
+    report = {"rbmc_version": rbmc.__version__, "git_commit": _git_commit(), "run": run_dir, "wait_s": wait_s,
+              "tabs": {}}
+    try:
+        for tab in TABS:
+            rrd = build_dashboard(run_dir, os.path.join(work, f"{tab}.rrd"), names=names, active_tab=tab)
+            counts = tab_entity_counts(rrd)
+            shot = os.path.join(work, f"{tab}.png")
+            page = check(rrd, shot, wait_s)
+            view = judge_view(shot)
+            entry = {"entities": counts[tab], "page_ok": page["ok"], "title": page["title"], "view": view,
+                     "in_blueprint": tab in blueprint_tabs(rrd)}
+            entry["ok"] = bool(page["ok"] and view["ok"] and counts[tab] > 0 and entry["in_blueprint"])
+            report["tabs"][tab] = entry
+            save_small(shot, os.path.join(out_dir, f"{tab.lower()}.png"))
+        shots = {t: os.path.join(work, f"{t}.png") for t in TABS}
+        diffs = {f"{a}-{b}": image_difference(shots[a], shots[b]) for i, a in enumerate(TABS) for b in TABS[i + 1:]}
+        report["min_pairwise_difference"] = min(diffs.values())
+        report["pairwise_difference"] = diffs
+        report["ok"] = bool(all(e["ok"] for e in report["tabs"].values()) and min(diffs.values()) >= 0.02)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    with open(os.path.join(out_dir, "check.json"), "w") as f:
+        json.dump(report, f, indent=1)
+        f.write("\n")
+    return report
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("target", help="a .rrd, or a run directory (its dashboard is built if missing)")
+    ap.add_argument("target", nargs="+", help="a .rrd, or a run directory (its dashboard is built if missing); "
+                                              "with --tabs: run directories (several: variants)")
     ap.add_argument("--out", default="browser_check.png")
     ap.add_argument("--wait", type=float, default=40.0, help="seconds to let the viewer load")
     ap.add_argument("--click", action="append", default=[], metavar="X,Y", help="click at X,Y before the shot")
+    ap.add_argument("--tabs", action="store_true", help="check every tab; screenshots and check.json to --out-dir")
+    ap.add_argument("--out-dir", default="results/paper/dashboard", help="with --tabs (default results/paper/dashboard)")
     args = ap.parse_args(argv)
-    rrd = args.target
+    if args.tabs:
+        target = args.target[0] if len(args.target) == 1 else args.target
+        result = check_tabs(target, args.out_dir, args.wait)
+        print(json.dumps(result, indent=1))
+        return 0 if result["ok"] else 1
+    rrd = args.target[0]
     if os.path.isdir(rrd):
         path = os.path.join(rrd, "dashboard.rrd")
         if not os.path.exists(path):

@@ -10,10 +10,12 @@ optional physics rollout file in rbmc.dash.rollouts.
 from __future__ import annotations
 
 
-def build_dashboard(run_dir: str, out: str | None = None, **options) -> str:
-    """Build the Rerun recording (with blueprint) of a run or sweep directory; return the .rrd path.
+def build_dashboard(run_dir, out: str | None = None, **options) -> str:
+    """Build the Rerun recording (with blueprint) of a run or sweep directory, or of a list of them
+    (named variants side by side; ``out`` required); return the .rrd path.
 
-    options: max_caves (4: caves shown per cell, first 4 cells), max_frames (240: time samples per
+    options: names (variant names), active_tab ("Failures"), replay (True: replayed rollouts for
+    physics runs without rollouts.npz), max_caves (4: caves shown per cell, first 4 cells), max_frames (240: time samples per
     rollout), max_samples (2000: trials in the scatter sample), bins (40: histogram bins).
     """
     from rbmc.dash.build import build

@@ -270,10 +270,17 @@ def _log_caves(rec, rr, cell: dd.Cell, max_caves: int) -> list[str]:
     return paths
 
 
-def _log_rollouts(rec, rr, cell: dd.Cell, max_frames: int) -> list[str]:
+def _log_rollouts(rec, rr, cell: dd.Cell, max_frames: int, replay: bool = False) -> list[str]:
+    """Log the representative rollouts of a cell: its rollouts.npz, else (``replay``, physics
+    cells) rollouts replayed by rbmc.dash.replay. Returns the logged rollout entity paths."""
     from rbmc.dash.scene import body_points
 
     r = ro.load_rollouts(cell.path)
+    replayed = r is None and replay
+    if replayed:
+        from rbmc.dash.replay import replay_rollouts
+
+        r = replay_rollouts(cell)
     if r is None:
         return []
     labels = cell.labels
@@ -285,7 +292,7 @@ def _log_rollouts(rec, rr, cell: dd.Cell, max_frames: int) -> list[str]:
         base = f"rollouts/{cell.name}/{key}/{rank}"
         paths.append(base)
         out_name = dd.PHYSICS_OUTCOMES[int(r["outcome"][i])]
-        rec.log(base, rr.AnyValues(rollout=i, cave=int(r["cave"][i]), task=int(r["task"][i]),
+        rec.log(base, rr.AnyValues(rollout=i, replayed=replayed, cave=int(r["cave"][i]), task=int(r["task"][i]),
                                    trial=int(r["trial"][i]), outcome=out_name,
                                    peak_position_error=float(r["peak_position_error"][i])), static=True)
         rec.log(f"{base}/sites", rr.Points3D(r["sites"][i], colors=[(120, 120, 120)] * r["sites"].shape[1], radii=0.2),
@@ -312,19 +319,40 @@ def _log_rollouts(rec, rr, cell: dd.Cell, max_frames: int) -> list[str]:
     return paths
 
 
-def blueprint(rrb, run: dd.Run, axes: dict, cave_paths: list, rollout_paths: list):
-    """The dashboard layout: tabs Failures, Sweep (sweeps only), Caves, Distributions, Rollouts."""
+TABS = ("Failures", "Sweep", "Caves", "Distributions", "Rollouts")
+
+
+def tab_names(axes: dict, cave_paths: list, rollout_paths: list) -> list[str]:
+    """The tabs the blueprint shows, in order (Sweep, Caves and Rollouts only with content)."""
+    have = {"Failures": True, "Sweep": bool(axes), "Caves": bool(cave_paths), "Distributions": True,
+            "Rollouts": bool(rollout_paths)}
+    return [t for t in TABS if have[t]]
+
+
+def _chart_view(rrb, c: dd.Cell):
+    x0, x1, y0, y1 = chart_bounds(c)
+    return rrb.Spatial2DView(origin=f"failures/{c.name}/chart", visual_bounds=rrb.VisualBounds2D(
+        x_range=[x0, x1], y_range=[y0, y1]), name=(f"failure breakdown {c.name} "
+                                                   + " ".join(f"{k}={v}" for k, v in c.point.items())).strip())
+
+
+def blueprint(rrb, run: dd.Run, axes: dict, cave_paths: list, rollout_paths: list, active_tab: str = "Failures",
+              variants: list | None = None):
+    """The dashboard layout: tabs Failures, Sweep (sweeps only), Caves, Distributions, Rollouts
+    (physics only), ``active_tab`` shown first. With ``variants`` (several runs), the Failures tab
+    puts the first cell of each variant side by side above the overview."""
     tabs = []
     first = run.cells[0]
-    charts = []
-    for c in run.cells[:4]:
-        x0, x1, y0, y1 = chart_bounds(c)
-        charts.append(rrb.Spatial2DView(origin=f"failures/{c.name}/chart", visual_bounds=rrb.VisualBounds2D(
-            x_range=[x0, x1], y_range=[y0, y1]), name=(f"failure breakdown {c.name} "
-                                                       + " ".join(f"{k}={v}" for k, v in c.point.items())).strip()))
-    tabs.append(rrb.Horizontal(rrb.TextDocumentView(origin="overview", name="overview"),
-                               rrb.Grid(*charts, name="failure breakdown") if len(charts) > 1 else charts[0],
-                               column_shares=[1, 1], name="Failures"))
+    if variants:
+        firsts = [next(c for c in run.cells if c.name.split("/", 1)[0] == v) for v in variants]
+        tabs.append(rrb.Vertical(rrb.Horizontal(*[_chart_view(rrb, c) for c in firsts], name="variants"),
+                                 rrb.TextDocumentView(origin="overview", name="overview"),
+                                 row_shares=[3, 2], name="Failures"))
+    else:
+        charts = [_chart_view(rrb, c) for c in run.cells[:4]]
+        tabs.append(rrb.Horizontal(rrb.TextDocumentView(origin="overview", name="overview"),
+                                   rrb.Grid(*charts, name="failure breakdown") if len(charts) > 1 else charts[0],
+                                   column_shares=[1, 1], name="Failures"))
     if axes:
         views = []
         for axis, outs in axes.items():
@@ -352,15 +380,63 @@ def blueprint(rrb, run: dd.Run, axes: dict, cave_paths: list, rollout_paths: lis
             row_shares=[5, 1], name="Rollouts"))
     # time-series views plot against the active timeline: the first sweep axis, else rollout time
     timeline = next(iter(axes), None) or ("rollout_time" if rollout_paths else None)
+    if active_tab == "Rollouts":
+        timeline = "rollout_time"
     panel = rrb.TimePanel(state="expanded" if timeline else "collapsed", timeline=timeline)
-    return rrb.Blueprint(rrb.Tabs(*tabs, active_tab=0), panel,
+    names = tab_names(axes, cave_paths, rollout_paths)
+    if active_tab not in names:
+        raise ValueError(f"active_tab: must be one of {names} for this run, got {active_tab!r}")
+    return rrb.Blueprint(rrb.Tabs(*tabs, active_tab=names.index(active_tab)), panel,
                          rrb.SelectionPanel(state="collapsed"), rrb.BlueprintPanel(state="collapsed"),
                          collapse_panels=False)
 
 
-def build(run_dir: str, out: str | None = None, *, max_caves: int = 4, max_frames: int = 240,
-          max_samples: int = 2000, bins: int = 40) -> str:
-    """Write the dashboard of ``run_dir`` to ``out`` (default run_dir/dashboard.rrd); return its path."""
+def _variant_names(run_dirs: list, names) -> list[str]:
+    if names is None:
+        names = [os.path.basename(os.path.normpath(d)) for d in run_dirs]
+    names = [str(n) for n in names]
+    if len(names) != len(run_dirs):
+        raise ValueError(f"names: {len(names)} names for {len(run_dirs)} run directories")
+    for n in names:
+        if not n or _safe(n) != n:
+            raise ValueError(f"names: variant name {n!r} must be non-empty and use only letters, digits and ._-=[],+")
+    if len(set(names)) != len(names):
+        raise ValueError(f"names: variant names must be distinct, got {names} (pass names=...)")
+    return names
+
+
+def load_variants(run_dirs, names=None, **load) -> tuple[dd.Run, list | None]:
+    """One run directory -> (its Run, None). Several -> one Run whose cells are named
+    ``<variant>/<cell>`` (no sweep tab), and the variant names (default: directory base names)."""
+    if isinstance(run_dirs, (str, os.PathLike)):
+        return dd.load_run(str(run_dirs), **load), None
+    run_dirs = [str(d) for d in run_dirs]
+    if not run_dirs:
+        raise ValueError("run_dir: give at least one run directory")
+    if len(run_dirs) == 1:
+        return dd.load_run(run_dirs[0], **load), None
+    variants = _variant_names(run_dirs, names)
+    cells = []
+    for v, d in zip(variants, run_dirs):
+        r = dd.load_run(d, **load)
+        for c in r.cells:
+            c.name = f"{v}/{c.name}"
+            c.point = {"variant": v, **c.point}
+            cells.append(c)
+    run = dd.Run(name="+".join(variants), path=os.path.abspath(run_dirs[0]), sweep={}, cells=cells,
+                 summary={"n_cells": len(cells), "variants": dict(zip(variants, map(os.path.abspath, run_dirs)))})
+    return run, variants
+
+
+def build(run_dir, out: str | None = None, *, names=None, active_tab: str = "Failures", replay: bool = True,
+          max_caves: int = 4, max_frames: int = 240, max_samples: int = 2000, bins: int = 40) -> str:
+    """Write the dashboard of ``run_dir`` to ``out`` (default run_dir/dashboard.rrd); return its path.
+
+    run_dir: a run directory, or a list of them (variants side by side; then ``out`` is required
+    and ``names`` names the variants, default the directory base names). active_tab: the tab the
+    viewer opens on (rbmc.dash.build.TABS). replay: physics cells without rollouts.npz get
+    replayed rollouts (rbmc.dash.replay) for the Rollouts tab.
+    """
     import rerun as rr
     import rerun.blueprint as rrb
 
@@ -368,7 +444,12 @@ def build(run_dir: str, out: str | None = None, *, max_caves: int = 4, max_frame
                         ("bins", bins, 1)):
         if not isinstance(v, (int, np.integer)) or v < lo:
             raise ValueError(f"{name}: must be an integer >= {lo}, got {v!r}")
-    run = dd.load_run(run_dir, bins=bins, max_samples=max_samples)
+    if active_tab not in TABS:
+        raise ValueError(f"active_tab: must be one of {list(TABS)}, got {active_tab!r}")
+    several = not isinstance(run_dir, (str, os.PathLike)) and len(run_dir) > 1
+    if several and out is None:
+        raise ValueError("out: required with several run directories (e.g. --out fig7.rrd)")
+    run, variants = load_variants(run_dir, names, bins=bins, max_samples=max_samples)
     out = os.path.abspath(out or os.path.join(run.path, "dashboard.rrd"))
     if not out.endswith(".rrd"):
         raise ValueError(f"out: must name a .rrd file, got {out!r}")
@@ -378,22 +459,32 @@ def build(run_dir: str, out: str | None = None, *, max_caves: int = 4, max_frame
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     rec.save(tmp)
-    rec.log("overview", rr.TextDocument(overview_markdown(run), media_type="text/markdown"), static=True)
-    cave_paths, rollout_paths = [], []
-    for cell in run.cells:
-        _log_failures(rec, rr, cell)
-        _log_distributions(rec, rr, cell)
-    axes = _log_sweep(rec, rr, run)
-    for cell in run.cells[:4]:
-        cave_paths += _log_caves(rec, rr, cell, max_caves)
-    for cell in run.cells:
-        rollout_paths += _log_rollouts(rec, rr, cell, max_frames)
-    if rollout_paths:
-        rec.log("rollouts_doc", rr.TextDocument(
-            "Representative physics rollouts (best / median / worst peak position error per group); scrub the "
-            "`rollout_time` timeline. Red spheres: sites whose grasp failed.", media_type="text/markdown"),
-            static=True)
-    rec.send_blueprint(blueprint(rrb, run, axes, cave_paths, rollout_paths), make_active=True, make_default=True)
+    try:
+        rec.log("overview", rr.TextDocument(overview_markdown(run), media_type="text/markdown"), static=True)
+        cave_paths, rollout_paths = [], []
+        for cell in run.cells:
+            _log_failures(rec, rr, cell)
+            _log_distributions(rec, rr, cell)
+        axes = _log_sweep(rec, rr, run)
+        for cell in run.cells[:4]:
+            cave_paths += _log_caves(rec, rr, cell, max_caves)
+        for i, cell in enumerate(run.cells):
+            rollout_paths += _log_rollouts(rec, rr, cell, max_frames, replay=replay and i == 0)
+        if rollout_paths:
+            rec.log("rollouts_doc", rr.TextDocument(
+                "Representative physics rollouts (best / median / worst peak position error per group); scrub the "
+                "`rollout_time` timeline. Red spheres: sites whose grasp failed."
+                + (" Replayed: fresh seeded trials of each group's cave-0 task-0 stance (rbmc.dash.replay), not the "
+                   "records' trials." if replay and run.cells[0].has_physics and ro.load_rollouts(run.cells[0].path) is None
+                   else ""),
+                media_type="text/markdown"), static=True)
+        rec.send_blueprint(blueprint(rrb, run, axes, cave_paths, rollout_paths, active_tab, variants), make_active=True,
+                           make_default=True)
+    except BaseException:
+        rec.disconnect()
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
     rec.flush()
     rec.disconnect()
     os.replace(tmp, out)

@@ -265,6 +265,167 @@ def test_evaluator_does_not_import_rerun():
     assert json.loads(out.stdout.strip().splitlines()[-1]) == []
 
 
+# --- a real run with physics on: every tab of its dashboard has content --------------------------
+
+PHYSICS_RUN_TOML = """
+name = "dash-physics"
+seed = 2
+[caves]
+count = 1
+sites = 10
+[tasks]
+families = ["single_pose"]
+trials = 40
+[planning]
+planners = ["naive", "optimal"]
+time_limit = 60
+[robot]
+morphologies = ["cable"]
+[evaluation]
+progress = false
+[physics]
+enabled = true
+max_trials = 2
+duration = 1.5
+settle_time = 0.5
+[sweep]
+"tasks.object_mass" = [1.0, 2.0]
+"""
+
+
+@pytest.fixture(scope="module")
+def physics_run(tmp_path_factory):
+    """A real `rbmc run` (evaluator + MJX physics, 2-cell sweep) and its dashboard."""
+    from rbmc.cli import main
+
+    d = tmp_path_factory.mktemp("physrun")
+    (d / "run.toml").write_text(PHYSICS_RUN_TOML)
+    assert main(["run", str(d / "run.toml"), "--output", str(d / "run")]) == 0
+    rrd = build_dashboard(str(d / "run"))
+    return str(d / "run"), rrd
+
+
+def test_physics_run_every_tab_has_content(physics_run):
+    from rbmc.dash.build import TABS
+    from rbmc.dash.contents import blueprint_tabs, tab_entity_counts
+
+    path, rrd = physics_run
+    counts = tab_entity_counts(rrd)
+    assert set(counts) == set(TABS)
+    for tab in TABS:
+        assert counts[tab] > 0, (tab, counts)  # an empty tab fails here
+    names = blueprint_tabs(rrd)
+    assert all(t in names for t in TABS), names
+    ents = read_rrd(rrd)
+    # 2 groups (naive/optimal cable hold) x best/median/worst, replayed (the run writes no trajectories)
+    bases = sorted({e.rsplit("/", 1)[0] for e in ents if e.startswith("/rollouts/") and e.endswith("/body")})
+    assert len(bases) == 6, bases
+    assert all(ents[b]["static"]["replayed"] == [True] for b in bases)
+    # physics outcome bars: the records' physics_outcome counts
+    rec = read_parquet(os.path.join(path, "cells", "cell-0000", "records.parquet"))
+    for code, planner in enumerate(("naive", "optimal")):
+        e = ents[f"/failures/cell-0000/{planner}/cable/single_pose"]["static"]
+        phys = rec["physics_outcome"][(rec["planner"] == code) & (rec["physics_outcome"] >= 0)]
+        assert e["n_physics"] == [phys.size] and phys.size == 2
+        assert e["counts"][3:] == [int((phys == k).sum()) for k in range(4)]
+
+
+def test_replayed_rollouts_follow_the_task(physics_run):
+    # A replayed rollout starts at its trial's sampled first pose: within 6 sigma of the nominal
+    # task position (tasks.position_std = 0.05 m per axis), booms at the stance's sites.
+    from rbmc.config.schema import Config
+    from rbmc.mc.scenario import build_caves, build_robot, build_tasks
+
+    path, rrd = physics_run
+    cdir = os.path.join(path, "cells", "cell-0000")
+    cfg = Config.model_validate(read_json(os.path.join(cdir, "config.json")))
+    task = build_tasks(cfg, build_robot(cfg, "cable"), "single_pose", 0)[0]
+    cave = build_caves(cfg)[0]
+    ents = read_rrd(rrd)
+    for planner in ("naive", "optimal"):
+        stance = next(s for s in read_json(os.path.join(cdir, "stances.json"))
+                      if (s["cave"], s["task"], s["family"], s["planner"]) == (0, 0, "single_pose", planner))
+        base = f"/rollouts/cell-0000/{planner}/cable/single_pose/best"
+        first = min(ents[f"{base}/body"]["temporal"], key=lambda tv: tv[0]["rollout_time"])
+        assert first[0]["rollout_time"] == 0
+        assert np.all(np.abs(np.asarray(first[1]["Boxes3D:centers"][0]) - task.positions[0]) < 6 * 0.05)
+        np.testing.assert_allclose(ents[f"{base}/sites"]["static"]["Points3D:positions"],
+                                   cave.positions[stance["assignment"]], atol=1e-5)
+
+
+def test_detach_times():
+    from rbmc.dash.replay import detach_times
+
+    t = np.array([[5.0, 4.0, 3.0], [5.0, 0.0, 3.0], [5.0, 0.0, 0.0], [5.0, 0.0, 0.0]])
+    # boom 0 held; boom 1 lost on step 1, boom 2 on step 2 (dt 0.5 s); boom 2 would read 1.0 s
+    np.testing.assert_array_equal(detach_times(t, np.array([False, True, True]), 0.5), [np.inf, 0.5, 1.0])
+    # a boom that never pulled and detached: detached on step 0
+    np.testing.assert_array_equal(detach_times(np.zeros((3, 1)), np.array([True]), 0.1), [0.0])
+
+
+# --- several runs as named variants, side by side ---------------------------------------------
+
+@pytest.fixture(scope="module")
+def two_variants(tmp_path_factory):
+    d = tmp_path_factory.mktemp("variants")
+    a = write_synthetic_run(str(d / "fig7-paper"), n_trials=400, sweep_sites=(10,), seed=5)
+    b = write_synthetic_run(str(d / "fig7-unit"), n_trials=400, sweep_sites=(10,), seed=6)
+    return d, a, b
+
+
+def test_variants_side_by_side(two_variants):
+    d, a, b = two_variants
+    rrd = build_dashboard([a, b], str(d / "fig7.rrd"), names=["paper", "unit-quality"])
+    ents = read_rrd(rrd)
+    for name, path in (("paper", a), ("unit-quality", b)):
+        (cell,) = read_json(os.path.join(path, "summary.json"))["cells"]
+        for g in cell["groups"]:
+            e = ents[f"/failures/{name}/cell-0000/{g['planner']}/{g['morphology']}/{g['family']}"]["static"]
+            for j, o in enumerate(("success", "geometric_failure", "stochastic_failure")):
+                assert e["rates"][j] == pytest.approx(g[o]["rate"], abs=1e-12)
+    # the two runs differ (different seeds), so side by side shows two different breakdowns
+    ra = ents["/failures/paper/cell-0000/naive/cable/single_pose"]["static"]["rates"]
+    rb = ents["/failures/unit-quality/cell-0000/naive/cable/single_pose"]["static"]["rates"]
+    assert ra != rb
+    names, _ = blueprint_names(rrd)
+    assert {"variants", "failure breakdown paper/cell-0000 variant=paper caves.sites=10",
+            "failure breakdown unit-quality/cell-0000 variant=unit-quality caves.sites=10"} <= names
+    assert "Sweep" not in names
+    text = ents["/overview"]["static"]["TextDocument:text"][0]
+    assert "## paper/cell-0000" in text and "## unit-quality/cell-0000" in text
+
+
+def test_variants_cli(two_variants, capsys):
+    from rbmc.cli import main
+
+    d, a, b = two_variants
+    out = str(d / "cli.rrd")
+    assert main(["dashboard", a, b, "--out", out, "--names", "paper,unit"]) == 0
+    assert "/failures/unit/cell-0000/optimal/boom/pick_and_place" in read_rrd(out)
+    capsys.readouterr()
+    assert main(["dashboard", a, b]) == 2  # several directories need --out
+    assert "--out" in capsys.readouterr().err
+    assert main(["dashboard", a, b, "--out", out, "--names", "one"]) == 2
+    assert "--names" in capsys.readouterr().err
+    assert main(["dashboard", a, a, "--out", out]) == 2  # same base name twice
+    assert "names" in capsys.readouterr().err
+    assert main(["dashboard", a, "--tab", "Sweep"]) == 2  # a single cell has no Sweep tab
+    assert "active_tab" in capsys.readouterr().err
+
+
+def test_dashboard_without_rerun_says_how_to_install(tmp_path):
+    # rerun hidden (sys.modules[name] = None makes `import rerun` raise ImportError): one line,
+    # the install command, exit code 1, no traceback.
+    path = write_synthetic_run(str(tmp_path / "r"), n_trials=400, sweep_sites=(10,))
+    code = ("import sys; sys.modules['rerun'] = None; sys.modules['rerun_bindings'] = None; "
+            "from rbmc.cli import main; sys.exit(main(['dashboard', sys.argv[1]]))")
+    out = subprocess.run([sys.executable, "-c", code, path], capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert out.returncode == 1, (out.stdout, out.stderr)
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and 'pip install "rbmc[dash]"' in lines[0], out.stderr
+    assert not os.path.exists(os.path.join(path, "dashboard.rrd"))
+
+
 @pytest.mark.browser
 @pytest.mark.skipif(os.environ.get("RBMC_BROWSER_TEST") != "1", reason="opt-in: RBMC_BROWSER_TEST=1 (needs chromium)")
 def test_browser_shows_dashboard(sweep_run, tmp_path):
@@ -274,3 +435,19 @@ def test_browser_shows_dashboard(sweep_run, tmp_path):
     result = browser_check.check(sweep_run[1], str(tmp_path / "shot.png"), wait_s=40)
     assert result["title"] == "Rerun Viewer"
     assert result["ok"], result
+
+
+@pytest.mark.browser
+@pytest.mark.skipif(os.environ.get("RBMC_BROWSER_TEST") != "1", reason="opt-in: RBMC_BROWSER_TEST=1 (needs chromium)")
+def test_browser_every_tab_of_a_physics_run(physics_run, tmp_path):
+    sys.path.insert(0, os.path.join(REPO, "experiments"))
+    import browser_check
+    from rbmc.dash.build import TABS
+
+    report = browser_check.check_tabs(physics_run[0], str(tmp_path / "shots"), wait_s=40)
+    for tab in TABS:
+        e = report["tabs"][tab]
+        assert e["title"] == "Rerun Viewer" and e["entities"] > 0 and e["view"]["ok"], (tab, e)
+        assert os.path.getsize(tmp_path / "shots" / f"{tab.lower()}.png") > 10_000
+    assert report["min_pairwise_difference"] >= 0.02, report["pairwise_difference"]  # each tab shows its own views
+    assert report["ok"], report
