@@ -52,7 +52,7 @@ def chromium() -> str:
     raise RuntimeError("no chromium on PATH (Debian: apt-get install -y chromium)")
 
 
-async def _capture(ws_url: str, url: str, wait_s: float, out: str, clicks: list) -> dict:
+async def _capture(ws_url: str, url: str, wait_s: float, out: str, clicks: list, settle_s: float = 0.0) -> dict:
     import websockets
 
     async with websockets.connect(ws_url, max_size=2**28, ping_interval=None) as ws:
@@ -75,6 +75,18 @@ async def _capture(ws_url: str, url: str, wait_s: float, out: str, clicks: list)
         await call("Emulation.setDeviceMetricsOverride", width=1600, height=1000, deviceScaleFactor=1, mobile=False)
         await call("Page.navigate", url=url)
         await asyncio.sleep(wait_s)
+        if settle_s > 0:  # then until the view area is full and stopped changing (the data finished loading)
+            t_end = time.monotonic() + settle_s
+            prev = None
+            while time.monotonic() < t_end:
+                shot = await call("Page.captureScreenshot", format="png")
+                with open(out, "wb") as f:
+                    f.write(base64.b64decode(shot["data"]))
+                area = view_area(_pixels(out))
+                if prev is not None and judge_area(area)["ok"] and _difference(prev, area) < 0.002:
+                    break
+                prev = area
+                await asyncio.sleep(5)
         for x, y in clicks:  # e.g. switch blueprint tabs before the shot
             await call("Input.dispatchMouseEvent", type="mouseMoved", x=x, y=y)
             await asyncio.sleep(1)
@@ -119,22 +131,31 @@ def judge(png: str) -> dict:
 VIEW_TOP, VIEW_BOTTOM = 60, 0.80
 
 
-def judge_view(png: str) -> dict:
-    """Pixel statistics of the view area only (a tab with empty views fails here although the
-    viewer's chrome has many colours) and the verdict."""
-    img = _pixels(png)
-    area = img[VIEW_TOP:int(VIEW_BOTTOM * img.shape[0])]
+def view_area(img: np.ndarray) -> np.ndarray:
+    return img[VIEW_TOP:int(VIEW_BOTTOM * img.shape[0])]
+
+
+def judge_area(area: np.ndarray) -> dict:
     st = pixel_stats(area)
     return {**st, "ok": bool(st["distinct_colours_4bit"] >= 30 and st["non_background_fraction"] >= 0.04
                              and st["grey_std"] >= 8.0)}
 
 
-def image_difference(a: str, b: str) -> float:
-    """Fraction of pixels whose grey level differs by more than 16 between two screenshots."""
-    x, y = _pixels(a).mean(axis=2), _pixels(b).mean(axis=2)
+def judge_view(png: str) -> dict:
+    """Pixel statistics of the view area only (a tab with empty views fails here although the
+    viewer's chrome has many colours) and the verdict."""
+    return judge_area(view_area(_pixels(png)))
+
+
+def _difference(x: np.ndarray, y: np.ndarray) -> float:
     if x.shape != y.shape:
         return 1.0
-    return float(np.mean(np.abs(x - y) > 16))
+    return float(np.mean(np.abs(x.mean(axis=2) - y.mean(axis=2)) > 16))
+
+
+def image_difference(a: str, b: str) -> float:
+    """Fraction of pixels whose grey level differs by more than 16 between two screenshots."""
+    return _difference(_pixels(a), _pixels(b))
 
 
 def save_small(src: str, dst: str, width: int = 1200) -> None:
@@ -147,7 +168,10 @@ def save_small(src: str, dst: str, width: int = 1200) -> None:
         im.resize((width, h), Image.LANCZOS).save(dst, optimize=True)
 
 
-def check(rrd: str, out: str, wait_s: float = 40.0, clicks: list | None = None) -> dict:
+def check(rrd: str, out: str, wait_s: float = 40.0, clicks: list | None = None, settle_s: float = 0.0) -> dict:
+    """Serve ``rrd``, load it in headless Chromium, wait ``wait_s`` s (then, with ``settle_s``, up
+    to that many more seconds until the view area is full and two screenshots 5 s apart agree),
+    screenshot to ``out`` and judge it."""
     from rbmc.dash.serve import free_port, start
 
     server, url = start(rrd)
@@ -171,7 +195,7 @@ def check(rrd: str, out: str, wait_s: float = 40.0, clicks: list | None = None) 
         if not targets:
             raise RuntimeError("chromium's DevTools endpoint did not come up")
         t0 = time.perf_counter()
-        page = asyncio.run(_capture(targets[0]["webSocketDebuggerUrl"], url, wait_s, out, clicks or []))
+        page = asyncio.run(_capture(targets[0]["webSocketDebuggerUrl"], url, wait_s, out, clicks or [], settle_s))
         verdict = judge(out)
         return {"url": url, "screenshot": os.path.abspath(out), "seconds": time.perf_counter() - t0, **page,
                 **verdict}
@@ -195,7 +219,7 @@ def _git_commit() -> str | None:
         return None
 
 
-def check_tabs(run_dir: str, out_dir: str, wait_s: float = 40.0, names=None) -> dict:
+def check_tabs(run_dir: str, out_dir: str, wait_s: float = 40.0, names=None, settle_s: float = 240.0) -> dict:
     """Screenshot and judge every tab of the dashboard of ``run_dir`` (a directory or a list of
     them: variants); write ``<tab>.png`` and ``check.json`` to ``out_dir``; return the report."""
     import rbmc
@@ -206,15 +230,17 @@ def check_tabs(run_dir: str, out_dir: str, wait_s: float = 40.0, names=None) -> 
     os.makedirs(out_dir, exist_ok=True)
     work = tempfile.mkdtemp(prefix="rbmc-tabs-")
     report = {"rbmc_version": rbmc.__version__, "git_commit": _git_commit(), "run": run_dir, "wait_s": wait_s,
+              "settle_s": settle_s,
               "tabs": {}}
     try:
         for tab in TABS:
             rrd = build_dashboard(run_dir, os.path.join(work, f"{tab}.rrd"), names=names, active_tab=tab)
             counts = tab_entity_counts(rrd)
             shot = os.path.join(work, f"{tab}.png")
-            page = check(rrd, shot, wait_s)
+            page = check(rrd, shot, wait_s, settle_s=settle_s)
             view = judge_view(shot)
             entry = {"entities": counts[tab], "page_ok": page["ok"], "title": page["title"], "view": view,
+                     "seconds": round(page["seconds"], 1),
                      "in_blueprint": tab in blueprint_tabs(rrd)}
             entry["ok"] = bool(page["ok"] and view["ok"] and counts[tab] > 0 and entry["in_blueprint"])
             report["tabs"][tab] = entry
@@ -241,10 +267,12 @@ def main(argv=None) -> int:
     ap.add_argument("--click", action="append", default=[], metavar="X,Y", help="click at X,Y before the shot")
     ap.add_argument("--tabs", action="store_true", help="check every tab; screenshots and check.json to --out-dir")
     ap.add_argument("--out-dir", default="results/paper/dashboard", help="with --tabs (default results/paper/dashboard)")
+    ap.add_argument("--settle", type=float, default=240.0,
+                    help="with --tabs: after --wait, up to this many seconds until the view stops changing")
     args = ap.parse_args(argv)
     if args.tabs:
         target = args.target[0] if len(args.target) == 1 else args.target
-        result = check_tabs(target, args.out_dir, args.wait)
+        result = check_tabs(target, args.out_dir, args.wait, settle_s=args.settle)
         print(json.dumps(result, indent=1))
         return 0 if result["ok"] else 1
     rrd = args.target[0]

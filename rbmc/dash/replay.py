@@ -15,9 +15,30 @@ none), so a detached boom's detach time is the start of its final run of zero te
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 REPLAY_SALT = 0xDA5B  # folded into the config seed: replays never reuse the evaluator's keys
+
+
+@functools.cache
+def _recorded_batch_jit():
+    import jax
+
+    from rbmc.sim import rollout_one
+
+    def batch(model, trials, options, planner):
+        return jax.vmap(lambda tr: rollout_one(model, options, planner, tr, record=True))(trials)
+
+    # the model is an argument (not a constant of the program): one compile per morphology and
+    # shapes, reused across caves and cells and kept in JAX's persistent cache
+    return jax.jit(batch, static_argnames=("options", "planner"))
+
+
+def _recorded_batch(model, trials, *, options, planner):
+    """(SimOutcome, Trace) of a batch of trials, each with a leading (n_trials,) axis."""
+    return _recorded_batch_jit()(model, trials, options=options, planner=planner)
 
 
 def detach_times(tensions: np.ndarray, detached: np.ndarray, dt: float) -> np.ndarray:
@@ -59,10 +80,15 @@ def _replay(cell, per_group: int, max_groups: int) -> dict[str, np.ndarray] | No
 
     from rbmc.config.schema import Config
     from rbmc.mc.scenario import build_caves, build_robot, build_tasks
-    from rbmc.sim import PhysicsOptions, make_sim_model, make_trials, rollout_one
+    from rbmc.sim import PhysicsOptions, make_sim_model, make_trials
     from rbmc.sim.controller import default_planner
 
+    from rbmc.mc.evaluator import enable_compilation_cache, resolve_dtype
+
     cfg = Config.model_validate(cell.config)
+    if resolve_dtype(cfg) == "float64":
+        jax.config.update("jax_enable_x64", True)  # as the evaluator does: the run's own dtype
+    enable_compilation_cache()
     options = PhysicsOptions.from_table(cfg.physics)
     caves = build_caves(cfg)
     labels = cell.labels
@@ -77,7 +103,7 @@ def _replay(cell, per_group: int, max_groups: int) -> dict[str, np.ndarray] | No
         robot = build_robot(cfg, morph)
         dtype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
         model = make_sim_model(robot, caves[0], physics_dt=options.physics_dt, dtype=dtype)
-        run = jax.jit(jax.vmap(lambda tr: rollout_one(model, options, planner, tr, record=True)))
+        run = functools.partial(_recorded_batch, model, options=options, planner=planner)
         for g in grps:
             stance = next((s for s in cell.stances if (s["cave"], s["task"], s["family"], s["planner"])
                            == (0, 0, g.family, g.planner)), None)
