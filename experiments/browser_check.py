@@ -242,7 +242,11 @@ def check_tabs(run_dir: str, out_dir: str, wait_s: float = 40.0, names=None, set
             entry = {"entities": counts[tab], "page_ok": page["ok"], "title": page["title"], "view": view,
                      "seconds": round(page["seconds"], 1),
                      "in_blueprint": tab in blueprint_tabs(rrd)}
-            entry["ok"] = bool(page["ok"] and view["ok"] and counts[tab] > 0 and entry["in_blueprint"])
+            entry["page"] = {k: page[k] for k in ("distinct_colours_4bit", "non_background_fraction")}
+            # the loading / error pages are near-uniform; a sparse tab (3D lines) may cover < 5 % of the
+            # page, so the whole page needs only the colours, the view area carries the content test
+            entry["ok"] = bool(page["distinct_colours_4bit"] >= 40 and view["ok"] and counts[tab] > 0
+                               and entry["in_blueprint"])
             report["tabs"][tab] = entry
             save_small(shot, os.path.join(out_dir, f"{tab.lower()}.png"))
         shots = {t: os.path.join(work, f"{t}.png") for t in TABS}
