@@ -280,7 +280,7 @@ trials = 60
 planners = ["naive", "optimal"]
 time_limit = 60
 [robot]
-morphologies = ["cable"]
+morphologies = ["boom"]
 [evaluation]
 progress = false
 [physics]
@@ -319,14 +319,14 @@ def test_physics_run_every_tab_has_content(physics_run):
     names = blueprint_tabs(rrd)
     assert all(t in names for t in TABS), names
     ents = read_rrd(rrd)
-    # 2 groups (naive/optimal cable pick-and-place) x best/median/worst, replayed (the run writes no trajectories)
+    # 2 groups (naive/optimal boom pick-and-place) x best/median/worst, replayed (the run writes no trajectories)
     bases = sorted({e.rsplit("/", 1)[0] for e in ents if e.startswith("/rollouts/") and e.endswith("/body")})
     assert len(bases) == 6, bases
     assert all(ents[b]["static"]["replayed"] == [True] for b in bases)
     # physics outcome bars: the records' physics_outcome counts
     rec = read_parquet(os.path.join(path, "cells", "cell-0000", "records.parquet"))
     for code, planner in enumerate(("naive", "optimal")):
-        e = ents[f"/failures/cell-0000/{planner}/cable/pick_and_place"]["static"]
+        e = ents[f"/failures/cell-0000/{planner}/boom/pick_and_place"]["static"]
         phys = rec["physics_outcome"][(rec["planner"] == code) & (rec["physics_outcome"] >= 0)]
         assert e["n_physics"] == [phys.size] and phys.size == 2
         assert e["counts"][3:] == [int((phys == k).sum()) for k in range(4)]
@@ -341,13 +341,13 @@ def test_replayed_rollouts_follow_the_task(physics_run):
     path, rrd = physics_run
     cdir = os.path.join(path, "cells", "cell-0000")
     cfg = Config.model_validate(read_json(os.path.join(cdir, "config.json")))
-    task = build_tasks(cfg, build_robot(cfg, "cable"), "pick_and_place", 0)[0]
+    task = build_tasks(cfg, build_robot(cfg, "boom"), "pick_and_place", 0)[0]
     cave = build_caves(cfg)[0]
     ents = read_rrd(rrd)
     for planner in ("naive", "optimal"):
         stance = next(s for s in read_json(os.path.join(cdir, "stances.json"))
                       if (s["cave"], s["task"], s["family"], s["planner"]) == (0, 0, "pick_and_place", planner))
-        base = f"/rollouts/cell-0000/{planner}/cable/pick_and_place/best"
+        base = f"/rollouts/cell-0000/{planner}/boom/pick_and_place/best"
         first = min(ents[f"{base}/body"]["temporal"], key=lambda tv: tv[0]["rollout_time"])
         assert first[0]["rollout_time"] == 0
         assert np.all(np.abs(np.asarray(first[1]["Boxes3D:centers"][0]) - task.positions[0]) < 6 * 0.05)
