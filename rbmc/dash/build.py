@@ -461,7 +461,7 @@ def build(run_dir, out: str | None = None, *, names=None, active_tab: str = "Fai
     with open(tmp, "wb"):  # an unwritable folder fails here, as an OSError naming the file, before any work
         pass
     try:
-        _write(rr, rrb, run, tmp, max_caves, max_frames)
+        _write(rr, rrb, run, variants, tmp, max_caves, max_frames, active_tab, replay)
         os.replace(tmp, out)
     except BaseException:
         if os.path.exists(tmp):
@@ -470,7 +470,7 @@ def build(run_dir, out: str | None = None, *, names=None, active_tab: str = "Fai
     return out
 
 
-def _write(rr, rrb, run, tmp: str, max_caves: int, max_frames: int) -> None:
+def _write(rr, rrb, run, variants, tmp: str, max_caves: int, max_frames: int, active_tab: str, replay: bool) -> None:
     """Record the whole dashboard of ``run`` into the file ``tmp``."""
     rec = rr.RecordingStream("rbmc_dashboard", recording_id=f"rbmc-{run.name}", send_properties=False)
     rec.set_log_time_enabled(False)
