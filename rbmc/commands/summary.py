@@ -36,7 +36,7 @@ def read_top(run_dir: str) -> dict:
     if not os.path.exists(path):
         raise InputError(f"run directory {run_dir!r}: no summary.json (not an rbmc run, or not started)")
     if not os.path.isfile(path):
-        raise InputError(f"{path}: not a file")
+        raise InputError(f"{path}: Is a directory or not a regular file (expected the run's summary.json file)")
     try:
         top = read_json(path)
     except (ValueError, RecursionError):  # UnicodeDecodeError is a ValueError

@@ -314,7 +314,7 @@ def test_the_dashboard_reader_refuses_damaged_or_swapped_records(tmp_path):
 
 
 @pytest.mark.parametrize("damage, needle", [
-    ("folder", "summary.json: not a file"),
+    ("folder", "summary.json: Is a directory or not a regular file"),
     ("no-cells", "field cells is missing"),
     ("no-n_cells", "field n_cells is missing"),
     ("cell-not-object", "cells[0] is not an object"),
