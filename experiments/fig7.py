@@ -281,7 +281,8 @@ def plot(variants: dict, path: str, title: str) -> None:
                 for i, (p, m) in enumerate(keys):
                     lo, hi = (100 * x for x in rows[p, m, fam][out]["ci95"])
                     top = bottom[i] + vals[i]
-                    ax.errorbar(i, top, yerr=[[vals[i] - lo], [hi - vals[i]]], color="k", capsize=3, lw=0.8)
+                    ax.errorbar(i, top, yerr=[[max(0.0, vals[i] - lo)], [max(0.0, hi - vals[i])]], color="k", capsize=3,
+                                lw=0.8)
                     if vals[i] > 5:
                         ax.text(i, bottom[i] + vals[i] / 2, f"{vals[i]:.0f}", ha="center", va="center", fontsize=8)
                 bottom = [b + v for b, v in zip(bottom, vals)]
