@@ -268,6 +268,7 @@ def plot(variants: dict, path: str, title: str) -> None:
     names = list(variants)
     fig, axes = plt.subplots(2, len(names), figsize=(4.6 * len(names), 7.4), sharey=True, squeeze=False)
     colors = {"success": "#4c9a5b", "geometric_failure": "#d1495b", "stochastic_failure": "#edae49"}
+    offset = {"success": -0.22, "geometric_failure": 0.0, "stochastic_failure": 0.22}  # whiskers side by side
     for col, name in enumerate(names):
         rows = {(r["planner"], r["morphology"], r["family"]): r for r in variants[name]["groups"]}
         for row, fam in enumerate(FAMILIES):
@@ -276,13 +277,13 @@ def plot(variants: dict, path: str, title: str) -> None:
             bottom = [0.0] * len(keys)
             for out, color in colors.items():
                 vals = [100 * rows[p, m, fam][out]["rate"] for p, m in keys]
-                ax.bar(range(len(keys)), vals, bottom=bottom, color=color,
+                ax.bar(range(len(keys)), vals, bottom=bottom, color=color, width=0.7,
                        label=out.replace("_", " ") if (row, col) == (0, 0) else None)
                 for i, (p, m) in enumerate(keys):
                     lo, hi = (100 * x for x in rows[p, m, fam][out]["ci95"])
                     top = bottom[i] + vals[i]
-                    ax.errorbar(i, top, yerr=[[max(0.0, vals[i] - lo)], [max(0.0, hi - vals[i])]], color="k", capsize=3,
-                                lw=0.8)
+                    ax.errorbar(i + offset[out], top, yerr=[[max(0.0, vals[i] - lo)], [max(0.0, hi - vals[i])]],
+                                color="k", capsize=2.5, lw=0.8)
                     if vals[i] > 5:
                         ax.text(i, bottom[i] + vals[i] / 2, f"{vals[i]:.0f}", ha="center", va="center", fontsize=8)
                 bottom = [b + v for b, v in zip(bottom, vals)]
@@ -291,9 +292,9 @@ def plot(variants: dict, path: str, title: str) -> None:
             ax.set_title(f"{name}: {fam.replace('_', '-')}", fontsize=10)
             if col == 0:
                 ax.set_ylabel("% of trials")
-    axes[0][0].legend(loc="lower left", fontsize=7, framealpha=0.9)
-    fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
+    fig.legend(loc="upper right", fontsize=8, ncol=3, frameon=False)
+    fig.suptitle(title, fontsize=11, x=0.01, ha="left")
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
@@ -320,6 +321,11 @@ def study(settings: dict, base_config: str, base_overrides: list[str], output: s
     return results, base
 
 
+def _title(cfg: dict) -> str:
+    return (f"Task performance, {cfg['caves']['count']} caves x {cfg['tasks']['trials']} sampled tasks "
+            f"(rbmc {rbmc.__version__} reproduction of Fig. 7; whiskers: 95 % Wilson intervals)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--study", choices=["main", "sensitivity", "both"], default="main")
@@ -327,7 +333,12 @@ def main() -> None:
     ap.add_argument("--output", default=os.path.join(ROOT, "runs", "fig7"))
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--results", default=OUT_DIR, help="folder of fig7.json / fig7.png / fig7-sensitivity.json")
+    ap.add_argument("--plot-only", action="store_true", help="redraw fig7.png from fig7.json")
     args = ap.parse_args()
+    if args.plot_only:
+        doc = read_json(os.path.join(args.results, "fig7.json"))
+        plot(doc["variants"], os.path.join(args.results, "fig7.png"), _title(doc["resolved_config"]))
+        return
     log = lambda msg: print(msg, flush=True)  # noqa: E731
     os.makedirs(args.results, exist_ok=True)
     t0 = time.perf_counter()
@@ -340,9 +351,7 @@ def main() -> None:
                "overrides": args.overrides, "resolved_config": cfg.model_dump(mode="json"),
                "claims_criteria": CLAIMS, "variants": variants}
         write_json(os.path.join(args.results, "fig7.json"), doc)
-        plot(variants, os.path.join(args.results, "fig7.png"),
-             f"Task performance, {cfg.caves.count} caves x {cfg.tasks.trials} sampled tasks "
-             f"(rbmc {rbmc.__version__} reproduction of Fig. 7; whiskers: 95 % Wilson intervals)")
+        plot(variants, os.path.join(args.results, "fig7.png"), _title(doc["resolved_config"]))
         log(markdown(variants))
     if args.study in ("sensitivity", "both"):
         t1 = time.perf_counter()
