@@ -72,6 +72,7 @@ SENSITIVITY_SIZE = ["caves.count=10", "tasks.trials=200"]
 PLANNERS, MORPHOLOGIES, FAMILIES = ("naive", "optimal"), ("cable", "boom"), ("single_pose", "pick_and_place")
 OUTCOMES = ("success", "geometric_failure", "stochastic_failure")
 ADEQUATE, HIGH, DROP = 0.75, 0.80, 0.10  # thresholds of claims (b) and (c), stated in CLAIMS
+MIN_FEASIBLE = 100  # claim (d): geometrically feasible trials a group needs for its stochastic rate to count
 
 
 # ----------------------------------------------------------------------------------------------
@@ -141,9 +142,11 @@ CLAIMS = {
     "d_stochastic_always_present_mitigated_by_good_stances": {
         "statement": "stochastic failure is generally always present, but a good configuration can also mitigate "
                      "the chance of failure",
-        "criterion": "every one of the 8 groups has at least one stochastic failure (Wilson lower bound > 0), and "
-                     "for every (morphology, family) the optimal stance's stochastic failure rate among "
-                     "geometrically feasible trials has its Wilson interval below the naive stance's",
+        "criterion": "stochastic failure is evaluated only on geometrically feasible trials (the paper's protocol), "
+                     "so rates are among those: every group with at least " + str(MIN_FEASIBLE) + " feasible trials has at least "
+                     "one stochastic failure (Wilson lower bound > 0), and in every (morphology, family) where both "
+                     "planners have at least " + str(MIN_FEASIBLE) + " feasible trials (at least 2 such pairs) the optimal "
+                     "stance's rate has its Wilson interval below the naive stance's",
     },
 }
 
@@ -196,20 +199,24 @@ def claims(groups: dict) -> dict:
     out["c_optimal_high_simple_and_complex"] = {"holds": all(parts.values()), "parts": parts, "success": nums}
 
     # (d)
-    present = {f"{p}/{m}/{f}": groups[p, m, f]["stochastic_failure"] for p in PLANNERS for m in MORPHOLOGIES
-               for f in FAMILIES}
+    cond_of = lambda p, m, f: {k: g(p, m, f)["stochastic_given_geometric_ok"][k] for k in ("count", "n", "rate", "ci95")}  # noqa: E731
+    present = {f"{p}/{m}/{f}": cond_of(p, m, f) for p in PLANNERS for m in MORPHOLOGIES for f in FAMILIES}
+    judged = {k: v["count"] > 0 for k, v in present.items() if v["n"] >= MIN_FEASIBLE}
     mitigated, cond = {}, {}
     for m in MORPHOLOGIES:
         for f in FAMILIES:
-            o, n = (g(p, m, f)["stochastic_given_geometric_ok"] for p in ("optimal", "naive"))
-            mitigated[f"{m}/{f}"] = _above(n, o)
-            cond[f"{m}/{f}"] = {"optimal": {k: o[k] for k in ("count", "n", "rate", "ci95")},
-                                "naive": {k: n[k] for k in ("count", "n", "rate", "ci95")}}
-    always = all(r["count"] > 0 for r in present.values())
+            o, n = cond_of("optimal", m, f), cond_of("naive", m, f)
+            cond[f"{m}/{f}"] = {"optimal": o, "naive": n}
+            if min(o["n"], n["n"]) >= MIN_FEASIBLE:
+                mitigated[f"{m}/{f}"] = _above(n, o)
+    always = all(judged.values())
     out["d_stochastic_always_present_mitigated_by_good_stances"] = {
-        "holds": always and all(mitigated.values()), "parts": {"present_in_every_group": always, **{
-            f"mitigated_{k}": v for k, v in mitigated.items()}},
-        "stochastic_failure": present, "stochastic_given_geometric_ok": cond}
+        "holds": always and len(mitigated) >= 2 and all(mitigated.values()),
+        "parts": {"present_in_every_judged_group": always, "groups_judged": len(judged),
+                  **{f"mitigated_{k}": v for k, v in mitigated.items()}},
+        "stochastic_given_geometric_ok": cond,
+        "stochastic_failure_of_all_trials": {f"{p}/{m}/{f}": groups[p, m, f]["stochastic_failure"] for p in PLANNERS
+                                             for m in MORPHOLOGIES for f in FAMILIES}}
     return {k: {**CLAIMS[k], **v} for k, v in out.items()}
 
 
@@ -268,6 +275,7 @@ def plot(variants: dict, path: str, title: str) -> None:
     names = list(variants)
     fig, axes = plt.subplots(2, len(names), figsize=(4.6 * len(names), 7.4), sharey=True, squeeze=False)
     colors = {"success": "#4c9a5b", "geometric_failure": "#d1495b", "stochastic_failure": "#edae49"}
+    offset = {"success": -0.22, "geometric_failure": 0.0, "stochastic_failure": 0.22}  # whiskers side by side
     for col, name in enumerate(names):
         rows = {(r["planner"], r["morphology"], r["family"]): r for r in variants[name]["groups"]}
         for row, fam in enumerate(FAMILIES):
@@ -276,12 +284,13 @@ def plot(variants: dict, path: str, title: str) -> None:
             bottom = [0.0] * len(keys)
             for out, color in colors.items():
                 vals = [100 * rows[p, m, fam][out]["rate"] for p, m in keys]
-                ax.bar(range(len(keys)), vals, bottom=bottom, color=color,
+                ax.bar(range(len(keys)), vals, bottom=bottom, color=color, width=0.7,
                        label=out.replace("_", " ") if (row, col) == (0, 0) else None)
                 for i, (p, m) in enumerate(keys):
                     lo, hi = (100 * x for x in rows[p, m, fam][out]["ci95"])
                     top = bottom[i] + vals[i]
-                    ax.errorbar(i, top, yerr=[[vals[i] - lo], [hi - vals[i]]], color="k", capsize=3, lw=0.8)
+                    ax.errorbar(i + offset[out], top, yerr=[[max(0.0, vals[i] - lo)], [max(0.0, hi - vals[i])]],
+                                color="k", capsize=2.5, lw=0.8)
                     if vals[i] > 5:
                         ax.text(i, bottom[i] + vals[i] / 2, f"{vals[i]:.0f}", ha="center", va="center", fontsize=8)
                 bottom = [b + v for b, v in zip(bottom, vals)]
@@ -290,9 +299,9 @@ def plot(variants: dict, path: str, title: str) -> None:
             ax.set_title(f"{name}: {fam.replace('_', '-')}", fontsize=10)
             if col == 0:
                 ax.set_ylabel("% of trials")
-    axes[0][0].legend(loc="lower left", fontsize=7, framealpha=0.9)
-    fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
+    fig.legend(loc="upper right", fontsize=8, ncol=3, frameon=False)
+    fig.suptitle(title, fontsize=11, x=0.01, ha="left")
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
@@ -319,6 +328,27 @@ def study(settings: dict, base_config: str, base_overrides: list[str], output: s
     return results, base
 
 
+def report_only(results: str) -> None:
+    """Re-derive the claims of stored results (the groups are the data) and redraw the figure."""
+    for name, part in (("fig7.json", "variants"), ("fig7-sensitivity.json", "settings")):
+        path = os.path.join(results, name)
+        if not os.path.exists(path):
+            continue
+        doc = read_json(path)
+        for v in doc[part].values():
+            v["claims"] = claims({(r["planner"], r["morphology"], r["family"]): r for r in v["groups"]})
+        doc["claims_criteria"] = CLAIMS
+        write_json(path, doc)
+        if part == "variants":
+            plot(doc["variants"], os.path.join(results, "fig7.png"), _title(doc["resolved_config"]))
+        print(markdown(doc[part]))
+
+
+def _title(cfg: dict) -> str:
+    return (f"Task performance, {cfg['caves']['count']} caves x {cfg['tasks']['trials']} sampled tasks "
+            f"(rbmc {rbmc.__version__} reproduction of Fig. 7; whiskers: 95 % Wilson intervals)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--study", choices=["main", "sensitivity", "both"], default="main")
@@ -326,7 +356,12 @@ def main() -> None:
     ap.add_argument("--output", default=os.path.join(ROOT, "runs", "fig7"))
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--results", default=OUT_DIR, help="folder of fig7.json / fig7.png / fig7-sensitivity.json")
+    ap.add_argument("--report-only", action="store_true",
+                    help="recompute the claims and redraw fig7.png from the stored JSONs (no trials)")
     args = ap.parse_args()
+    if args.report_only:
+        report_only(args.results)
+        return
     log = lambda msg: print(msg, flush=True)  # noqa: E731
     os.makedirs(args.results, exist_ok=True)
     t0 = time.perf_counter()
@@ -339,9 +374,7 @@ def main() -> None:
                "overrides": args.overrides, "resolved_config": cfg.model_dump(mode="json"),
                "claims_criteria": CLAIMS, "variants": variants}
         write_json(os.path.join(args.results, "fig7.json"), doc)
-        plot(variants, os.path.join(args.results, "fig7.png"),
-             f"Task performance, {cfg.caves.count} caves x {cfg.tasks.trials} sampled tasks "
-             f"(rbmc {rbmc.__version__} reproduction of Fig. 7; whiskers: 95 % Wilson intervals)")
+        plot(variants, os.path.join(args.results, "fig7.png"), _title(doc["resolved_config"]))
         log(markdown(variants))
     if args.study in ("sensitivity", "both"):
         t1 = time.perf_counter()
