@@ -33,7 +33,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 import rbmc  # noqa: E402
 from rbmc.config import load_config  # noqa: E402
-from rbmc.mc.run import finished, prepare, run_cell, write_top  # noqa: E402
+from rbmc.mc.run import opened, run_cell, write_top  # noqa: E402
 from rbmc.results import read_json, write_json  # noqa: E402
 from rbmc.results.summary import wilson  # noqa: E402
 
@@ -82,16 +82,16 @@ MIN_FEASIBLE = 100  # claim (d): geometrically feasible trials a group needs for
 def run_one(cfg, out: str, cache_dir: str, log=print) -> dict:
     """Evaluate the (single-cell) config into ``out`` with the shared stance cache; keep a finished
     cell. Returns the cell summary plus what was measured about the run."""
-    out, jobs = prepare(cfg, out)
-    (job,) = jobs
-    job = dataclasses.replace(job, cache_dir=cache_dir)
     load0 = os.getloadavg()
     t0 = time.perf_counter()
-    summary = finished(job)
-    reused = summary is not None
-    if summary is None:
-        summary = run_cell(job, progress=False, log=log)
-    write_top(out, cfg, [summary], 1)
+    with opened(cfg, out) as (out, jobs, done, _):  # claimed and locked like any `rbmc run`
+        (job,) = jobs
+        job = dataclasses.replace(job, cache_dir=cache_dir)
+        summary = done.get(job.name)
+        reused = summary is not None
+        if summary is None:
+            summary = run_cell(job, progress=False, log=log)
+        write_top(out, cfg, [summary], 1)
     if summary.get("status") != "done":
         raise RuntimeError(f"{out}: cell failed: {summary.get('error')}")
     timings = read_json(os.path.join(job.cell_dir, "timings.json"))
