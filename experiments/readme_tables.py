@@ -332,14 +332,96 @@ def fig6_table(r: Results) -> str:
     return "\n".join(lines) + "\n"
 
 
-# TODO(fig7): the Fig. 7 table (README "The paper's Fig. 7") is being regenerated with a new
-# results/paper/fig7.json schema (named variants: paper's model, unit quality, cone-checked). Add a
-# "fig7" entry here, and its markers in the README, once that schema is committed; do not guess it.
+# --- Fig. 7 -----------------------------------------------------------------------------------
+
+FIG7 = "results/paper/fig7.json"
+FIG7_FAMILY = {"single_pose": "hold", "pick_and_place": "pick-and-place"}
+FIG7_CLAIMS = {
+    "a_naive_failures_mostly_geometric": "(a) naive failures mostly geometric",
+    "b_naive_booms_adequate_simple_degrading_complex": "(b) naive booms adequate on simple tasks, degrading on complex ones",
+    "c_optimal_high_simple_and_complex": "(c) optimal high across simple and complex tasks",
+    "d_stochastic_always_present_mitigated_by_good_stances": "(d) stochastic failure always present, mitigated by good stances",
+}
+
+
+def _p1(x: float) -> str:
+    return f"{100 * x:.1f}"
+
+
+def _rate_ci(e: dict) -> str:
+    lo, hi = e["ci95"]
+    return f"{_p1(e['rate'])} [{_p1(lo)}, {_p1(hi)}]"
+
+
+def fig7_table(r: Results) -> str:
+    """Success / geometric / stochastic % per (planner, morphology, task): the headline variant with
+    its 95 % Wilson intervals, the other variants' rates beside it."""
+    variants = r.get(FIG7, "variants")
+    head = r.get(FIG7, "headline_variant")
+    others = [v for v in variants if v != head]
+    m = r.mark(FIG7)
+    lines = [f"| planner / morphology / task | {head}: success / geometric / stochastic %, [95 % CI]{m} | "
+             + " | ".join(f"{v}{m}" for v in others) + " |", "|---" * (2 + len(others)) + "|"]
+    for g in variants[head]["groups"]:
+        key = (g["planner"], g["morphology"], g["family"])
+        row = [f"{g['planner']} {g['morphology']} {FIG7_FAMILY[g['family']]}",
+               " / ".join(_rate_ci(g[k]) for k in ("success", "geometric_failure", "stochastic_failure"))]
+        for v in others:
+            (o,) = [x for x in variants[v]["groups"] if (x["planner"], x["morphology"], x["family"]) == key]
+            row.append(" / ".join(_p1(o[k]["rate"]) for k in ("success", "geometric_failure", "stochastic_failure")))
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _group_name(key: str) -> str:
+    """'cable/pick_and_place' -> 'cable pick-and-place'."""
+    morph, family = key.split("/")
+    return f"{morph} {FIG7_FAMILY[family]}"
+
+
+def _claim_evidence(name: str, c: dict) -> str:
+    """The numbers behind one claim's verdict, in a few words."""
+    if name.startswith("a_"):
+        return f"geometric share of naive failures {_rate_ci(c['geometric_share_of_failures_pooled'])} %"
+    if name.startswith("b_"):
+        return (f"naive boom success: hold {_rate_ci(c['naive_boom_single_pose_success'])} %, pick-and-place "
+                f"{_rate_ci(c['naive_boom_pick_and_place_success'])} %")
+    if name.startswith("c_"):
+        worst = min(c["success"].items(), key=lambda kv: kv[1]["optimal_success"]["ci95"][0])
+        failing = [k for k, ok in c["parts"].items() if not ok]
+        text = f"lowest optimal success {_group_name(worst[0])} {_rate_ci(worst[1]['optimal_success'])} %"
+        for k in failing:
+            e = c["success"][k]
+            text += f"; {_group_name(k)}: optimal {_p1(e['optimal_success']['rate'])} vs naive {_p1(e['naive_success']['rate'])} %"
+        return text
+    if name.startswith("d_"):
+        pairs = [f"{_group_name(k)} {_p1(v['optimal']['rate'])} vs {_p1(v['naive']['rate'])}"
+                 for k, v in c["stochastic_given_geometric_ok"].items() if v["naive"]["rate"] is not None]
+        return "stochastic % among feasible trials, optimal vs naive: " + ", ".join(pairs)
+    return ""
+
+
+def fig7_claims_table(r: Results) -> str:
+    """Each of the paper's Fig. 7 statements, per variant: holds or fails, and the numbers why."""
+    variants = r.get(FIG7, "variants")
+    m = r.mark(FIG7)
+    lines = ["| statement | " + " | ".join(f"{v}{m}" for v in variants) + " |", "|---" * (1 + len(variants)) + "|"]
+    for name, label in FIG7_CLAIMS.items():
+        cells = []
+        for v in variants:
+            c = r.get(FIG7, "variants", v, "claims", name)
+            cells.append(f"**{'holds' if c['holds'] else 'fails'}**: {_claim_evidence(name, c)}")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 TABLES: dict[str, Callable[[Results], str]] = {
     "performance": performance_table,
     "tension-throughput": tension_table,
     "stance": stance_table,
     "fig6": fig6_table,
+    "fig7": fig7_table,
+    "fig7-claims": fig7_claims_table,
 }
 
 
