@@ -15,14 +15,45 @@ import os
 import re
 import subprocess
 import sys
+import tempfile
 import time
+import xml.etree.ElementTree as ET
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from rbmc.results import provenance  # noqa: E402
 
+#: tests/reliability files -> the README's reliability categories
+CATEGORIES = {
+    "test_inputs": "bad input (configs, TOML files at the CLI, API calls)",
+    "test_extremes": "extreme values at every entry point",
+    "test_cli_errors": "I/O and decode errors at the CLI",
+    "test_rundir": "run-directory hazards (foreign folders, locks, other configs, damage)",
+    "test_resume": "kills and damaged files, resumed",
+    "test_faults": "solver faults",
+    "test_determinism": "determinism",
+    "test_numerics": "degenerate and badly scaled numerics",
+}
 COUNTS = re.compile(r"(\d+) (passed|failed|skipped|xfailed|xpassed|errors?|deselected)")
+
+
+def reliability_counts(junit: str) -> dict:
+    """Per category of tests/reliability: test cases tried and clean (passed), from pytest's JUnit XML."""
+    out = {}
+    if not os.path.exists(junit):
+        return out
+    for case in ET.parse(junit).iter("testcase"):
+        module = case.get("classname", "").rsplit(".", 1)[-1]
+        if not case.get("classname", "").startswith("tests.reliability.") or module not in CATEGORIES:
+            continue
+        entry = out.setdefault(module, {"category": CATEGORIES[module], "tried": 0, "clean": 0, "skipped": 0})
+        entry["tried"] += 1
+        bad = case.find("failure") is not None or case.find("error") is not None
+        skipped = case.find("skipped") is not None
+        entry["skipped"] += skipped
+        entry["clean"] += not bad and not skipped
+    return out
 
 
 def main() -> int:
@@ -36,14 +67,16 @@ def main() -> int:
     for i in range(args.runs):
         load0 = os.getloadavg()
         t0 = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *args.pytest_args],
-                              cwd=ROOT, capture_output=True, text=True)
+        junit = os.path.join(tempfile.mkdtemp(prefix="rbmc-suite-"), "junit.xml")
+        proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--junitxml", junit,
+                               *args.pytest_args], cwd=ROOT, capture_output=True, text=True)
         wall = time.perf_counter() - t0
         last = [ln for ln in proc.stdout.strip().splitlines() if COUNTS.search(ln)][-1:]
         counts = {k.rstrip("s") if k.startswith("error") else k: int(n) for n, k in COUNTS.findall(last[0])} if last else {}
         runs.append({"run": i + 1, "wall_s": round(wall, 1), "returncode": proc.returncode, "counts": counts,
                      "load_average_start": [round(x, 2) for x in load0],
-                     "load_average_end": [round(x, 2) for x in os.getloadavg()], "summary_line": last[0] if last else ""})
+                     "load_average_end": [round(x, 2) for x in os.getloadavg()], "summary_line": last[0] if last else "",
+                     "reliability": reliability_counts(junit)})
         print(f"run {i + 1}: rc {proc.returncode}, {wall:.0f} s, {counts}", flush=True)
         if proc.returncode != 0:
             print(proc.stdout[-6000:], proc.stderr[-3000:], sep="\n")

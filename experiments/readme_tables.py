@@ -415,6 +415,103 @@ def fig7_claims_table(r: Results) -> str:
     return "\n".join(lines) + "\n"
 
 
+FIG7_SENS = "results/paper/fig7-sensitivity.json"
+SENS_COLUMNS = (("naive", "cable", "single_pose", "geometric_failure", "naive cable hold geometric"),
+                ("naive", "boom", "pick_and_place", "success", "naive boom pick-and-place success"),
+                ("optimal", "cable", "single_pose", "success", "optimal cable hold success"),
+                ("optimal", "cable", "pick_and_place", "success", "optimal cable pick-and-place success"),
+                ("optimal", "boom", "pick_and_place", "stochastic_failure", "optimal boom pick-and-place stochastic"))
+
+
+def fig7_sensitivity_table(r: Results) -> str:
+    """One row per setting of the sensitivity study: the overrides, which claims hold, key rates."""
+    settings = r.get(FIG7_SENS, "settings")
+    m = r.mark(FIG7_SENS)
+    lines = [f"| setting{m} | overrides | claims holding | " + " | ".join(f"{c[-1]} %" for c in SENS_COLUMNS) + " |",
+             "|---" * (3 + len(SENS_COLUMNS)) + "|"]
+    for name, st in settings.items():
+        holds = "".join(k[0] for k, v in st["claims"].items() if v["holds"]) or "none"
+        by = {(g["planner"], g["morphology"], g["family"]): g for g in st["groups"]}
+        vals = [_rate_ci(by[(p, mo, f)][k]) for p, mo, f, k, _ in SENS_COLUMNS]
+        over = ", ".join(f"`{o}`" for o in st["overrides"]) or "-"
+        lines.append(f"| {name} | {over} | {holds} | " + " | ".join(vals) + " |")
+    return "\n".join(lines) + "\n"
+
+
+SWEEP = "results/bench/sweep.json"
+
+
+def sweep_table(r: Results) -> str:
+    """bench_sweep.py: the same seed sweep locally and on loopback Ray clusters, measured in one run."""
+    d = r(SWEEP)
+    m = r.mark(SWEEP)
+    loc = d["local"]
+    lines = [f"| executor ({d['cells']} cells){m} | wall | per cell | vs local | compile (sum over cells) | "
+             "summary / records identical to local |", "|---|---|---|---|---|---|",
+             f"| local | {loc['wall_s']:.0f} s | {loc['per_cell_s']:.1f} s | 1 | {loc['sum_compile_s']:.0f} s | - |"]
+    for x in d["ray"]:
+        same = "yes / yes" if x["summary_identical_to_local"] and x["records_identical_to_local"] else (
+            f"{'yes' if x['summary_identical_to_local'] else 'NO'} / {'yes' if x['records_identical_to_local'] else 'NO'}")
+        lines.append(f"| Ray, {x['ray_cpus']} worker CPU{'s' if x['ray_cpus'] > 1 else ''} | {x['wall_s']:.0f} s "
+                     f"(+ {x['cluster_start_s']:.0f} s cluster start) | {x['per_cell_s']:.1f} s | "
+                     f"{x['speedup_vs_local']:.2f}x | {x['sum_compile_s']:.0f} s | {same} |")
+    load = d.get("load") or d.get("machine", {}).get("load") or {}
+    if load:
+        lines.append("")
+        lines.append(f"Load average (1 min) before / after: {load['before'][0]:.1f} / {load['after'][0]:.1f}.")
+    return "\n".join(lines) + "\n"
+
+
+def _skipped(e: dict) -> str:
+    return f" ({e['skipped']} skipped)" if e["skipped"] else ""
+
+
+def reliability_table(r: Results) -> str:
+    """tests/reliability by category: test cases tried and clean, in every recorded run of the suite."""
+    runs = r.get(SUITE, "runs")
+    m = r.mark(SUITE)
+    cats = runs[-1]["reliability"]
+    lines = [f"| category (tests/reliability){m} | file | test cases | clean in each of the {len(runs)} runs |",
+             "|---|---|---|---|"]
+    for module, e in cats.items():
+        clean = [x["reliability"].get(module, {}).get("clean", 0) for x in runs]
+        lines.append(f"| {e['category']} | `{module}.py` | {e['tried']} | "
+                     f"{'all' if all(c == e['tried'] - e['skipped'] for c in clean) else ', '.join(map(str, clean))}"
+                     f"{_skipped(e)} |")
+    total = sum(e["tried"] for e in cats.values())
+    lines.append(f"| **total** | | **{total}** | |")
+    return "\n".join(lines) + "\n"
+
+
+# --- quick start --------------------------------------------------------------------------------
+
+FIRST_RUN = "results/bench/first-run.json"
+SUITE = "results/bench/suite.json"
+
+
+def _load(values) -> str:
+    return f"load {min(values):.0f}-{max(values):.0f}" if round(min(values)) != round(max(values)) else f"load {min(values):.0f}"
+
+
+def quickstart_table(r: Results) -> str:
+    fr, st = r(FIRST_RUN), r(SUITE)
+    mf, ms = r.mark(FIRST_RUN), r.mark(SUITE)
+    cold = fr["cold"]
+    t = cold["cell_timings_s"]
+    walls = [x["wall_s"] for x in st["runs"]]
+    loads = [v for x in st["runs"] for v in (x["load_average_start"][0], x["load_average_end"][0])]
+    passed = sum(x["returncode"] == 0 for x in st["runs"])
+    lines = ["| command | wall time | notes |", "|---|---|---|",
+             f"| `rbmc run`, first time{mf} | {cold['wall_s'] / 60:.1f} min | empty compilation cache: planning "
+             f"{t['planning']:.0f} s, compiling {t['compile']:.0f} s, trials {t['total'] - t['planning'] - t['compile']:.0f} s; "
+             f"table {'equals' if fr['table_equals_headline_fig7'] else 'DIFFERS from'} the headline Fig. 7 |",
+             f"| `rbmc run` again{mf} | {fr['again']['wall_s']:.0f} s | every cell kept |",
+             f"| `rbmc --help`{mf} | {fr['help_wall_s']:.1f} s | |",
+             f"| `python -m pytest`{ms} | {min(walls) / 60:.0f}-{max(walls) / 60:.0f} min | {passed} of {len(walls)} runs "
+             f"passed in a row, {_load(loads)}{'; ' + st['label'] if st.get('label') else ''} |"]
+    return "\n".join(lines) + "\n"
+
+
 TABLES: dict[str, Callable[[Results], str]] = {
     "performance": performance_table,
     "tension-throughput": tension_table,
@@ -422,6 +519,10 @@ TABLES: dict[str, Callable[[Results], str]] = {
     "fig6": fig6_table,
     "fig7": fig7_table,
     "fig7-claims": fig7_claims_table,
+    "quickstart-timings": quickstart_table,
+    "fig7-sensitivity": fig7_sensitivity_table,
+    "sweep": sweep_table,
+    "reliability": reliability_table,
 }
 
 
@@ -447,8 +548,7 @@ def _strict_xfails(r: Results) -> str:
             if name.endswith(".py"):
                 with open(os.path.join(folder, name)) as f:
                     count += len(re.findall(r"@pytest\.mark\.xfail\(strict=True", f.read()))
-    return {1: "One known limit is a strict xfail", 2: "Two known limits are strict xfails"}.get(
-        count, f"{count} known limits are strict xfails")
+    return str(count)
 
 
 QUOTES = [
@@ -496,7 +596,7 @@ QUOTES = [
     Quote("This version's search takes {} s median on the five 30-site hold caves against {} s for", "results/bench/stance-search.json",
           lambda r: (sig(r.get("results/bench/stance-search.json", "summary", "current", "median_s"), 3),
                      sig(r.get("results/bench/stance-search.json", "summary", "baseline", "median_s"), 3))),
-    Quote("{}: float32 facets on stances whose tension bounds span 1e3-1e6 N", "tests/ (xfail markers)",
+    Quote("Strict xfails left in tests/: {}.", "tests/ (xfail markers)",
           _strict_xfails),
 ]
 
