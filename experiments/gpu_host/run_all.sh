@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # Every GPU measurement of issue 9 (one or two device calls). Usage, on the GPU host:
-#   STEPS="wrench tension mc mcwarm agree workspace sim tests" bash experiments/gpu_host/run_all.sh OUT_DIR [STANCE_CACHE]
+#   STEPS="wrench tension mc mcwarm agree physics workspace sim tests" bash experiments/gpu_host/run_all.sh OUT_DIR [STANCE_CACHE]
 # "mcwarm" repeats the 1e6-trial run with the JAX compilation cache that "mc" filled; "tests" runs
 # the numerical cross-checks of the test suite on the GPU (float64 paths and the float32 tests).
 # Each step is time-boxed and writes its JSON into OUT_DIR even if a later step fails.
 set -u
 out="${1:?OUT_DIR}"; cache="${2:-runs/fig7/stance-cache}"
-steps=" ${STEPS:-wrench tension mc mcwarm agree workspace sim tests} "
+steps=" ${STEPS:-wrench tension mc mcwarm agree physics workspace sim tests} "
 source experiments/gpu_host/install_wheels.sh .whl
 export RBMC_JAX_CACHE=/tmp/rbmc-jax-cache XLA_PYTHON_CLIENT_PREALLOCATE=false
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$out/gpu.txt"
@@ -25,6 +25,8 @@ if want agree; then
   step 150 python3 experiments/gpu_agreement.py --trials 250 --cache-dir "$cache"
   cp results/bench/agreement-*.json "$out/" 2>/dev/null
 fi
+want physics && step 240 python3 experiments/physics_study.py --caves 10 --trials 1024 \
+  --stances results/paper/physics_stances.json --note "one GPU (device lease), float32" --out "$out/physics.json"
 want workspace && step 90 python3 experiments/bench_workspace.py --out "$out/workspace-gpu.json"
 want sim && step 150 python3 experiments/bench_sim.py ${SIM_ARGS:-} --out "$out/sim-gpu.json"
 want tests && step "${TESTS_TIMEOUT:-200}" python3 -m pytest -q -p no:cacheprovider --junitxml "$out/tests-gpu.xml" \
