@@ -20,10 +20,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
-import platform
-import subprocess
 import time
 
 import matplotlib
@@ -34,7 +31,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import rbmc  # noqa: E402
 from rbmc.config import load_config  # noqa: E402
 from rbmc.mc.run import opened, run_cell, write_top  # noqa: E402
-from rbmc.results import read_json, write_json  # noqa: E402
+from rbmc.results import provenance, read_json, write_json  # noqa: E402
 from rbmc.results.summary import wilson  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -222,25 +219,6 @@ def claims(groups: dict) -> dict:
 
 # ----------------------------------------------------------------------------------------------
 # reporting
-
-
-def _git() -> dict:
-    def git(*args):
-        try:
-            return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, timeout=30).stdout.strip()
-        except (OSError, subprocess.SubprocessError):
-            return None
-    return {"commit": git("rev-parse", "HEAD"), "dirty": bool(git("status", "--porcelain", "--untracked-files=no"))}
-
-
-def provenance() -> dict:
-    import jax
-    import numpy as np
-
-    return {"rbmc": rbmc.__version__, "git": _git(), "jax": jax.__version__, "numpy": np.__version__,
-            "python": platform.python_version(),
-            "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-                        "cpu_count": os.cpu_count(), "jax_backend": jax.default_backend()}}
 
 
 def group_rows(groups: dict) -> list[dict]:
