@@ -31,11 +31,15 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 from rbmc.config import load_config  # noqa: E402
+from rbmc.results import provenance  # noqa: E402
 from rbmc.mc.run import run as run_local  # noqa: E402
 
 BASE = ["name=bench_sweep", "caves.count=1", "caves.sites=10", "tasks.families=['single_pose']", "tasks.trials=50",
         "robot.morphologies=['cable']", "planning.planners=['naive','optimal']", "evaluation.chunk_size=1024",
-        "evaluation.progress=false"]
+        "evaluation.progress=false",
+        # unit site quality: under the default limit-surface quality most of these 10-site caves have
+        # no feasible stance, and a sweep of unevaluable cells would time nothing but planning
+        "planning.quality=unit"]
 
 
 def _cell_times(out: str) -> dict:
@@ -137,30 +141,18 @@ def main(argv=None):
               f"summary identical: {row['summary_identical_to_local']}, records identical: "
               f"{row['records_identical_to_local']}", flush=True)
 
-    t_cell = local["per_cell_s"]
-    over = min((r["overhead_per_cell_s"] for r in rays if r["ray_cpus"] == 1), default=0.0)
-    projection = []
-    for machines in (1, 4, 16, 64):
-        for cores in (2, 16):
-            workers = machines * cores
-            for cells in (args.cells, 1000):
-                projection.append({"machines": machines, "cores_each": cores, "cells": cells,
-                                   "wall_s": float(np.ceil(cells / workers) * (t_cell + max(over, 0.0)))})
     load = {"before": load_before, "after": _load()}
     result = {
         "benchmark": "sweep executor: local vs Ray (local cluster on this machine)",
         "cells": args.cells, "cell": {"caves": 1, "sites": 10, "families": ["single_pose"], "planners": ["naive", "optimal"],
                                       "morphologies": ["cable"], "trials": 50, "sweep": "seed"},
-        "warmup_cell_s": warmup, "local": local, "ray": rays, "projection_ideal": projection,
+        "warmup_cell_s": warmup, "local": local, "ray": rays, "provenance": provenance(),
         "notes": ("Shared 2-core CPU machine with other engineers' jobs running (load average in machine.load): "
                   "figures are indicative. Every cell is tiny, so a cell's time is mostly JAX tracing and loading "
                   "the compiled programs from the persistent cache (sum_compile_s), not trials. overhead_per_cell_s "
                   "= (Ray wall x concurrent tasks - local wall) / cells: the extra worker-seconds a cell costs under "
                   "Ray (task hops for the planning and the cell task, worker start-up, contention of concurrent "
-                  "tasks on 2 cores). projection_ideal: ceil(cells / (machines x cores)) x (local s/cell + the "
-                  "1-CPU overhead), i.e. perfect scaling of independent cells, a shared file system for the run "
-                  "directory, cluster start-up excluded; GPU nodes would shorten the trial stage of large cells. "
-                  "The identity flags compare with the local run: the top summary.json bytes, every cell's "
+                  "tasks on 2 cores). The identity flags compare with the local run: the top summary.json bytes, every cell's "
                   "summary.json bytes, every cell's records.parquet columns bit for bit. Every Ray task checks "
                   "that it runs the driver's rbmc source (code.rbmc_source_sha256) and library versions."),
         "code": code_identity(),
