@@ -307,6 +307,7 @@ def physics_run(tmp_path_factory):
     return str(d / "run"), rrd
 
 
+@pytest.mark.slow
 def test_physics_run_every_tab_has_content(physics_run):
     from rbmc.dash.build import TABS
     from rbmc.dash.contents import blueprint_tabs, tab_entity_counts
@@ -332,6 +333,7 @@ def test_physics_run_every_tab_has_content(physics_run):
         assert e["counts"][3:] == [int((phys == k).sum()) for k in range(4)]
 
 
+@pytest.mark.slow
 def test_replayed_rollouts_follow_the_task(physics_run):
     # A replayed rollout starts at its trial's sampled first pose: within 6 sigma of the nominal
     # task position (tasks.position_std = 0.05 m per axis), booms at the stance's sites.

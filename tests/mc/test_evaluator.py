@@ -70,6 +70,7 @@ def test_stochastic_rate_matches_planned_success_probability(tmp_path):
     assert abs(cond["rate"] - cond["predicted_rate"]) <= half, cond
 
 
+@pytest.mark.slow
 def test_same_config_same_bytes_and_chunking_invariance(tmp_path):
     _, a = _run(tmp_path, "a", [])
     _, b = _run(tmp_path, "b", [])
@@ -144,6 +145,7 @@ def test_physics_stage_joins_the_records(tmp_path):
     assert np.all(rec["physics_peak_position_error"][sim] < 0.01)
 
 
+@pytest.mark.slow
 def test_float32_refined_in_float64_matches_the_float64_run(tmp_path):
     # float32 decisions taken within evaluation.refine_band of a boundary are re-checked in float64:
     # then every outcome equals the float64 run's, and the flagged trials include every trial

@@ -1,6 +1,7 @@
 """Progress events of a cell: the stage sequence and that the counts add up (no timing)."""
 
 import numpy as np
+import pytest
 
 from rbmc.config import load_config
 from rbmc.mc.evaluator import evaluate_cell
@@ -27,6 +28,7 @@ class Recorder:
         self.events[-1][3] += n
 
 
+@pytest.mark.slow
 def test_stage_sequence_and_counts_add_up(tmp_path):
     cfg = load_config(None, TINY)
     rec = Recorder()

@@ -39,10 +39,13 @@ from rbmc.results import read_json, read_parquet  # noqa: E402
 
 OVERRIDES = ["name=raytest", "caves.count=1", "caves.sites=10", "tasks.families=['single_pose']", "tasks.trials=50",
              "robot.morphologies=['cable']", "planning.planners=['naive','optimal']", "evaluation.chunk_size=1024",
-             "evaluation.progress=false", "sweep.seed=[3,4]"]  # seeds: same shapes, so compiled programs are shared
+             "evaluation.progress=false", "sweep.seed=[3,4]",  # seeds: same shapes, so compiled programs are shared
+             # these 10-site caves have no feasible stance under the default limit-surface quality; with
+             # unit quality every stance is planned, so real numbers are compared (asserted below)
+             "planning.quality=unit"]
 CELLS = ["cell-0000", "cell-0001"]
 # ray.init spawns its processes with fork+exec from this JAX-threaded process: harmless here.
-pytestmark = pytest.mark.filterwarnings("ignore:os.fork\\(\\) was called:RuntimeWarning")
+pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore:os.fork\\(\\) was called:RuntimeWarning")]
 
 
 @pytest.fixture(scope="module")

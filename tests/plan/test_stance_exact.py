@@ -105,7 +105,7 @@ def test_heuristic_never_beats_optimal_and_reports_no_proof():
 
 
 class _SteppingClock:
-    """Stands in for the ``time`` module of the search: each perf_counter() reading is 1 s later."""
+    """A deadline clock for the search: each perf_counter() reading is 1 s later."""
 
     def __init__(self):
         self.t = 0.0
@@ -117,14 +117,15 @@ class _SteppingClock:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["hold", "pick"])
-def test_search_settings_do_not_change_the_optimum(kind, monkeypatch):
+def test_search_settings_do_not_change_the_optimum(kind):
     # The cut subsets (h1 / hot / warm / pinned), the stop depths and the chunk size only change how much
     # work the search does, never its answer: every setting proves the same optimum, which the
     # paper MILP (HiGHS) confirms. A search stopped by its time limit reports "time_limit" with a
     # bound that is never below the optimum (the limit is made to expire on the search's own clock,
     # after two expansions: no race with the wall clock).
-    from rbmc.plan.stance import bnb, heuristic
+    from rbmc.plan.stance import heuristic
     from rbmc.plan.stance.bnb import branch_and_bound
+    from rbmc.plan.stance.deadline import Deadline
 
     robot = Robot()
     cave = sample_cave(14, 7)
@@ -144,6 +145,6 @@ def test_search_settings_do_not_change_the_optimum(kind, monkeypatch):
     assert paper.status == "optimal"
     np.testing.assert_allclose(metrics[0], paper.metric, rtol=RTOL)
     assert metrics[0] <= paper.metric * (1 + RTOL)
-    monkeypatch.setattr(bnb, "time", _SteppingClock())
-    res = branch_and_bound(prob, [], time_limit=2.5)  # readings 1 (start), 2, 3, 4: stops at the third check
+    clock = _SteppingClock()  # the search's own deadline clock: each reading is 1 s later (no wall-clock race)
+    res = branch_and_bound(prob, [], deadline=Deadline(2.5, clock=clock.perf_counter))  # stops at the third check
     assert res.status == "time_limit" and res.bound >= metrics[0] * (1 - 1e-9)

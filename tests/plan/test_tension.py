@@ -179,6 +179,7 @@ def _span_residual(c, boom):
     return np.array(out)
 
 
+@pytest.mark.slow
 def test_feasibility_flags_match_lp_outside_band(solved):
     boom, c, plan, refs = solved
     m_ref = np.array([r.margin for r in refs])
@@ -309,6 +310,7 @@ def test_after_grasp_failures_fewer_than_six_booms(boom):
         assert np.all(np.isfinite(x)), name
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
 def test_extreme_mu_sigma_stay_finite(dtype):
     c = instances(3, 8, True)

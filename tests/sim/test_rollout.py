@@ -76,6 +76,7 @@ def test_equilibrium_stays_put_and_impulses_are_rejected():
     assert np.all(np.asarray(out.n_detached) == 0) and np.all(np.asarray(out.infeasible_replans) == 0)
 
 
+@pytest.mark.slow
 def test_batch_chunking_and_shapes():
     """lax.map over chunks gives the same per-trial outcomes as one vmap; fields are (n_trials,).
     (Constant open-loop tensions: chunking does not depend on the planner, and it compiles fast.)"""
