@@ -14,6 +14,7 @@ import time
 
 from rbmc.models import Robot, hold_task, sample_cave
 from rbmc.plan.stance import plan_stance
+from rbmc.results import provenance
 
 
 def main() -> None:
@@ -42,7 +43,7 @@ def main() -> None:
                 rows.append(row)
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as f:
-        json.dump({"cpu_count": os.cpu_count(), "rows": rows}, f, indent=1)
+        json.dump({"cpu_count": os.cpu_count(), "rows": rows, "provenance": provenance()}, f, indent=1)
 
 
 if __name__ == "__main__":
