@@ -215,7 +215,8 @@ def tension_not_optimal(r: Results, morph: str) -> str:
 WRENCH_CPU, WRENCH_GPU = "results/bench/wrench.json", "results/bench/wrench-h100.json"
 SIM_CPU, SIM_GPU = "results/bench/sim.json", "results/bench/sim-h100.json"
 WS_CPU, WS_GPU = "results/bench/workspace.json", "results/bench/workspace-h100.json"
-MC_CPU, MC_GPU, FIG7_CPU = "results/bench/mc.json", "results/bench/mc-h100.json", "results/bench/fig7-cpu.json"
+MC_CPU, MC_GPU = "results/bench/mc.json", "results/bench/mc-h100.json"
+FIRST_RUN = "results/bench/first-run.json"
 AGREE, AGREE_ALONE, AGREE_GPU = ("results/bench/agreement-cpu.json", "results/bench/agreement-cpu-float32-alone.json",
                                  "results/bench/agreement-h100.json")
 DASH = "results/bench/dashboard.json"
@@ -281,13 +282,13 @@ def performance_table(r: Results) -> str:
                  "< 1 s cables, < 10 s booms",
                  f"{ws(WS_CPU, 'cable', 1, ' s')} / {ws(WS_CPU, 'boom', 1, ' s')}{r.mark(WS_CPU)}",
                  f"{ws(WS_GPU, 'cable', 1e3, ' ms')} / {ws(WS_GPU, 'boom', 1e3, ' ms')}{r.mark(WS_GPU)}"))
-    cold, warm = r.get(MC_CPU, "runs", "cached"), r.get(MC_CPU, "runs", "cached_warm_jax_cache")
-    f7 = r.get(FIG7_CPU, "timings_s")
+    unc, cac = r.get(MC_CPU, "runs", "uncached"), r.get(MC_CPU, "runs", "cached")
+    fr = r.get(FIRST_RUN, "cold")
     rows.append(("Fig. 7 Monte-Carlo, 80,000 trials", "not reported", "< 60 s end to end",
-                 f"plans cached: {sig(cold['wall_s'])} s with a cold JAX compile cache "
-                 f"({_stage(cold['timings_s'], 'compile', 'tensions', 'geometry')}), {sig(warm['wall_s'], 3)} s warm "
-                 f"(`mc.json`){r.mark(MC_CPU)}; from scratch {sig(f7['total'])} s, planning {sig(f7['planning'])} s "
-                 f"included ({_stage(f7, 'compile', 'tensions', 'geometry')}; `fig7-cpu.json`){r.mark(FIG7_CPU)}", "-"))
+                 f"plans cached: {sig(cac['wall_s'])} s ({_stage(cac['timings_s'], 'compile', 'tensions', 'geometry')}); "
+                 f"planning included: {sig(unc['wall_s'])} s; both with the JAX compilation cache of earlier runs "
+                 f"(`mc.json`){r.mark(MC_CPU)}; a first `rbmc run`, empty compilation cache: {fr['wall_s']:.0f} s "
+                 f"(`first-run.json`){r.mark(FIRST_RUN)}", "-"))
     g = r.get(MC_GPU, "runs", "cached")
     rows.append((f"Monte-Carlo, {sci(g['n_trials']).replace('1.0e', '1e')} trials (Fig. 7 config), plans cached", "-",
                  "< 60 s end to end", "-",
@@ -510,7 +511,6 @@ def physics_table(r: Results) -> str:
 
 # --- quick start --------------------------------------------------------------------------------
 
-FIRST_RUN = "results/bench/first-run.json"
 SUITE = "results/bench/suite.json"
 
 
