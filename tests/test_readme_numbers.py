@@ -80,11 +80,20 @@ def test_a_changed_json_number_and_a_missing_key_are_caught(tmp_path):
     assert "results/bench/tension.json: no reference/cable/s_per_solve (stopped at 'reference')" in found
 
 
-def test_stale_sources_are_marked():
-    r = rt.Results()
-    assert r.mark("results/bench/tension.json") == ""  # archival: still valid
-    assert r.mark("results/bench/sim.json") == rt.STALE  # made by 0.1.0, not listed
-    assert f"1.3e4-2.1e4{rt.STALE}" in rt.performance_table(r)
+def test_stale_sources_are_marked(tmp_path):
+    root = tmp_path / "repo"
+    shutil.copytree(os.path.join(ROOT, "results"), root / "results")
+    shutil.copy(os.path.join(ROOT, "README.md"), root / "README.md")
+    assert rt.Results(str(root)).mark("results/bench/tension.json") == ""  # archival: still valid
+    path = root / "results" / "bench" / "sim.json"
+    data = json.loads(path.read_text())
+    assert rt.Results(str(root)).mark("results/bench/sim.json") == ""  # current
+    data["provenance"]["rbmc"] = "0.1.0"  # as if an older rbmc made it, and not listed as archival
+    path.write_text(json.dumps(data))
+    r = rt.Results(str(root))
+    assert r.mark("results/bench/sim.json") == rt.STALE
+    table = rt.physics_table(r)
+    assert "on 2 shared CPU cores at batch" in table and table.rstrip().endswith(rt.STALE + ".")
 
 
 def test_cli_check_exit_codes(tmp_path):
