@@ -104,3 +104,21 @@ def test_wheel_ships_the_default_config(tmp_path):
                          env=env, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == cell_hash(load_config(os.path.join(CONFIGS, "default.toml")))
+
+
+def test_schema_defaults_differ_from_the_shipped_study_only_where_the_readme_says():
+    # The README's evaluator section lists the keys a config file that leaves them out gets from the
+    # schema rather than from the paper's study; a new difference must be documented there.
+    from rbmc.config.schema import Config
+
+    def flat(d, prefix=""):
+        out = {}
+        for k, v in d.items():
+            out.update(flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
+        return out
+
+    shipped, schema = flat(load_config(None).model_dump()), flat(Config().model_dump())
+    differ = sorted(k for k in shipped if shipped[k] != schema[k])
+    assert differ == ["evaluation.cone_check", "name", "planning.quality", "planning.time_limit", "tasks.wrench_std"]
+    assert schema["planning.quality"] == "unit" and schema["evaluation.cone_check"] is True
+    assert schema["tasks.wrench_std"][3:] == [0.1, 0.1, 0.1] and schema["planning.time_limit"] == 120.0
