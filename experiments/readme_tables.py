@@ -518,6 +518,11 @@ def _load(values) -> str:
     return f"load {min(values):.0f}-{max(values):.0f}" if round(min(values)) != round(max(values)) else f"load {min(values):.0f}"
 
 
+def _ignored(command: str) -> str:
+    files = re.findall(r"--ignore=(\S+)", command)
+    return f"; these runs left out {', '.join(f'`{f}`' for f in files)} (checked on the final tree)" if files else ""
+
+
 def quickstart_table(r: Results) -> str:
     fr, st = r(FIRST_RUN), r(SUITE)
     mf, ms = r.mark(FIRST_RUN), r.mark(SUITE)
@@ -533,7 +538,8 @@ def quickstart_table(r: Results) -> str:
              f"| `rbmc run` again{mf} | {fr['again']['wall_s']:.0f} s | every cell kept |",
              f"| `rbmc --help`{mf} | {fr['help_wall_s']:.1f} s | |",
              f"| `python -m pytest`{ms} | {min(walls) / 60:.0f}-{max(walls) / 60:.0f} min | {passed} of {len(walls)} runs "
-             f"passed in a row, {_load(loads)}{'; ' + st['label'] if st.get('label') else ''} |"]
+             f"passed in a row, {_load(loads)}{'; ' + st['label'] if st.get('label') else ''}"
+             f"{_ignored(st['command'])} |"]
     return "\n".join(lines) + "\n"
 
 
