@@ -31,6 +31,7 @@ from typing import Callable
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BLOCK = re.compile(r"(<!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- /generated -->)", re.S)
 STALE = "\u2020"  # marks a value from a JSON made by older code, not listed as archival
+HISTORICAL = "\u2021"  # marks a value from a JSON listed as historical in results/ARCHIVAL.toml (older code, not re-run)
 
 
 class SourceError(ValueError):
@@ -81,7 +82,11 @@ class Results:
         """'' when rel is current or archival, else the stale marker."""
         prov = self(rel).get("provenance") if isinstance(self(rel), dict) else None
         current = isinstance(prov, dict) and prov.get("rbmc") == self.version and prov.get("commit")
-        return "" if current or rel in self.archival else STALE
+        if current:
+            return ""
+        if rel in self.archival:
+            return HISTORICAL if self.archival[rel].get("kind") == "historical" else ""
+        return STALE
 
 
 # --- number formats ----------------------------------------------------------------------------
@@ -537,7 +542,7 @@ def quickstart_table(r: Results) -> str:
              f"table {'equals' if fr['table_equals_headline_fig7'] else 'DIFFERS from'} the headline Fig. 7 |",
              f"| `rbmc run` again{mf} | {fr['again']['wall_s']:.0f} s | every cell kept |",
              f"| `rbmc --help`{mf} | {fr['help_wall_s']:.1f} s | |",
-             f"| `python -m pytest`{ms} | {min(walls) / 60:.0f}-{max(walls) / 60:.0f} min | {passed} of {len(walls)} runs "
+             f"| `python -m pytest`{ms} | {span([w / 60 for w in walls], lambda x: f'{x:.0f}')} min | {passed} of {len(walls)} runs "
              f"passed in a row, {_load(loads)}{'; ' + st['label'] if st.get('label') else ''}"
              f"{_ignored(st['command'])} |"]
     return "\n".join(lines) + "\n"
@@ -641,7 +646,11 @@ def render(readme: str, r: Results) -> str:
         name = m.group("name")
         if name not in TABLES:
             raise SourceError(f"README.md: unknown generated block {name!r} (known: {', '.join(TABLES)})")
-        return m.group(1) + TABLES[name](r) + m.group(4)
+        body = TABLES[name](r)
+        if HISTORICAL in body:
+            body += (f"\n{HISTORICAL} made by an older rbmc and kept as historical in `results/ARCHIVAL.toml` "
+                     "(its reason says why it was not re-run).\n")
+        return m.group(1) + body + m.group(4)
 
     return BLOCK.sub(sub, readme)
 
