@@ -588,7 +588,18 @@ def _strict_xfails(r: Results) -> str:
     return str(count)
 
 
+TIME_LIMIT = "results/bench/time_limit.json"
+
+
+def _time_limit_row(r: Results, sites: int, limit: float) -> dict:
+    (row,) = [x for x in r.get(TIME_LIMIT, "rows") if x["sites"] == sites and x["time_limit_s"] == limit]
+    return row
+
+
 QUOTES = [
+    Quote("at 500 sites a 5 s limit ended after {} s and a 30 s limit after {} s (stopped in {})", TIME_LIMIT,
+          lambda r: (f"{_time_limit_row(r, 500, 5.0)['solve_time_s']:.1f}", f"{_time_limit_row(r, 500, 30.0)['solve_time_s']:.1f}",
+                     _time_limit_row(r, 500, 30.0)["stopped_in"])),
     Quote("float32 leaves {} of cable and {} of boom benchmark plans", TENSION_CPU,
           lambda r: (tension_not_optimal(r, "cable"), tension_not_optimal(r, "boom"))),
     Quote("In the same run the reference takes {} ms per cable solve and {} ms per boom solve", TENSION_CPU,
