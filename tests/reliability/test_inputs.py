@@ -5,6 +5,7 @@ traceback, never a hang. Property-based (hypothesis) over mutated configs and AP
 import contextlib
 import io
 import json
+import itertools
 import math
 import os
 import subprocess
@@ -117,7 +118,7 @@ VALID = {
  "evaluation.chunk_size": [1, 32, 4096], "evaluation.dtype": ["auto", "float32", "float64"],
  "evaluation.strength": ["limit-surface", "constant"], "evaluation.cone_check": [True, False],
  "evaluation.progress": [True, False], "evaluation.shard": [True, False], "evaluation.refine_band": [0.0, 0.01, 1.0],
- "physics.enabled": [False, True], "physics.max_trials": [1, 1024], "physics.duration": [0.5, 10.0],
+ "physics.enabled": [False, True], "physics.max_trials": [1, 1024], "physics.duration": [2.5, 10.0],
  "physics.physics_hz": [240.0, 480.0], "physics.control_hz": [60.0, 30.0], "physics.impulse_count": [0, 2],
  "physics.impulse_force": [0.0, 3.0], "physics.impulse_torque": [0.0, 0.3], "physics.vibration_force_std": [0.0, 1.0],
  "physics.vibration_torque_std": [0.0, 0.1], "physics.vibration_bandwidth": [1.0, 2.0], "physics.position_tolerance": [0.05, 0.1],
@@ -183,6 +184,19 @@ configs = st.tuples(st.lists(st.sampled_from(VALID_SETTINGS).map(lambda kv: ("va
 def test_each_known_valid_setting_validates(key, value):
     data, _ = _mutate([("valid", key, value)])
     assert _get(validate(data).model_dump(), key) == value
+
+
+def test_known_valid_settings_validate_in_pairs():
+    # The property test draws up to three known-valid settings at once; cross-field rules (a
+    # settle time within the duration, once physics is on) must hold for every combination, or a
+    # different hypothesis version draws a "valid" config that is not (a CI failure seen once).
+    keys = sorted({k for k, _ in VALID_SETTINGS})
+    for (k1, v1), (k2, v2) in itertools.combinations(VALID_SETTINGS, 2):
+        if k1 == k2 or keys.index(k1) > keys.index(k2):
+            continue
+        data, _ = _mutate([("valid", k1, v1), ("valid", k2, v2)])
+        dump = validate(data).model_dump()
+        assert (_get(dump, k1), _get(dump, k2)) == (v1, v2), (k1, v1, k2, v2)
 
 
 def _check_validated(cfg, good, bad_named):
