@@ -190,9 +190,8 @@ def test_known_valid_settings_validate_in_pairs():
     # The property test draws up to three known-valid settings at once; cross-field rules (a
     # settle time within the duration, once physics is on) must hold for every combination, or a
     # different hypothesis version draws a "valid" config that is not (a CI failure seen once).
-    keys = sorted({k for k, _ in VALID_SETTINGS})
     for (k1, v1), (k2, v2) in itertools.combinations(VALID_SETTINGS, 2):
-        if k1 == k2 or keys.index(k1) > keys.index(k2):
+        if k1 == k2:
             continue
         data, _ = _mutate([("valid", k1, v1), ("valid", k2, v2)])
         dump = validate(data).model_dump()
