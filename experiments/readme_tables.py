@@ -31,6 +31,7 @@ from typing import Callable
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BLOCK = re.compile(r"(<!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- /generated -->)", re.S)
 STALE = "\u2020"  # marks a value from a JSON made by older code, not listed as archival
+HISTORICAL = "\u2021"  # marks a value from a JSON listed as historical in results/ARCHIVAL.toml (older code, not re-run)
 
 
 class SourceError(ValueError):
@@ -81,7 +82,11 @@ class Results:
         """'' when rel is current or archival, else the stale marker."""
         prov = self(rel).get("provenance") if isinstance(self(rel), dict) else None
         current = isinstance(prov, dict) and prov.get("rbmc") == self.version and prov.get("commit")
-        return "" if current or rel in self.archival else STALE
+        if current:
+            return ""
+        if rel in self.archival:
+            return HISTORICAL if self.archival[rel].get("kind") == "historical" else ""
+        return STALE
 
 
 # --- number formats ----------------------------------------------------------------------------
@@ -518,6 +523,11 @@ def _load(values) -> str:
     return f"load {min(values):.0f}-{max(values):.0f}" if round(min(values)) != round(max(values)) else f"load {min(values):.0f}"
 
 
+def _ignored(command: str) -> str:
+    files = re.findall(r"--ignore=(\S+)", command)
+    return f"; these runs left out {', '.join(f'`{f}`' for f in files)} (checked on the final tree)" if files else ""
+
+
 def quickstart_table(r: Results) -> str:
     fr, st = r(FIRST_RUN), r(SUITE)
     mf, ms = r.mark(FIRST_RUN), r.mark(SUITE)
@@ -532,8 +542,9 @@ def quickstart_table(r: Results) -> str:
              f"table {'equals' if fr['table_equals_headline_fig7'] else 'DIFFERS from'} the headline Fig. 7 |",
              f"| `rbmc run` again{mf} | {fr['again']['wall_s']:.0f} s | every cell kept |",
              f"| `rbmc --help`{mf} | {fr['help_wall_s']:.1f} s | |",
-             f"| `python -m pytest`{ms} | {min(walls) / 60:.0f}-{max(walls) / 60:.0f} min | {passed} of {len(walls)} runs "
-             f"passed in a row, {_load(loads)}{'; ' + st['label'] if st.get('label') else ''} |"]
+             f"| `python -m pytest`{ms} | {span([w / 60 for w in walls], lambda x: f'{x:.0f}')} min | {passed} of {len(walls)} runs "
+             f"passed in a row, {_load(loads)}{'; ' + st['label'] if st.get('label') else ''}"
+             f"{_ignored(st['command'])} |"]
     return "\n".join(lines) + "\n"
 
 
@@ -577,7 +588,18 @@ def _strict_xfails(r: Results) -> str:
     return str(count)
 
 
+TIME_LIMIT = "results/bench/time_limit.json"
+
+
+def _time_limit_row(r: Results, sites: int, limit: float) -> dict:
+    (row,) = [x for x in r.get(TIME_LIMIT, "rows") if x["sites"] == sites and x["time_limit_s"] == limit]
+    return row
+
+
 QUOTES = [
+    Quote("at 500 sites a 5 s limit ended after {} s and a 30 s limit after {} s (stopped in {})", TIME_LIMIT,
+          lambda r: (f"{_time_limit_row(r, 500, 5.0)['solve_time_s']:.1f}", f"{_time_limit_row(r, 500, 30.0)['solve_time_s']:.1f}",
+                     _time_limit_row(r, 500, 30.0)["stopped_in"])),
     Quote("float32 leaves {} of cable and {} of boom benchmark plans", TENSION_CPU,
           lambda r: (tension_not_optimal(r, "cable"), tension_not_optimal(r, "boom"))),
     Quote("In the same run the reference takes {} ms per cable solve and {} ms per boom solve", TENSION_CPU,
@@ -635,7 +657,11 @@ def render(readme: str, r: Results) -> str:
         name = m.group("name")
         if name not in TABLES:
             raise SourceError(f"README.md: unknown generated block {name!r} (known: {', '.join(TABLES)})")
-        return m.group(1) + TABLES[name](r) + m.group(4)
+        body = TABLES[name](r)
+        if HISTORICAL in body:
+            body += (f"\n{HISTORICAL} made by an older rbmc and kept as historical in `results/ARCHIVAL.toml` "
+                     "(its reason says why it was not re-run).\n")
+        return m.group(1) + body + m.group(4)
 
     return BLOCK.sub(sub, readme)
 
