@@ -150,6 +150,16 @@ def test_result_is_current_or_archival(rel):
     assert why is None, why
 
 
+@pytest.mark.parametrize("rel", sorted(r for r in MANIFEST_DATA["archival"] if r.endswith(".json")))
+def test_archival_json_carries_its_manifest_entry(rel):
+    # An archival file says itself why it is kept (experiments/mark_archival.py copies the entry in).
+    with open(os.path.join(ROOT, rel)) as f:
+        data = json.load(f)
+    entry = MANIFEST_DATA["archival"][rel]
+    want = {k: entry[k] for k in ("kind", "made", "reason", "regenerate") if k in entry}
+    assert data.get("archival") == want, f"{rel}: run python experiments/mark_archival.py"
+
+
 def test_manifest_entries_are_well_formed():
     problems = [p for rel, e in MANIFEST_DATA["archival"].items() for p in entry_problems(ROOT, rel, e)]
     problems += [f"{MANIFEST} [judged_by] {img} -> {js}: no such JSON" for img, js in MANIFEST_DATA["judged_by"].items()

@@ -120,19 +120,16 @@ def test_rich_view_prints_one_permanent_line_per_finished_stage():
         view.stage("planning", 8)
         view.advance(8)
         now[0] = 5.0
-        view.stage("compiling", None, "single_pose/cable: sample, geometry, tensions")
-        now[0] = 15.0
-        view.stage("evaluating", 400, "single_pose/cable")
-        now[0] = 17.0
-        view.advance(200)
-        view.stage("refining", 30, "float64 re-check")
-        view.advance(30)
-        now[0] = 18.0
-        view.stage("compiling", None, "single_pose/boom: sample, geometry, tensions")
-        now[0] = 30.0
-        view.stage("evaluating", 400, "single_pose/boom")
-        now[0] = 34.0
-        view.advance(200)
+        for morph, t_compiled, refine in (("cable", 15.0, True), ("boom", 30.0, False)):
+            view.stage("compiling", None, f"single_pose/{morph}: sample, geometry, tensions")
+            now[0] = t_compiled
+            view.stage("evaluating", 400, f"single_pose/{morph}")
+            now[0] = t_compiled + (2.0 if refine else 4.0)
+            view.advance(200)
+            if refine:
+                view.stage("refining", 30, "float64 re-check")
+                view.advance(30)
+                now[0] = 18.0
         view.stage("done")
     lines = [" ".join(x.split()) for x in console.export_text().splitlines() if x.strip()]
     assert lines == [
