@@ -49,7 +49,7 @@ class RichStages:
 
     def stage(self, name: str, total: int | None = None, detail: str = "") -> None:
         now = self.clock()
-        if name == "planning":
+        if name == "planning" or self.current == "done":  # a run's or a batch's first stage
             self._reset()
         self._finish(now)
         self.current, self.detail, self.entered = name, detail, now

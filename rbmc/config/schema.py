@@ -108,6 +108,9 @@ class Planning(_Table):
     solver: Literal["highs", "scip"] = "highs"
     time_limit: Annotated[Float, Field(gt=0, le=86_400, allow_inf_nan=False)] = 120.0
     cache: Bool = True
+    # worker processes planning a run's stances in parallel ("auto": one per CPU core; 1: in the
+    # evaluating process). Execution only: the plans do not depend on it.
+    workers: Literal["auto"] | Annotated[Int, Field(ge=1, le=1024)] = "auto"
 
 
 class Evaluation(_Table):
@@ -117,6 +120,7 @@ class Evaluation(_Table):
     cone_check: Bool = True
     progress: Bool = True
     shard: Bool = True  # split trial chunks across all local devices
+    batch_cells: Bool = True  # evaluate the trials of sweep cells that are ready together in shared chunks
     # float32 runs only: trials decided within this many N (Nm) of a boundary (wrench margin,
     # tension vs strength), near a cone edge, or whose phase 1 ran out of iterations are
     # re-checked in float64, so float32 outcomes match the float64 reference; 0 disables it.

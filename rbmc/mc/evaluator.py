@@ -1,8 +1,14 @@
-"""One sweep cell of the Monte-Carlo study: caves -> tasks -> stances -> trial batches -> records.
+"""The Monte-Carlo study of one or many sweep cells: stances -> trial batches -> records.
 
-``evaluate_cell`` is the pipeline of DESIGN.md; it reads like the paper's Section III-D: plan the
-stances (cached), then for each (task family, morphology) run the trial chunks through the batched
-stages (sample, geometry, tensions and outcomes) and collect per-trial records.
+``evaluate_planned`` is the pipeline of DESIGN.md, as the paper's Section III-D: for each (task
+family, morphology) the trials of every given cell go through the batched stages (sample,
+geometry, tensions and outcomes), a float64 re-check of the trials decided near a boundary
+(float32 runs), and the physics rollouts; then each cell gets its own records. Cells evaluated
+together share chunks: every stance carries its cell's parameters as data (``kernels.Groups``),
+so a sweep of many small cells runs at the throughput of one large batch, and each stage is
+compiled once per shape for the life of the process (``rbmc.mc.programs``). A cell's records
+and summary do not depend on which cells it was evaluated with (tests/mc/test_batching.py).
+``evaluate_cell`` plans one cell and evaluates it alone.
 """
 
 from __future__ import annotations
@@ -20,38 +26,36 @@ from rbmc.config import Config
 from rbmc.mc import kernels
 from rbmc.mc.devices import Placement
 from rbmc.mc.outcomes import Outcome
+from rbmc.mc.planning import PlannedCell, plan_cell, plan_stances
+from rbmc.mc.programs import PROGRAMS, ProgramCache, enable_compilation_cache
 from rbmc.mc.progress import NullProgress, Progress, as_progress
-from rbmc.mc.scenario import FAMILY_INDEX, build_caves, build_robot, build_tasks
-from rbmc.plan.stance import StancePlan, plan_stance
+from rbmc.mc.scenario import FAMILY_INDEX, build_robot
 
 FAMILIES = list(FAMILY_INDEX)
 PLANNERS = ["naive", "optimal"]
 MORPHOLOGIES = ["cable", "boom"]
 LABELS = {"planner": PLANNERS, "morphology": MORPHOLOGIES, "family": FAMILIES}
 EVALUABLE = ("optimal", "time_limit", "gap_limit", "feasible")  # plan statuses that carry a stance
+STAGE_TIMES = ("compile", "sampling", "geometry", "tensions", "transfer", "refine")
+
+__all__ = ["CellResult", "evaluate_cell", "evaluate_planned", "batch_signature", "resolve_dtype", "plan_stances",
+           "enable_compilation_cache", "LABELS", "EVALUABLE"]
 
 
 @dataclasses.dataclass
 class CellResult:
+    """records: per-trial columns; stances: one dict per planned stance; timings: seconds per
+    stage (planning is the cell's own; the others were measured on the batch the cell was
+    evaluated in, shared by ``batch_cells`` cells: never add them up across those cells);
+    programs: how each stage program of the batch was obtained (``rbmc.mc.programs``)."""
+
     records: dict[str, np.ndarray]
     stances: list[dict]
     timings: dict[str, float]
     dtype: str
     device: str
-
-
-def enable_compilation_cache() -> None:
-    """Keep compiled XLA programs on disk (JAX's persistent cache) so that repeated runs and sweep
-    cells of the same shapes skip compilation: the tension planner's programs take ~10 s each to
-    compile on 2 CPU cores. RBMC_JAX_CACHE overrides the folder; RBMC_JAX_CACHE=off disables it."""
-    import os
-
-    folder = os.environ.get("RBMC_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "rbmc", "jax"))
-    if folder.lower() in ("", "off", "0", "none"):
-        return
-    if jax.config.jax_compilation_cache_dir is None:
-        jax.config.update("jax_compilation_cache_dir", folder)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    batch_cells: int = 1
+    programs: list[dict] = dataclasses.field(default_factory=list)
 
 
 def resolve_dtype(cfg: Config) -> str:
@@ -60,282 +64,344 @@ def resolve_dtype(cfg: Config) -> str:
     return "float64" if jax.default_backend() == "cpu" else "float32"
 
 
-def plan_stances(cfg: Config, caves, cache_dir: str | None, progress: Progress | None = None):
-    """Plan every (cave, family, task, planner) stance with the cable model (the paper's planner
-    has no boom variant; booms reuse the stance). Returns (tasks, plans) keyed by
-    (cave, family) -> [Task] and (cave, family, task, planner) -> StancePlan. ``progress`` gets the
-    "planning" stage, one advance per stance."""
-    robot = build_robot(cfg, "cable")
-    p = cfg.planning
-    progress = progress or NullProgress()
-    progress.stage("planning", len(caves) * len(cfg.tasks.families) * cfg.tasks.count * len(p.planners))
-    tasks, plans = {}, {}
-    for ci, cave in enumerate(caves):
-        for family in cfg.tasks.families:
-            tasks[ci, family] = build_tasks(cfg, robot, family, ci)
-            for ti, task in enumerate(tasks[ci, family]):
-                for planner in p.planners:
-                    t0 = time.perf_counter()
-                    try:
-                        plans[ci, family, ti, planner] = plan_stance(
-                            robot, cave, task, planner, formulation=p.formulation, quality=p.quality,
-                            confidence=p.confidence, solver=p.solver, time_limit=p.time_limit,
-                            cache_dir=cache_dir if p.cache else None)
-                    except Exception as e:  # a crashed solve: status "error", its trials NOT_EVALUATED
-                        plans[ci, family, ti, planner] = _error_plan(robot.n_booms, planner, p, e, t0)
-                    progress.advance(1)
-    return tasks, plans
-
-
-def _error_plan(n_booms: int, planner: str, p, exc: Exception, t0: float) -> StancePlan:
-    """The record of a stance solve that raised (never cached, so a re-run retries it)."""
-    none = np.full(n_booms, -1, np.int64)
-    return StancePlan(assignment=none, metric=-math.inf, status="error", gap=math.nan, bound=math.nan,
-                      solve_time_s=time.perf_counter() - t0, method=planner, formulation=p.formulation,
-                      solver=p.solver, incumbent_source="solver", quality=np.zeros(n_booms),
-                      upper=np.zeros(n_booms), quality_model=p.quality,
-                      details={"error": f"{type(exc).__name__}: {exc}"})
-
-
-def _task_arrays(cfg: Config, tasks_by_cave, family: str, dtype) -> tuple[kernels.Tasks, dict]:
-    root = jax.random.PRNGKey(cfg.seed)
-    rows, slot = [], {}
-    for (ci, fam), tasks in sorted(tasks_by_cave.items()):
-        if fam != family:
-            continue
-        for ti, t in enumerate(tasks):
-            key = jax.random.fold_in(jax.random.fold_in(jax.random.fold_in(root, ci), FAMILY_INDEX[fam]), ti)
-            slot[ci, ti] = len(rows)
-            rows.append((t, np.asarray(key)))
-    f = lambda get: jnp.asarray(np.stack([get(t) for t, _ in rows]), dtype)  # noqa: E731
-    arrays = kernels.Tasks(
-        positions=f(lambda t: t.positions), quats=f(lambda t: t.quats), wrenches=f(lambda t: t.wrenches),
-        wrench_var=f(lambda t: t.wrench_var), position_var=f(lambda t: t.position_var),
-        orientation_var=f(lambda t: np.float64(t.orientation_var)),
-        keys=jnp.asarray(np.stack([k for _, k in rows])),
-    )
-    return arrays, slot
-
-
-def _group_arrays(caves, entries, slot, dtype) -> kernels.Groups:
-    cols = {k: [] for k in kernels.Groups._fields}
-    for (ci, ti, plan) in entries:
-        cave, a = caves[ci], np.asarray(plan.assignment)
-        cols["task"].append(slot[ci, ti])
-        cols["sites"].append(cave.positions[a])
-        cols["normals"].append(cave.normals[a])
-        cols["fn"].append(cave.normal_force[a])
-        cols["ft"].append(cave.transverse_force[a])
-        cols["sn"].append(cave.normal_stdev[a])
-        cols["st"].append(cave.transverse_stdev[a])
-        cols["upper"].append(np.asarray(plan.upper))
-    return kernels.Groups(**{k: jnp.asarray(np.stack(v), jnp.int32 if k == "task" else dtype) for k, v in cols.items()})
-
-
-class _Stages:
-    """The three jitted stages of one (family, morphology) batch, compiled once per shape."""
-
-    def __init__(self, setup, attachments, cone_axes, n_booms, dtype):
-        self.sample = jax.jit(lambda t, k, j: kernels.sample(t, k, j, n_booms, dtype))
-        self.geometry = jax.jit(lambda grp, gi, s: kernels.geometry(setup, attachments, cone_axes, grp, gi, s))
-        self.finish = jax.jit(lambda g, s: kernels.tensions_and_outcomes(setup, g, s))
+def batch_signature(cfg: Config) -> tuple:
+    """Cells with equal signatures can be evaluated together (same dtype, boom count, chunking)."""
+    return (resolve_dtype(cfg), cfg.robot.n_booms, cfg.evaluation.chunk_size, cfg.evaluation.shard)
 
 
 def evaluate_cell(cfg: Config, *, cache_dir: str | None = None,
                   progress: Progress | Callable[[int], None] | None = None,
-                  placement: Placement | None = None) -> CellResult:
-    """Evaluate one cell; ``progress`` receives its stage events (``rbmc.mc.progress``; a plain
-    callable gets the number of trials of each finished chunk)."""
+                  placement: Placement | None = None, programs: ProgramCache | None = None) -> CellResult:
+    """Plan and evaluate one cell; ``progress`` receives its stage events (``rbmc.mc.progress``;
+    a plain callable gets the number of trials of each finished chunk)."""
     progress = as_progress(progress)
-    timings = {"planning": 0.0, "compile": 0.0, "sampling": 0.0, "geometry": 0.0, "tensions": 0.0,
-               "transfer": 0.0, "refine": 0.0}
-    dtype_name = resolve_dtype(cfg)
-    if dtype_name == "float64":
+    if resolve_dtype(cfg) == "float64":
         jax.config.update("jax_enable_x64", True)  # the float64 reference path needs x64 arrays
-    dtype = jnp.float64 if dtype_name == "float64" else jnp.float32
-    placement = placement or Placement.create(cfg.evaluation.shard)
-    refine_band = cfg.evaluation.refine_band if dtype_name == "float32" else 0.0
     enable_compilation_cache()
+    cell = plan_cell(cfg, cache_dir, progress, workers=cfg.planning.workers)
+    return evaluate_planned([cell], progress=progress, placement=placement, programs=programs)[0]
 
-    t0 = time.perf_counter()
-    caves = build_caves(cfg)
-    tasks, plans = plan_stances(cfg, caves, cache_dir, progress)
-    timings["planning"] = time.perf_counter() - t0
-    stances = [dict(cave=ci, family=fam, task=ti, planner=pl, **plans[ci, fam, ti, pl].to_dict())
-               for (ci, fam, ti, pl) in plans]
 
-    chunks: list[dict[str, np.ndarray]] = []
-    trials = cfg.tasks.trials
-    n_trials = len(plans) * len(cfg.robot.morphologies) * trials  # every record of the cell
-    for family in cfg.tasks.families:
-        task_arrays, slot = _task_arrays(cfg, tasks, family, dtype)
-        n_steps = task_arrays.positions.shape[1]
-        per_chunk = placement.round(max(1, cfg.evaluation.chunk_size // n_steps))
-        for morphology in cfg.robot.morphologies:
-            robot = build_robot(cfg, morphology)
-            setup = kernels.StaticSetup(
-                morphology=morphology, shoulder=robot.total_shoulder(), cos_cone=math.cos(robot.cone_half_angle),
-                cone_check=cfg.evaluation.cone_check, constant_strength=cfg.evaluation.strength == "constant",
-                t_max=robot.t_max, refine_band=refine_band)
-            entries, labels, skipped = [], [], []
-            for (ci, fam, ti, pl), plan in plans.items():
+def evaluate_planned(cells: list[PlannedCell], *, progress: Progress | None = None,
+                     placement: Placement | None = None, programs: ProgramCache | None = None) -> list[CellResult]:
+    """Evaluate planned cells of one ``batch_signature`` together; one CellResult per cell, in order."""
+    if len({batch_signature(c.cfg) for c in cells}) != 1:
+        raise ValueError("evaluate_planned: cells of different batch signatures (dtype, n_booms, chunking)")
+    progress = progress or NullProgress()
+    cfg0 = cells[0].cfg
+    dtype_name = resolve_dtype(cfg0)
+    if dtype_name == "float64":
+        jax.config.update("jax_enable_x64", True)
+    placement = placement or Placement.create(cfg0.evaluation.shard)
+    run = _Batch(cells, dtype_name, placement, programs or PROGRAMS, progress)
+    parts: dict[tuple[int, str, str], dict[str, np.ndarray]] = {}
+    for family in _union(c.cfg.tasks.families for c in cells):
+        for morphology in _union(c.cfg.robot.morphologies for c in cells):
+            members = [k for k, c in enumerate(cells)
+                       if family in c.cfg.tasks.families and morphology in c.cfg.robot.morphologies]
+            if members:
+                for k, rec in run.family_morphology(members, family, morphology).items():
+                    parts[k, family, morphology] = rec
+    progress.stage("done")
+    results = []
+    for k, cell in enumerate(cells):
+        chunks = [parts[k, f, m] for f in cell.cfg.tasks.families for m in cell.cfg.robot.morphologies]
+        chunks = [c for c in chunks if c and c["outcome"].size]
+        records = {key: np.concatenate([c[key] for c in chunks]) for key in chunks[0]} if chunks else {}
+        stances = [dict(cave=ci, family=fam, task=ti, planner=pl, **cell.plans[ci, fam, ti, pl].to_dict())
+                   for (ci, fam, ti, pl) in cell.plans]
+        timings = {"planning": cell.planning_s, **run.timings}
+        results.append(CellResult(records, stances, timings, dtype_name, placement.describe(), len(cells),
+                                  list(run.events)))
+    return results
+
+
+def _union(lists) -> list:
+    out: list = []
+    for items in lists:
+        out += [x for x in items if x not in out]
+    return out
+
+
+def _bucket(n: int) -> int:
+    """Rows an array of n stances or tasks is padded to: a power of two, at least 8, so that a
+    sweep whose cells have different stance counts compiles few shapes."""
+    return max(8, 1 << max(0, int(n - 1).bit_length()))
+
+
+def _pad_rows(tree, n: int):
+    """Pad every leaf's leading axis to n rows with copies of row 0 (valid data, never indexed)."""
+    def pad(a):
+        extra = n - a.shape[0]
+        return np.concatenate([a, np.repeat(a[:1], extra, axis=0)]) if extra > 0 else a
+    return jax.tree_util.tree_map(pad, tree)
+
+
+def _sample(n_booms, dtype, tasks, group_task, gi, tj):
+    return kernels.sample(tasks, group_task[gi], tj, n_booms, dtype)
+
+
+def _geometry(morphology, groups, gi, s):
+    return kernels.geometry(morphology, groups, gi, s)
+
+
+def _tensions(morphology, groups, gi, g, s):
+    return kernels.tensions_and_outcomes(morphology, groups, gi, g, s)
+
+
+class _Batch:
+    """The bookkeeping of ``evaluate_planned``: stacking the cells' tasks and stances, chunking
+    the trials, timing and accounting for the stage programs."""
+
+    def __init__(self, cells, dtype_name, placement, programs, progress):
+        self.cells, self.dtype_name, self.placement, self.programs, self.progress = (
+            cells, dtype_name, placement, programs, progress)
+        self.dtype = jnp.float64 if dtype_name == "float64" else jnp.float32
+        self.timings = dict.fromkeys(STAGE_TIMES, 0.0)
+        self.events: list[dict] = []
+        self.n_trials = sum(len(c.plans) * len(c.cfg.robot.morphologies) * c.cfg.tasks.trials for c in cells)
+
+    # -- arrays ----------------------------------------------------------------------------------
+    def task_arrays(self, members, family, dtype) -> tuple[kernels.Tasks, dict]:
+        rows, slot = [], {}
+        for k in members:
+            cell = self.cells[k]
+            root = jax.random.PRNGKey(cell.cfg.seed)
+            for (ci, fam), tasks in sorted(cell.tasks.items()):
+                if fam != family:
+                    continue
+                for ti, t in enumerate(tasks):
+                    key = jax.random.fold_in(jax.random.fold_in(jax.random.fold_in(root, ci), FAMILY_INDEX[fam]), ti)
+                    slot[k, ci, ti] = len(rows)
+                    rows.append((t, np.asarray(key)))
+        f = lambda get: np.stack([get(t) for t, _ in rows]).astype(dtype)  # noqa: E731
+        arrays = kernels.Tasks(
+            positions=f(lambda t: t.positions), quats=f(lambda t: t.quats), wrenches=f(lambda t: t.wrenches),
+            wrench_var=f(lambda t: t.wrench_var), position_var=f(lambda t: t.position_var),
+            orientation_var=f(lambda t: np.float64(t.orientation_var)),
+            keys=np.stack([k for _, k in rows]))
+        return _pad_rows(arrays, _bucket(len(rows))), slot
+
+    def group_arrays(self, entries, slot, morphology, dtype, refine: bool) -> kernels.Groups:
+        cols = {k: [] for k in kernels.Groups._fields}
+        robots = {}
+        for (k, ci, ti, plan) in entries:
+            cfg = self.cells[k].cfg
+            if k not in robots:
+                robots[k] = build_robot(cfg, morphology)
+            robot, cave, a = robots[k], self.cells[k].caves[ci], np.asarray(plan.assignment)
+            cols["task"].append(slot[k, ci, ti])
+            cols["sites"].append(cave.positions[a])
+            cols["normals"].append(cave.normals[a])
+            cols["fn"].append(cave.normal_force[a])
+            cols["ft"].append(cave.transverse_force[a])
+            cols["sn"].append(cave.normal_stdev[a])
+            cols["st"].append(cave.transverse_stdev[a])
+            cols["upper"].append(np.asarray(plan.upper))
+            cols["attachments"].append(robot.attachments)
+            cols["cone_axes"].append(robot.cone_axes)
+            cols["t_max"].append(robot.t_max)
+            cols["shoulder"].append(robot.total_shoulder())
+            cols["cos_cone"].append(math.cos(robot.cone_half_angle))
+            cols["cone_check"].append(cfg.evaluation.cone_check)
+            cols["constant_strength"].append(cfg.evaluation.strength == "constant")
+            cols["refine_band"].append(cfg.evaluation.refine_band if refine else 0.0)
+        kinds = {"task": np.int32, "cone_check": bool, "constant_strength": bool}
+        groups = kernels.Groups(**{k: np.asarray(np.stack(v), kinds.get(k, dtype)) for k, v in cols.items()})
+        return _pad_rows(groups, _bucket(len(entries)))
+
+    # -- one (family, morphology) over the member cells -------------------------------------------------
+    def family_morphology(self, members, family, morphology) -> dict[int, dict[str, np.ndarray]]:
+        """Records of every member cell for this (family, morphology): its not-evaluable stances'
+        trials first, then its evaluated trials (stance by stance, trial by trial)."""
+        progress, placement = self.progress, self.placement
+        where = f"{family}/{morphology}"
+        refine = self.dtype_name == "float32"
+        entries, labels, skipped = [], [], {k: [] for k in members}
+        for k in members:
+            for (ci, fam, ti, pl), plan in self.cells[k].plans.items():
                 if fam != family:
                     continue
                 label = (ci, ti, PLANNERS.index(pl), MORPHOLOGIES.index(morphology), FAMILY_INDEX[family])
                 if plan.status in EVALUABLE and np.all(np.asarray(plan.assignment) >= 0):
-                    entries.append((ci, ti, plan))
+                    entries.append((k, ci, ti, plan))
                     labels.append(label)
                 else:
-                    skipped.append(label)
-            if skipped:
-                progress.stage("evaluating", n_trials, f"{family}/{morphology}: {len(skipped)} stances not evaluable")
-            for label in skipped:
-                chunks.append(_not_evaluated(label, trials, robot.n_booms, cfg.physics.enabled))
-                progress.advance(trials)
-            if not entries:
-                continue
-            groups = placement.replicate(_group_arrays(caves, entries, slot, dtype))
-            tasks_dev = placement.replicate(task_arrays)
-            stages = _Stages(setup, jnp.asarray(robot.attachments, dtype), jnp.asarray(robot.cone_axes, dtype),
-                             robot.n_booms, dtype)
-            total = len(entries) * trials
-            group_of = np.repeat(np.arange(len(entries), dtype=np.int32), trials)
-            trial_of = np.tile(np.arange(trials, dtype=np.int32), len(entries))
-            batch_chunks = []
-            where = f"{family}/{morphology}"
-            entered = []  # "evaluating" entered for this batch, once its programs are compiled
-            hooks = dict(compiling=lambda: progress.stage("compiling", None, f"{where}: sample, geometry, tensions"),
-                         compiled=lambda: entered.append(progress.stage("evaluating", n_trials, where)))
-            for start in range(0, total, per_chunk):
-                stop = min(start + per_chunk, total)
-                gi = np.zeros(per_chunk, np.int32)
-                tj = np.zeros(per_chunk, np.int32)
-                gi[: stop - start], tj[: stop - start] = group_of[start:stop], trial_of[start:stop]
-                gi_d, tj_d = placement.shard(gi), placement.shard(tj)
-                rec = _run_chunk(stages, groups, tasks_dev, gi_d, tj_d, timings, **hooks)
-                t = time.perf_counter()
-                rec = {k: np.asarray(v)[: stop - start] for k, v in rec._asdict().items()}
-                timings["transfer"] += time.perf_counter() - t
-                lab = np.asarray(labels, np.int32)[gi[: stop - start]]
-                rec.update(cave=lab[:, 0], task=lab[:, 1], planner=lab[:, 2], morphology=lab[:, 3], family=lab[:, 4],
-                           trial=tj[: stop - start].copy())
-                batch_chunks.append(rec)
-                if not entered:  # nothing was compiled
-                    hooks["compiled"]()
-                progress.advance(stop - start)
+                    skipped[k].append(label)
+        out = {}
+        n_booms = self.cells[members[0]].cfg.robot.n_booms
+        for k in members:
+            if skipped[k]:
+                progress.stage("evaluating", self.n_trials, f"{where}: {len(skipped[k])} stances not evaluable")
+            trials = self.cells[k].cfg.tasks.trials
+            out[k] = [_not_evaluated(label, trials, n_booms, self.cells[k].cfg.physics.enabled)
+                      for label in skipped[k]]
+            progress.advance(trials * len(skipped[k]))
+        if entries:
+            rec, cell_of, group_of, tasks_d, groups_d = self._evaluate(entries, labels, members, family, morphology,
+                                                                      refine)
+            for k in members:
+                rows = cell_of == k
+                if not rows.any():
+                    continue
+                part = {key: v[rows] for key, v in rec.items()}
+                if self.cells[k].cfg.physics.enabled:
+                    t = time.perf_counter()
+                    _physics_stage(self.cells[k].cfg, build_robot(self.cells[k].cfg, morphology), self.cells[k].caves,
+                                   self._sampler(tasks_d, groups_d), groups_d, tasks_d, part, group_of[rows],
+                                   self.dtype, progress)
+                    self.timings["physics"] = self.timings.get("physics", 0.0) + time.perf_counter() - t
+                out[k].append(part)
+        return {k: _concat(v) for k, v in out.items()}
 
-            def float64_stages(setup=setup, robot=robot, entries=entries, family=family):
-                f64 = jnp.float64
-                return (_Stages(dataclasses.replace(setup, refine_band=0.0), jnp.asarray(robot.attachments, f64),
-                                jnp.asarray(robot.cone_axes, f64), robot.n_booms, f64),
-                        placement.replicate(_group_arrays(caves, entries, slot, f64)),
-                        placement.replicate(_task_arrays(cfg, tasks, family, f64)[0]))
+    def _evaluate(self, entries, labels, members, family, morphology, refine):
+        placement, progress = self.placement, self.progress
+        where = f"{family}/{morphology}"
+        tasks_h, slot = self.task_arrays(members, family, self.dtype)
+        groups_h = self.group_arrays(entries, slot, morphology, self.dtype, refine)
+        tasks_d, groups_d = placement.replicate(tasks_h), placement.replicate(groups_h)
+        n_steps = tasks_h.positions.shape[1]
+        per_chunk = placement.round(max(1, self.cells[members[0]].cfg.evaluation.chunk_size // n_steps))
+        trials = np.array([self.cells[k].cfg.tasks.trials for (k, *_) in entries])
+        group_of = np.repeat(np.arange(len(entries), dtype=np.int32), trials)
+        trial_of = np.concatenate([np.arange(n, dtype=np.int32) for n in trials])
+        cell_of = np.repeat(np.array([k for (k, *_) in entries]), trials)
+        total = group_of.size
+        entered = []
+        hooks = dict(compiling=lambda: progress.stage("compiling", None, f"{where}: sample, geometry, tensions"),
+                     compiled=lambda detail: entered.append(progress.stage("evaluating", self.n_trials,
+                                                                           f"{where} ({detail})")))
+        chunks = []
+        for start in range(0, total, per_chunk):
+            stop = min(start + per_chunk, total)
+            gi, tj = np.zeros(per_chunk, np.int32), np.zeros(per_chunk, np.int32)
+            gi[: stop - start], tj[: stop - start] = group_of[start:stop], trial_of[start:stop]
+            rec = self._chunk(morphology, n_steps, groups_d, tasks_d, placement.shard(gi), placement.shard(tj),
+                              self.timings, where, **(hooks if not entered else {}))
+            t = time.perf_counter()
+            rec = {k: np.asarray(v)[: stop - start] for k, v in rec._asdict().items()}
+            self.timings["transfer"] += time.perf_counter() - t
+            lab = np.asarray(labels, np.int32)[gi[: stop - start]]
+            rec.update(cave=lab[:, 0], task=lab[:, 1], planner=lab[:, 2], morphology=lab[:, 3], family=lab[:, 4],
+                       trial=tj[: stop - start].copy())
+            chunks.append(rec)
+            progress.advance(stop - start)
+        rec = _concat(chunks)
+        if refine:
+            self._refine(rec, group_of, entries, members, family, morphology)
+        else:
+            rec.pop("ambiguous")
+            rec["refined"] = np.zeros(total, bool)
+        return rec, cell_of, group_of, tasks_d, groups_d
 
-            _refine_ambiguous(batch_chunks, group_of, float64_stages, placement, timings, enabled=refine_band > 0,
-                              progress=progress)
-            if cfg.physics.enabled:
-                t = time.perf_counter()
-                _physics_stage(cfg, robot, caves, stages, groups, tasks_dev, batch_chunks, group_of, dtype, progress)
-                timings["physics"] = timings.get("physics", 0.0) + time.perf_counter() - t
-            chunks.extend(batch_chunks)
-    records = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]} if chunks else {}
-    progress.stage("done")
-    return CellResult(records, stances, timings, dtype_name, placement.describe())
+    def _sampler(self, tasks, groups):
+        """sample(gi, tj): the Samples of trials tj of groups gi (the physics stage replays them)."""
+        static = (groups.sites.shape[1], groups.sites.dtype.type)
+
+        def sample(gi, tj):
+            args = (tasks, groups.task, gi, tj)
+            return self.programs.get("sampling", _sample, static, args)[0](*args)
+        return sample
+
+    def _chunk(self, morphology, n_steps, groups, tasks, gi, tj, timings, where, compiling=None, compiled=None):
+        """One chunk through the three stages; ``compiling()`` is called before the first program
+        that must be compiled or loaded, ``compiled(detail)`` once the programs are there (the
+        detail says how each was obtained)."""
+        dtype = groups.sites.dtype.type
+        n_booms = groups.sites.shape[1]
+        announced = []
+        got = []
+
+        def run(name, fn, static, *args):
+            if compiling is not None and not announced and not self.programs.has(name, fn, static, args):
+                announced.append(compiling())
+            prog, ev = self.programs.get(name, fn, static, args)
+            if compiled is not None or ev.source != "reused":
+                got.append(ev)
+                self.events.append({"program": f"{name}[{where}, {np.dtype(dtype).name}, chunk {gi.shape[0]}]",
+                                    "source": ev.source, "seconds": round(ev.seconds, 3)})
+            timings["compile"] += ev.seconds
+            t = time.perf_counter()
+            out = jax.block_until_ready(prog(*args))
+            timings[name] += time.perf_counter() - t
+            return out
+
+        samples = run("sampling", _sample, (n_booms, dtype), tasks, groups.task, gi, tj)
+        geo = run("geometry", _geometry, (morphology,), groups, gi, samples)
+        rec = run("tensions", _tensions, (morphology,), groups, gi, geo, samples)
+        if compiled is not None:
+            compiled(", ".join(f"{e.name} {e.source}" + (f" {e.seconds:.1f} s" if e.source != "reused" else "")
+                               for e in got))
+        return rec
+
+    def _refine(self, rec, group_of, entries, members, family, morphology) -> None:
+        """Re-check in float64 the trials whose float32 outcome was decided within their cell's
+        ``evaluation.refine_band`` of a boundary (``kernels.ambiguous``), in place: their record
+        columns are replaced by the float64 ones and ``refined`` is set. The float64 run draws
+        the same samples (every draw is made in float32, see ``rbmc.models.task.standard_normal``),
+        so a refined trial is the float64 reference's trial. Chunks are padded to a power of two
+        (at least 256, at most REFINE_CHUNK) so that few float64 programs are compiled."""
+        amb = rec.pop("ambiguous")
+        rec["refined"] = np.zeros(amb.size, bool)
+        idx = np.flatnonzero(amb)
+        if idx.size == 0:
+            return
+        placement = self.placement
+        self.progress.stage("refining", int(idx.size), "float64 re-check near a boundary")
+        t0 = time.perf_counter()
+        size = placement.round(min(REFINE_CHUNK, max(256, 1 << int(idx.size - 1).bit_length())))
+        part = dict.fromkeys(("compile", "sampling", "geometry", "tensions"), 0.0)
+        with jax.enable_x64(True):
+            f64 = jnp.float64
+            tasks_h, slot = self.task_arrays(members, family, f64)
+            groups = placement.replicate(self.group_arrays(entries, slot, morphology, f64, refine=False))
+            tasks = placement.replicate(tasks_h)
+            n_steps = tasks_h.positions.shape[1]
+            for start in range(0, idx.size, size):
+                sel = idx[start:start + size]
+                gi, tj = np.zeros(size, np.int32), np.zeros(size, np.int32)
+                gi[: sel.size], tj[: sel.size] = group_of[sel], rec["trial"][sel]
+                out = self._chunk(morphology, n_steps, groups, tasks, placement.shard(gi), placement.shard(tj), part,
+                                  f"{family}/{morphology} refine")
+                for k, v in out._asdict().items():
+                    if k != "ambiguous":
+                        rec[k][sel] = np.asarray(v)[: sel.size]
+                rec["refined"][sel] = True
+                self.progress.advance(int(sel.size))
+        self.timings["compile"] += part["compile"]
+        self.timings["refine"] += time.perf_counter() - t0 - part["compile"]
 
 
 REFINE_CHUNK = 4096  # trials re-checked together in float64 (a power of two)
 
 
-def _refine_ambiguous(batch_chunks, group_of, float64_stages, placement, timings, enabled: bool,
-                      progress: Progress | None = None) -> None:
-    """Re-check in float64 the trials of one batch whose float32 outcome was decided within
-    ``evaluation.refine_band`` of a boundary (``kernels.ambiguous``), in place: their record
-    columns are replaced by the float64 ones and ``refined`` is set. The float64 run draws the
-    same samples (every draw is made in float32, see ``rbmc.models.task.standard_normal``), so a
-    refined trial is the float64 reference's trial. Chunks are padded to a power of two (at least
-    256, at most REFINE_CHUNK) so that few float64 programs are compiled."""
-    amb = np.concatenate([c.pop("ambiguous") for c in batch_chunks])
-    for c in batch_chunks:
-        c["refined"] = np.zeros(c["outcome"].size, bool)
-    idx = np.flatnonzero(amb) if enabled else np.zeros(0, np.int64)
-    if idx.size == 0:
-        return
-    progress = progress or NullProgress()
-    progress.stage("refining", int(idx.size), "float64 re-check near a boundary")
-    t0 = time.perf_counter()
-    ends = np.cumsum([c["outcome"].size for c in batch_chunks])
-    trial = np.concatenate([c["trial"] for c in batch_chunks])
-    size = placement.round(min(REFINE_CHUNK, max(256, 1 << int(idx.size - 1).bit_length())))
-    part = {"compile": 0.0, "sampling": 0.0, "geometry": 0.0, "tensions": 0.0}
-    with jax.enable_x64(True):
-        stages, groups, tasks = float64_stages()
-        for start in range(0, idx.size, size):
-            sel = idx[start:start + size]
-            gi, tj = np.zeros(size, np.int32), np.zeros(size, np.int32)
-            gi[: sel.size], tj[: sel.size] = group_of[sel], trial[sel]
-            rec = _run_chunk(stages, groups, tasks, placement.shard(gi), placement.shard(tj), part)
-            rec = {k: np.asarray(v)[: sel.size] for k, v in rec._asdict().items() if k != "ambiguous"}
-            which = np.searchsorted(ends, sel, side="right")
-            for ci in np.unique(which):
-                rows = which == ci
-                local = sel[rows] - (ends[ci - 1] if ci else 0)
-                chunk = batch_chunks[ci]
-                for k, v in rec.items():
-                    if not chunk[k].flags.writeable:  # a view of a device buffer
-                        chunk[k] = np.array(chunk[k])
-                    chunk[k][local] = v[rows]
-                chunk["refined"][local] = True
-            progress.advance(int(sel.size))
-    timings["compile"] += part["compile"]
-    timings["refine"] += time.perf_counter() - t0 - part["compile"]
+def _concat(chunks: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    chunks = [c for c in chunks if c]
+    if not chunks:
+        return {}
+    if len(chunks) == 1:
+        return {k: np.array(v) for k, v in chunks[0].items()}  # writable copies (views of device buffers are not)
+    return {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
 
 
-def _physics_stage(cfg, robot, caves, stages, groups, tasks, batch_chunks, group_of, dtype, progress=None) -> None:
-    """Add the physics columns to the batch's record chunks (in place)."""
+def _physics_stage(cfg, robot, caves, sample, groups, tasks, rec, group_of, dtype, progress=None) -> None:
+    """Add the physics columns to one cell's records of a batch (in place); ``group_of`` (n,)
+    gives each record's row in ``groups``; ``sample(gi, tj)`` replays the trials' draws."""
     from rbmc.mc import physics
 
-    rec = {k: np.concatenate([c[k] for c in batch_chunks]) for k in ("outcome", "cave", "trial")}
-    gidx = group_of[: rec["outcome"].size]
     cols = physics.empty_columns(rec["outcome"].size)
-    chosen = physics.select(rec["outcome"], gidx, cfg.physics.max_trials)
+    chosen = physics.select(rec["outcome"], group_of, cfg.physics.max_trials)
     progress = progress or NullProgress()
     progress.stage("physics", int(chosen.size), "MJX rollouts")
     for ci in np.unique(rec["cave"][chosen]):
         idx = chosen[rec["cave"][chosen] == ci]
-        gi, tj = jnp.asarray(gidx[idx]), jnp.asarray(rec["trial"][idx])
-        samples = stages.sample(tasks, jnp.take(groups.task, gi), tj)
-        out = physics.rollouts(cfg, robot, caves[int(ci)], groups, tasks, gidx[idx], rec["trial"][idx], samples, dtype)
+        samples = sample(jnp.asarray(group_of[idx], jnp.int32), jnp.asarray(rec["trial"][idx], jnp.int32))
+        out = physics.rollouts(cfg, robot, caves[int(ci)], groups, tasks, group_of[idx], rec["trial"][idx], samples,
+                               dtype)
         for k, v in out.items():
             cols[k][idx] = v
         progress.advance(int(idx.size))
-    start = 0
-    for c in batch_chunks:
-        n = c["outcome"].size
-        c.update({k: v[start:start + n] for k, v in cols.items()})
-        start += n
-
-
-def _run_chunk(stages: _Stages, groups, tasks, gi, tj, timings, compiling=None, compiled=None) -> kernels.Records:
-    """One chunk through the three stages, compiling each on first use; ``compiling()`` is called
-    before the first program is compiled and ``compiled()`` after the last (progress stages)."""
-    def timed(name, fn, *args):
-        if not hasattr(fn, "_compiled"):
-            if compiling and name == "sampling":
-                compiling()
-            t = time.perf_counter()
-            fn._compiled = fn.lower(*args).compile()
-            timings["compile"] += time.perf_counter() - t
-            if compiled and name == "tensions":
-                compiled()
-        t = time.perf_counter()
-        out = jax.block_until_ready(fn._compiled(*args))
-        timings[name] += time.perf_counter() - t
-        return out
-
-    k = jnp.take(groups.task, gi)
-    samples = timed("sampling", stages.sample, tasks, k, tj)
-    geo = timed("geometry", stages.geometry, groups, gi, samples)
-    return timed("tensions", stages.finish, geo, samples)
+    rec.update(cols)
 
 
 def _not_evaluated(label, trials: int, n_booms: int, with_physics: bool) -> dict[str, np.ndarray]:

@@ -2,11 +2,18 @@
 
 Axis names: N trials in a chunk, P task steps (poses), n booms, G groups (stance x task), T tasks.
 Every stage maps arrays to arrays; nothing here touches the host.
+
+What changes between the cells of a sweep enters as data, never as a trace-time constant: every
+group (one stance of one cell) carries its own robot and model parameters (``Groups``: t_max,
+shoulder bound, cone angle, cone check, strength model, refine band, attachment points), and
+every task its own noise (``Tasks``). The only static arguments are the morphology (it selects
+which program is built) and, for sampling, the boom count and dtype; with the array shapes they
+are the whole signature of a compiled stage, so one program serves every cell of a sweep and the
+trials of many cells can share one chunk (``rbmc.mc.batch``).
 """
 
 from __future__ import annotations
 
-import dataclasses
 from typing import NamedTuple
 
 import jax
@@ -18,26 +25,6 @@ from rbmc.plan.tension import TensionStatus, solve_tensions
 from rbmc.plan.tension.log_phi import log_ndtr
 from rbmc.wrench import cone_cosines, contains, facets, signed_distance, unit_wrenches
 from rbmc.mc.outcomes import Outcome
-
-
-@dataclasses.dataclass(frozen=True)
-class StaticSetup:
-    """Trace-time constants of one batch (hashable; a new value recompiles).
-
-    morphology: "cable" or "boom". shoulder: aggregate shoulder-moment bound, Nm (booms).
-    cos_cone: cos of the cone half-angle. cone_check: enforce cones at sampled poses.
-    constant_strength: use mean t_max, stdev t_max/5 instead of the limit surfaces (the original
-    code's constants). t_max: N. refine_band: N / Nm; a trial whose outcome is decided within
-    this distance of a boundary is flagged ``ambiguous`` (0: never), see ``ambiguous``.
-    """
-
-    morphology: str
-    shoulder: float
-    cos_cone: float
-    cone_check: bool
-    constant_strength: bool
-    t_max: float
-    refine_band: float = 0.0
 
 
 class Tasks(NamedTuple):
@@ -54,8 +41,15 @@ class Tasks(NamedTuple):
 
 
 class Groups(NamedTuple):
-    """Stances, stacked (G, ...): task (G,) index into Tasks; sites (G, n, 3) m; normals (G, n, 3);
-    limit-surface parameters fn, ft, sn, st (G, n) N; upper (G, n) = t_max q, N."""
+    """Stances, stacked (G, ...), each with the parameters of its cell.
+
+    task (G,) int32 index into Tasks; sites (G, n, 3) m; normals (G, n, 3); limit-surface
+    parameters fn, ft, sn, st (G, n) N; upper (G, n) = t_max q, N; attachments, cone_axes
+    (G, n, 3) body frame (m; unit); t_max (G,) N; shoulder (G,) aggregate shoulder-moment bound,
+    Nm (booms; 0 for cables); cos_cone (G,) cos of the cone half-angle; cone_check (G,) bool:
+    enforce cones at sampled poses; constant_strength (G,) bool: mean t_max and stdev t_max / 5
+    instead of the limit surfaces (the original code's constants); refine_band (G,) N / Nm: a
+    trial decided within this distance of a boundary is flagged ``ambiguous`` (0: never)."""
 
     task: jax.Array
     sites: jax.Array
@@ -65,6 +59,14 @@ class Groups(NamedTuple):
     sn: jax.Array
     st: jax.Array
     upper: jax.Array
+    attachments: jax.Array
+    cone_axes: jax.Array
+    t_max: jax.Array
+    shoulder: jax.Array
+    cos_cone: jax.Array
+    cone_check: jax.Array
+    constant_strength: jax.Array
+    refine_band: jax.Array
 
 
 class Samples(NamedTuple):
@@ -81,7 +83,8 @@ class Samples(NamedTuple):
 class Geometry(NamedTuple):
     """G (N, P, 6, n) unit wrenches; upper (N, n); mu, sigma (N, P, n) strength along the actual
     pull direction; cone_ok (N, P); cone_slack (N, P) min over booms of cos(angle to the cone
-    axis) - cos(half angle) (< 0: outside a cone); zonotope (cables) margin (N, P) and inside (N, P)."""
+    axis) - cos(half angle) (< 0: outside a cone; +inf where cones are not checked); zonotope
+    (cables) margin (N, P) and inside (N, P)."""
 
     G: jax.Array
     upper: jax.Array
@@ -129,24 +132,26 @@ def sample(tasks: Tasks, task_index, trial_index, n_booms: int, dtype) -> Sample
     return Samples(*jax.vmap(one)(task_index, trial_index))
 
 
-def geometry(setup: StaticSetup, attachments, cone_axes, groups: Groups, group_index, s: Samples) -> Geometry:
-    """Stance directions, cones, strengths and (cables) the exact zonotope test at sampled poses."""
-    sites = groups.sites[group_index][:, None]  # (N, 1, n, 3)
-    G, d, _ = unit_wrenches(attachments, sites, s.positions, s.quats)  # (N, P, 6, n)
-    upper = groups.upper[group_index]
-    cone_slack = jnp.min(cone_cosines(cone_axes, d, s.quats), axis=-1) - setup.cos_cone
-    cone_ok = cone_slack >= -1e-9
-    if not setup.cone_check:
-        cone_ok = jnp.ones_like(cone_ok)
-        cone_slack = jnp.full_like(cone_slack, jnp.inf)
-    if setup.constant_strength:
-        mu = jnp.full(d.shape[:-1], setup.t_max, d.dtype)
-        sigma = jnp.full(d.shape[:-1], setup.t_max / 5.0, d.dtype)
-    else:
-        theta = pull_angle(-d, groups.normals[group_index][:, None])
-        pick = lambda a: a[group_index][:, None]  # noqa: E731
-        mu, sigma = strength(theta, pick(groups.fn), pick(groups.ft), pick(groups.sn), pick(groups.st))
-    if setup.morphology == "cable":
+def geometry(morphology: str, groups: Groups, group_index, s: Samples) -> Geometry:
+    """Stance directions, cones, strengths and (cables) the exact zonotope test at sampled poses.
+    ``morphology`` ("cable" or "boom") is static; everything else is per trial data."""
+    pick = lambda a: a[group_index]  # noqa: E731  (N, ...)
+    G, d, _ = unit_wrenches(pick(groups.attachments)[:, None], pick(groups.sites)[:, None], s.positions,
+                            s.quats)  # (N, P, 6, n)
+    upper = pick(groups.upper)
+    check = pick(groups.cone_check)[:, None]
+    cone_slack = jnp.min(cone_cosines(pick(groups.cone_axes)[:, None], d, s.quats), axis=-1) \
+        - pick(groups.cos_cone)[:, None]
+    cone_ok = (cone_slack >= -1e-9) | ~check
+    cone_slack = jnp.where(check, cone_slack, jnp.inf)
+    theta = pull_angle(-d, pick(groups.normals)[:, None])
+    at = lambda a: pick(a)[:, None]  # noqa: E731  (N, 1, n)
+    mu, sigma = strength(theta, at(groups.fn), at(groups.ft), at(groups.sn), at(groups.st))
+    constant = pick(groups.constant_strength)[:, None, None]
+    t_max = pick(groups.t_max)[:, None, None].astype(d.dtype)
+    mu = jnp.where(constant, t_max, mu)
+    sigma = jnp.where(constant, t_max / 5.0, sigma)
+    if morphology == "cable":
         f = facets(G * upper[:, None, None, :])
         margin = signed_distance(f, s.wrenches)
         inside = contains(f, s.wrenches)
@@ -156,12 +161,13 @@ def geometry(setup: StaticSetup, attachments, cone_axes, groups: Groups, group_i
     return Geometry(G, upper, mu, sigma, cone_ok, cone_slack, margin, inside)
 
 
-def tensions_and_outcomes(setup: StaticSetup, g: Geometry, s: Samples) -> Records:
+def tensions_and_outcomes(morphology: str, groups: Groups, group_index, g: Geometry, s: Samples) -> Records:
     """Tension plan at every step, the stochastic check, and the per-trial outcome."""
     upper = jnp.broadcast_to(g.upper[:, None], g.mu.shape)
-    shoulder = setup.shoulder if setup.morphology == "boom" else None
+    boom = morphology == "boom"
+    shoulder = jnp.broadcast_to(groups.shoulder[group_index][:, None], g.mu.shape[:-1]) if boom else None
     plan = solve_tensions(g.G, s.wrenches, upper, g.mu, g.sigma, shoulder)
-    if setup.morphology == "boom":
+    if boom:
         margin, inside = plan.margin, plan.feasible
     else:
         margin, inside = g.margin, g.inside & plan.feasible  # the rare 1e-9-band disagreement fails safe
@@ -179,7 +185,7 @@ def tensions_and_outcomes(setup: StaticSetup, g: Geometry, s: Samples) -> Record
     first = lambda mask: jnp.where(jnp.any(mask, -1), jnp.argmax(mask, -1), -1)  # noqa: E731
     failed_step = jnp.where(~geometric_ok, first(~step_ok), jnp.where(stochastic_fail, first(exceeded), -1))
     worst_boom = jnp.argmax(jnp.max(excess, axis=1), axis=-1)
-    near = ambiguous(setup, g, margin, excess, plan.status, geometric_ok)
+    near = ambiguous(groups.refine_band[group_index], g, margin, excess, plan.status, geometric_ok)
     failed_boom = jnp.where(stochastic_fail, worst_boom, -1)
     return Records(
         outcome=outcome, failed_step=failed_step.astype(jnp.int8), failed_boom=failed_boom.astype(jnp.int8),
@@ -195,20 +201,19 @@ def tensions_and_outcomes(setup: StaticSetup, g: Geometry, s: Samples) -> Record
 CONE_BAND = 1e-5  # cosine units: float32 directions from 10 m coordinates are good to ~1e-6
 
 
-def ambiguous(setup: StaticSetup, g: Geometry, margin, excess, status, geometric_ok) -> jax.Array:
+def ambiguous(band, g: Geometry, margin, excess, status, geometric_ok) -> jax.Array:
     """(N,) bool: the trial's outcome may differ from the float64 one, because a decision was
-    taken within ``setup.refine_band`` of its boundary: a step's wrench margin |margin| (N, P)
-    <= band, a cone |cone_slack| <= CONE_BAND, a planned tension within band of its sampled
-    strength (|excess| (N, P, n) <= band, geometrically feasible trials only), or a phase 1 that
-    ran out of iterations (status UNDECIDED). Phase 2 stopping on its budget (MAX_ITERATIONS) is
-    common for booms in float32 and leaves a feasible tension near the optimum: the strength band
-    covers it. The evaluator re-checks these trials in float64 (``evaluation.refine_band``)."""
-    if setup.refine_band <= 0:
-        return jnp.zeros(margin.shape[0], bool)
-    band = setup.refine_band
-    geo = jnp.any(jnp.abs(margin) <= band, axis=-1)
-    if setup.cone_check:
-        geo = geo | jnp.any(jnp.abs(g.cone_slack) <= CONE_BAND, axis=-1)
-    sto = geometric_ok & jnp.any(jnp.abs(excess) <= band, axis=(1, 2))
+    taken within its ``band`` (N,) (the group's ``refine_band``; 0: never flagged) of a boundary:
+    a step's wrench margin |margin| (N, P) <= band, a checked cone |cone_slack| <= CONE_BAND, a
+    planned tension within band of its sampled strength (|excess| (N, P, n) <= band,
+    geometrically feasible trials only), or a phase 1 that ran out of iterations (status
+    UNDECIDED). Phase 2 stopping on its budget (MAX_ITERATIONS) is common for booms in float32
+    and leaves a feasible tension near the optimum: the strength band covers it. The evaluator
+    re-checks these trials in float64 (``evaluation.refine_band``)."""
+    on = band > 0
+    b = band.astype(margin.dtype)
+    geo = jnp.any(jnp.abs(margin) <= b[:, None], axis=-1)
+    geo = geo | jnp.any(jnp.abs(g.cone_slack) <= CONE_BAND, axis=-1)  # +inf where cones are unchecked
+    sto = geometric_ok & jnp.any(jnp.abs(excess) <= b[:, None, None], axis=(1, 2))
     undecided = jnp.any(status == TensionStatus.UNDECIDED, axis=-1)
-    return geo | sto | undecided
+    return on & (geo | sto | undecided)

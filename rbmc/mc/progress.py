@@ -13,7 +13,14 @@ Stages of one cell, in order (``compiling`` .. ``physics`` once per (task family
     done        total = None; the cell's records are complete
 
 A renderer keeps the evaluating count across re-entries (every other stage counts from 0 at each
-entry) and starts afresh at ``planning`` (see ``StageLog``).
+entry) and starts afresh at ``planning`` and at the first stage after ``done`` (see ``StageLog``).
+
+A run of many cells (``rbmc.mc.run.run``) enters ``planning`` once, its total the stances of
+every cell, planned in a process pool; as soon as some cells are planned it evaluates them as one
+batch, ``compiling`` .. ``done`` as above, the ``evaluating`` total being the trials of the
+batch's cells, while the pool plans the rest (the stances finished then are not shown). ``compiling`` is entered only when a stage program must be compiled or loaded
+(programs are kept for the life of the process); the ``evaluating`` detail that follows says how
+each program was obtained ("compiled 7.5 s", "loaded 0.3 s", "reused").
 """
 
 from __future__ import annotations
@@ -87,7 +94,7 @@ class StageLog:
         self.since = self.started = self.clock()
 
     def stage(self, name: str, total: int | None = None, detail: str = "") -> None:
-        if name == "planning":  # a cell's first stage: counts start afresh
+        if name == "planning" or self.current == "done":  # a run's or a batch's first stage: counts start afresh
             self._reset()
         now = self.clock()
         if self.current == "evaluating":

@@ -51,6 +51,7 @@ import uuid
 import rbmc
 from rbmc.config import Config
 from rbmc.errors import InputError
+from rbmc.mc.planning import plan_inputs_digests
 from rbmc.mc.run import CellJob, finished, opened, run_cell, write_top
 from rbmc.results import RESULTS_FORMAT, SEAL, write_json
 
@@ -185,26 +186,6 @@ def _cell_dtype(cfg: Config, gpu: bool) -> str:
     if cfg.evaluation.dtype != "auto":
         return cfg.evaluation.dtype
     return "float32" if gpu else "float64"
-
-
-def plan_inputs_digests(cfg: Config) -> list[str]:
-    """Per cave of a cell config: a content hash of everything its stance plans depend on (the
-    cable robot, the cave, its nominal tasks, the planning settings). Caves with equal digests are
-    planned once per run. The digest only saves duplicate work: a cell whose plans are missing
-    from the cache plans them itself, so a too-coarse digest costs time, never correctness."""
-    from rbmc.mc.scenario import build_caves, build_robot, build_tasks
-    from rbmc.plan.stance.cache import content_key
-
-    robot = build_robot(cfg, "cable")
-    digests = []
-    for ci, cave in enumerate(build_caves(cfg)):
-        tasks = {f: [[t.positions, t.quats, t.wrenches, t.directions] for t in build_tasks(cfg, robot, f, ci)]
-                 for f in cfg.tasks.families}
-        digests.append(content_key(
-            robot=[robot.attachments, robot.cone_axes, robot.cone_half_angle, robot.t_max],
-            cave=[cave.positions, cave.normals, cave.normal_force, cave.transverse_force, cave.normal_stdev,
-                  cave.transverse_stdev], tasks=tasks, planning=cfg.planning.model_dump(mode="json")))
-    return digests
 
 
 def _plan_cave(cfg: Config, cave_index: int, out: str, token: str, x64: bool, identity: dict,

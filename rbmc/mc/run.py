@@ -37,7 +37,9 @@ import numpy as np
 
 import rbmc
 from rbmc.config import Config, expand_sweep
-from rbmc.mc.evaluator import LABELS, evaluate_cell
+from rbmc.mc.evaluator import LABELS, CellResult, batch_signature, evaluate_planned, resolve_dtype
+from rbmc.mc.planning import StancePlanner, plan_cell
+from rbmc.mc.programs import enable_compilation_cache
 from rbmc.mc.progress import StageLog, as_progress
 from rbmc.mc.rundir import claim, remove_derived
 from rbmc.results import RESULTS_FORMAT, SEAL, provenance, read_json, seal_cell, seal_problem, summarise, write_json, write_parquet
@@ -46,7 +48,8 @@ from rbmc.results import RESULTS_FORMAT, SEAL, provenance, read_json, seal_cell,
 #: Keys that only say where and how the trials are executed; the results do not depend on them
 #: (tests/reliability: same bytes across chunk sizes and sharding), so they are left out of the
 #: cell hash and a run resumed with another chunk size, device count or progress bar keeps its cells.
-EXECUTION_ONLY = ("output", "evaluation.chunk_size", "evaluation.shard", "evaluation.progress")
+EXECUTION_ONLY = ("output", "evaluation.chunk_size", "evaluation.shard", "evaluation.progress",
+                  "evaluation.batch_cells", "planning.workers")
 
 
 def _results_keys(cfg: Config) -> dict:
@@ -176,50 +179,124 @@ def run(cfg: Config, output: str | None = None, *, progress: bool | None = None,
         overwrite: bool = False) -> dict:
     """Evaluate every sweep cell of ``cfg`` into ``output`` (default cfg.output); return the
     top-level summary. Finished cells with a matching hash and checksums are reused; ``overwrite``
-    replaces a run directory of another config (see rbmc.mc.rundir)."""
+    replaces a run directory of another config (see rbmc.mc.rundir).
+
+    The unfinished cells' stances are planned in a process pool (``planning.workers``), and the
+    cells are evaluated as their stances become ready: all cells ready at that moment that share a
+    ``batch_signature`` are evaluated together in one batch (``evaluation.batch_cells``; off:
+    cell by cell). Each cell's files are written as soon as its batch is done; its summary does not
+    depend on the batching."""
     show = cfg.evaluation.progress if progress is None else progress
     with opened(cfg, output, overwrite=overwrite) as (out, jobs, done, why):
         summaries = dict(done)
-        top = None
+        todo = []
         for job in jobs:
             tag = f"[{job.index + 1}/{len(jobs)}] {job.name} {_fmt(job.point)}"
             if job.name in done:
                 log(f"{tag}: finished earlier, kept")
                 continue
             log(f"{tag}: evaluating" + (f" (redone: {why[job.name]})" if job.name in why else ""))
-            summaries[job.name] = run_cell(job, progress=show, log=log)
-            top = write_top(out, cfg, list(summaries.values()), len(jobs))
-        return top or write_top(out, cfg, list(summaries.values()), len(jobs))
+            todo.append(job)
+        if todo:
+            bar = StageLog(log, prefix="  ") if show is True else as_progress(show)
+            for job, summary in _evaluate_jobs(cfg, todo, bar, log):
+                summaries[job.name] = summary
+                write_top(out, cfg, list(summaries.values()), len(jobs))
+        return write_top(out, cfg, list(summaries.values()), len(jobs))
+
+
+def _evaluate_jobs(cfg: Config, todo: list[CellJob], bar, log):
+    """Plan (in parallel) and evaluate the cells of ``todo``; yield (job, summary) as each is written."""
+    x64 = any(resolve_dtype(job.config) == "float64" for job in todo)
+    if x64:
+        jax.config.update("jax_enable_x64", True)  # the float64 reference path needs x64 arrays
+    enable_compilation_cache()
+    batch = cfg.evaluation.batch_cells
+    with StancePlanner([(job, job.config) for job in todo], todo[0].cache_dir, cfg.planning.workers, bar,
+                       x64=x64) as planner:
+        while ready := planner.ready():
+            groups: dict = {}
+            for job, cell in ready:
+                if isinstance(cell, BaseException):
+                    yield job, _failed(job, cell, None, log)
+                    continue
+                key = batch_signature(job.config) if batch else job.name
+                groups.setdefault(key, []).append((job, cell))
+            for members in groups.values():
+                yield from _evaluate_group(members, bar, log)
+
+
+def _evaluate_group(members, bar, log):
+    """Evaluate planned cells together and write each; if the batch fails, each cell alone."""
+    t0 = time.perf_counter()
+    try:
+        results = evaluate_planned([cell for _, cell in members], progress=bar)
+    except Exception as e:
+        if len(members) == 1:
+            job, _ = members[0]
+            yield job, _failed(job, e, traceback.format_exc(limit=8), log)
+            return
+        log(f"  a batch of {len(members)} cells failed ({type(e).__name__}: {e}); evaluating them one by one")
+        for member in members:
+            yield from _evaluate_group([member], bar, log)
+        return
+    wall = time.perf_counter() - t0
+    names = [job.name for job, _ in members]
+    for (job, _), result in zip(members, results):
+        summary = write_cell(job, result, batch={"cells": names, "evaluation_s": wall,
+                                                 "n_trials": sum(int(r.records["outcome"].size) if r.records else 0
+                                                                 for r in results)})
+        if len(members) > 1:
+            log(f"  {job.name}: done (evaluated with {len(members) - 1} other cells)")
+        yield job, summary
 
 
 def _fmt(point: dict) -> str:
     return " ".join(f"{k}={v}" for k, v in point.items())
 
 
+def _failed(job: CellJob, e: BaseException, tb: str | None, log) -> dict:
+    """Record a cell that failed (status "error", unsealed, so a re-run redoes it); never raise."""
+    os.makedirs(job.cell_dir, exist_ok=True)
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(os.path.join(job.cell_dir, SEAL))
+    summary = {"format": RESULTS_FORMAT, "hash": job.digest, "cell": job.name, "point": job.point,
+               "status": "error", "error": f"{type(e).__name__}: {e}",
+               "traceback": tb or "".join(traceback.format_exception(e, limit=8))}
+    write_json(os.path.join(job.cell_dir, "summary.json"), summary)
+    log(f"  {job.name}: FAILED ({type(e).__name__}: {e}); continuing")
+    return summary
+
+
 def run_cell(job: CellJob, *, progress=False, log=print) -> dict:
-    """Evaluate one cell and write its files (summary.json, then the seal checksums.json last);
-    return its summary. A failing cell is recorded with status "error" and its message (unsealed,
-    so a re-run redoes it), never raised."""
-    cell_cfg, cell_dir, name, point, digest, cache_dir = (job.config, job.cell_dir, job.name, job.point, job.digest,
-                                                          job.cache_dir)
-    show = progress
+    """Plan and evaluate one cell alone (in this process) and write its files (summary.json, then
+    the seal checksums.json last); return its summary. A failing cell is recorded with status
+    "error" and its message (unsealed, so a re-run redoes it), never raised."""
+    bar = StageLog(log, prefix=f"  {job.name}") if progress is True else as_progress(progress)
+    try:
+        if resolve_dtype(job.config) == "float64":
+            jax.config.update("jax_enable_x64", True)  # the float64 reference path needs x64 arrays
+        enable_compilation_cache()
+        cell = plan_cell(job.config, job.cache_dir, bar, workers=1)
+        t0 = time.perf_counter()
+        result = evaluate_planned([cell], progress=bar)[0]
+        wall = time.perf_counter() - t0
+    except Exception as e:  # a broken cell is recorded and the sweep goes on
+        return _failed(job, e, traceback.format_exc(limit=8), log)
+    n = int(result.records["outcome"].size) if result.records else 0
+    return write_cell(job, result, batch={"cells": [job.name], "evaluation_s": wall, "n_trials": n}, log=log)
+
+
+def write_cell(job: CellJob, result: CellResult, *, batch: dict, log=print) -> dict:
+    """Write a cell's files (config, stances, records, timings, summary, then the seal last) and
+    return its summary. ``batch``: the cells evaluated together with this one ("cells"), their
+    trials ("n_trials") and the wall time of their evaluation ("evaluation_s", planning excluded)."""
+    cell_dir, name, digest = job.cell_dir, job.name, job.digest
     os.makedirs(cell_dir, exist_ok=True)
     with contextlib.suppress(FileNotFoundError):
         os.unlink(os.path.join(cell_dir, SEAL))  # unsealed until every file of this attempt is written
-    write_json(os.path.join(cell_dir, "config.json"), cell_cfg.model_dump(mode="json"))
-    # progress: a rbmc.mc.progress.Progress (the CLI's view), or True: one line per stage through log
-    bar = StageLog(log, prefix=f"  {name}") if show is True else as_progress(show)
-    t0 = time.perf_counter()
-    base = {"format": RESULTS_FORMAT, "hash": digest, "cell": name, "point": point}
-    try:
-        result = evaluate_cell(cell_cfg, cache_dir=cache_dir, progress=bar)
-    except Exception as e:  # a broken cell is recorded and the sweep goes on
-        summary = {**base, "status": "error", "error": f"{type(e).__name__}: {e}",
-                   "traceback": traceback.format_exc(limit=8)}
-        write_json(os.path.join(cell_dir, "summary.json"), summary)
-        log(f"  {name}: FAILED ({type(e).__name__}: {e}); continuing")
-        return summary
     t_report = time.perf_counter()
+    write_json(os.path.join(cell_dir, "config.json"), job.config.model_dump(mode="json"))
     write_json(os.path.join(cell_dir, "stances.json"), result.stances)
     rec = result.records
     write_parquet(os.path.join(cell_dir, "records.parquet"), rec,
@@ -227,20 +304,25 @@ def run_cell(job: CellJob, *, progress=False, log=print) -> dict:
     groups = summarise(rec, LABELS) if rec else []
     timings = dict(result.timings)
     timings["reporting"] = time.perf_counter() - t_report
-    timings["total"] = time.perf_counter() - t0
+    timings["total"] = timings["planning"] + batch["evaluation_s"] + timings["reporting"]
     n = int(rec["outcome"].size) if rec else 0
     rejected = [s["details"]["cache_rejected"] for s in result.stances if "cache_rejected" in (s.get("details") or {})]
     if rejected:
         log(f"  {name}: {len(rejected)} bad stance-cache entries re-planned and overwritten ({rejected[0]})")
     # summary.json holds only results, so the same config gives the same bytes (resumed or not,
-    # any chunking); what varies between runs (timings, device, versions) goes to timings.json.
+    # any chunking or batching); what varies between runs (timings, device, versions) goes to timings.json.
     write_json(os.path.join(cell_dir, "timings.json"), {
-        "cell": name, "timings_s": timings, "trials_per_s": n / max(timings["total"] - timings["planning"], 1e-9),
+        "cell": name, "timings_s": timings,
+        "timings_note": ("planning and reporting are this cell's; the other stages were measured on its batch "
+                         "(batch.cells), shared by every cell in it; total = planning + batch.evaluation_s + "
+                         "reporting"),
+        "batch": batch, "programs": result.programs,
+        "trials_per_s": batch["n_trials"] / max(batch["evaluation_s"], 1e-9),
         "stance_cache_rejected": len(rejected),
         "dtype": result.dtype, "device": result.device, "versions": _versions(), "machine": _machine(),
         "provenance": provenance()})
-    summary = {**base, "status": "done", "dtype": result.dtype, "n_trials": n, "groups": groups,
-               "stances": _stance_status_counts(result.stances)}
+    summary = {"format": RESULTS_FORMAT, "hash": digest, "cell": name, "point": job.point, "status": "done",
+               "dtype": result.dtype, "n_trials": n, "groups": groups, "stances": _stance_status_counts(result.stances)}
     write_json(os.path.join(cell_dir, "summary.json"), summary)
     seal_cell(cell_dir, name, digest, list(CELL_FILES))  # last: it marks the cell finished
     return summary

@@ -12,7 +12,7 @@ def unit_wrenches(attachments, sites, position, quat):
     """Unit boom wrenches of a stance at a body pose.
 
     Args:
-      attachments: boom attachment points, body frame, m (n_booms, 3).
+      attachments: boom attachment points, body frame, m (n_booms, 3) or (..., n_booms, 3).
       sites: world positions of the grasp site each boom is clipped to, m (..., n_booms, 3).
       position: body position, world frame, m (..., 3).
       quat: body orientation, wxyz, body -> world (..., 4).
@@ -24,7 +24,7 @@ def unit_wrenches(attachments, sites, position, quat):
       length: attachment-to-site distances, m (..., n_booms).
     """
     rot = quat_to_matrix(quat)  # (..., 3, 3)
-    r = jnp.einsum("...ij,nj->...ni", rot, attachments)  # (..., n, 3)
+    r = jnp.einsum("...ij,...nj->...ni", rot, attachments)  # (..., n, 3)
     delta = sites - (position[..., None, :] + r)
     length = jnp.linalg.norm(delta, axis=-1)
     d = delta / jnp.maximum(length, jnp.finfo(delta.dtype).tiny)[..., None]
@@ -35,7 +35,7 @@ def unit_wrenches(attachments, sites, position, quat):
 
 def cone_cosines(cone_axes, d, quat):
     """cos of the angle between each boom direction d_i (..., n_booms, 3) and its cone axis (body
-    frame (n_booms, 3), rotated to the world by ``quat`` (..., 4)), (..., n_booms); the cone
-    constraint holds iff this is >= cos(half_angle)."""
-    axes = jnp.einsum("...ij,nj->...ni", quat_to_matrix(quat), cone_axes)
+    frame (n_booms, 3) or (..., n_booms, 3), rotated to the world by ``quat`` (..., 4)),
+    (..., n_booms); the cone constraint holds iff this is >= cos(half_angle)."""
+    axes = jnp.einsum("...ij,...nj->...ni", quat_to_matrix(quat), cone_axes)
     return jnp.sum(axes * d, axis=-1)

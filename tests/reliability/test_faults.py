@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import rbmc.mc.evaluator as evaluator
+import rbmc.mc.planning as planning
 from rbmc.config import load_config
 from rbmc.mc.outcomes import Outcome
 from rbmc.mc.run import run
@@ -42,7 +43,7 @@ def _no_stance(plan: StancePlan, status: str) -> StancePlan:
 
 def _faulty_planner(monkeypatch, fault, on_call=0):
     """plan_stance that injects ``fault`` on its ``on_call``-th call (0-based) and is real otherwise."""
-    real = evaluator.plan_stance
+    real = planning.plan_stance
     calls = {"n": 0}
 
     def planner(*args, **kwargs):
@@ -58,7 +59,7 @@ def _faulty_planner(monkeypatch, fault, on_call=0):
             return dataclasses.replace(plan, status="time_limit", gap=0.5)
         return _no_stance(plan, {"error": "error", "time_limit": "time_limit", "infeasible": "infeasible"}[fault])
 
-    monkeypatch.setattr(evaluator, "plan_stance", planner)
+    monkeypatch.setattr(planning, "plan_stance", planner)
     return calls
 
 
@@ -104,7 +105,7 @@ def test_time_limit_with_incumbent_is_evaluated_and_labelled(tmp_path, monkeypat
 
 
 def test_every_stance_failing_gives_no_rates(tmp_path, monkeypatch):
-    monkeypatch.setattr(evaluator, "plan_stance", lambda *a, **k: (_ for _ in ()).throw(RuntimeError("down")))
+    monkeypatch.setattr(planning, "plan_stance", lambda *a, **k: (_ for _ in ()).throw(RuntimeError("down")))
     FAULTS["n"] += 1
     top = run(_cfg(), str(tmp_path / "r"), log=_quiet)
     (g,) = top["cells"][0]["groups"]
@@ -117,22 +118,25 @@ def test_failing_cell_is_recorded_the_sweep_goes_on_and_a_rerun_redoes_it(tmp_pa
     clean = run(_cfg(sweep), str(tmp_path / "clean"), log=_quiet)
     assert clean["complete"]
 
-    real = evaluator.evaluate_cell
+    real = evaluator.evaluate_planned
     seen = []
 
-    def flaky(cfg, **kw):
-        seen.append(cfg.tasks.trials)
-        if cfg.tasks.trials == 24:
+    def flaky(cells, **kw):  # a batch holding the 24-trial cell fails; the run retries its cells one by one
+        trials = [c.cfg.tasks.trials for c in cells]
+        seen.append(trials)
+        if 24 in trials:
             FAULTS["n"] += 1
             raise FloatingPointError("injected fault in the trial kernels")
-        return real(cfg, **kw)
+        return real(cells, **kw)
 
     import rbmc.mc.run as mc_run
 
-    monkeypatch.setattr(mc_run, "evaluate_cell", flaky)
+    monkeypatch.setattr(mc_run, "evaluate_planned", flaky)
     out = tmp_path / "faulty"
     top = run(_cfg(sweep), str(out), log=_quiet)
-    assert seen == [20, 24, 28]
+    alone = [batch[0] for batch in seen if len(batch) == 1]
+    assert alone.count(24) == 1 and all(24 in batch for batch in seen if len(batch) > 1), seen
+    assert {t for batch in seen for t in batch} == {20, 24, 28}, seen
     assert [c["status"] for c in top["cells"]] == ["done", "error", "done"]
     assert not top["complete"]
     assert "FloatingPointError: injected fault" in top["cells"][1]["error"]
@@ -142,10 +146,11 @@ def test_failing_cell_is_recorded_the_sweep_goes_on_and_a_rerun_redoes_it(tmp_pa
 
     # Fault gone: the re-run keeps cells 0 and 2 and redoes cell 1; the bytes equal the clean run's.
     seen.clear()
-    monkeypatch.setattr(mc_run, "evaluate_cell", lambda cfg, **kw: (seen.append(cfg.tasks.trials), real(cfg, **kw))[1])
+    monkeypatch.setattr(mc_run, "evaluate_planned",
+                        lambda cells, **kw: (seen.append([c.cfg.tasks.trials for c in cells]), real(cells, **kw))[1])
     log = []
     top = run(_cfg(sweep), str(out), log=log.append)
-    assert seen == [24] and top["complete"]
+    assert seen == [[24]] and top["complete"]
     assert sum("kept" in m for m in log) == 2
     assert (out / "summary.json").read_bytes() == (tmp_path / "clean/summary.json").read_bytes()
     for c in range(3):
@@ -162,7 +167,7 @@ def test_cli_exit_code_is_1_when_a_cell_failed(tmp_path, monkeypatch, capsys):
     from rbmc.cli import main
 
     FAULTS["n"] += 1
-    monkeypatch.setattr(mc_run, "evaluate_cell", lambda cfg, **kw: (_ for _ in ()).throw(MemoryError("injected OOM")))
+    monkeypatch.setattr(mc_run, "evaluate_planned", lambda cells, **kw: (_ for _ in ()).throw(MemoryError("injected OOM")))
     args = ["run", "--output", str(tmp_path / "r"), "--no-progress"] + [x for t in TINY for x in ("--set", t)]
     assert main(args) == 1
     out = capsys.readouterr()
@@ -177,7 +182,7 @@ def test_a_cell_with_a_crashed_stance_solve_is_redone_by_the_rerun(tmp_path, mon
     top = run(_cfg(), str(out), log=_quiet)
     assert calls["n"] == 1 and top["cells"][0]["stances"] == {"optimal:error": 1}
     assert not list((out / "stance-cache").glob("stance-*.json"))  # nothing cached for the crashed solve
-    monkeypatch.setattr(evaluator, "plan_stance", _real_plan_stance())
+    monkeypatch.setattr(planning, "plan_stance", _real_plan_stance())
     log = []
     top = run(_cfg(), str(out), log=log.append)
     assert len(log) == 1 and "evaluating (redone:" in log[0], log

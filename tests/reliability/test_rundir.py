@@ -3,9 +3,10 @@ never writing into a foreign folder, locked against a second run, refusing anoth
 --overwrite (and then leaving nothing of it), checksummed cells that resume and every reader
 verify, and a stance cache whose bad entries are detected, re-planned and reported.
 
-Most tests swap the JAX evaluation of a cell (``rbmc.mc.run.evaluate_cell``) for a seeded fake:
-they test the run-directory machinery, which is the same whatever computes the records; the real
-evaluation through the same paths is tests/reliability/test_resume.py."""
+Most tests swap the stance planning (``rbmc.mc.planning.plan_cave``, in this process:
+``planning.workers=1``) and the JAX evaluation of the cells (``rbmc.mc.run.evaluate_planned``) for
+seeded fakes: they test the run-directory machinery, which is the same whatever computes the
+records; the real evaluation through the same paths is tests/reliability/test_resume.py."""
 
 import hashlib
 import json
@@ -20,6 +21,7 @@ import time
 import numpy as np
 import pytest
 
+import rbmc.mc.planning as planning
 import rbmc.mc.run as mc_run
 import rbmc.mc.rundir as rundir
 import rbmc.results.io as rio
@@ -31,7 +33,7 @@ from rbmc.results import SEAL, read_json, seal_problem
 
 TINY = ["caves.count=1", "caves.sites=10", "tasks.trials=20", "tasks.families=['single_pose']",
         "planning.planners=['optimal']", "robot.morphologies=['cable']", "evaluation.chunk_size=32",
-        "evaluation.progress=false", "planning.time_limit=30"]
+        "evaluation.progress=false", "planning.time_limit=30", "planning.workers=1"]
 SWEEP = ["sweep.tasks.trials=[20, 24, 28]"]
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CELLS = [f"cell-{c:04d}" for c in range(3)]
@@ -75,7 +77,8 @@ def fake_evaluate(cfg, *, cache_dir=None, progress=None, placement=None) -> Cell
 
 @pytest.fixture
 def fake(monkeypatch):
-    monkeypatch.setattr(mc_run, "evaluate_cell", fake_evaluate)
+    monkeypatch.setattr(planning, "plan_cave", lambda *a, **k: ({}, {}))
+    monkeypatch.setattr(mc_run, "evaluate_planned", lambda cells, **kw: [fake_evaluate(c.cfg) for c in cells])
 
 
 class _Killer:
