@@ -197,12 +197,13 @@ def run(cfg: Config, output: str | None = None, *, progress: bool | None = None,
                 continue
             log(f"{tag}: evaluating" + (f" (redone: {why[job.name]})" if job.name in why else ""))
             todo.append(job)
+        top = None
         if todo:
             bar = StageLog(log, prefix="  ") if show is True else as_progress(show)
             for job, summary in _evaluate_jobs(cfg, todo, bar, log):
                 summaries[job.name] = summary
-                write_top(out, cfg, list(summaries.values()), len(jobs))
-        return write_top(out, cfg, list(summaries.values()), len(jobs))
+                top = write_top(out, cfg, list(summaries.values()), len(jobs))
+        return top or write_top(out, cfg, list(summaries.values()), len(jobs))
 
 
 def _evaluate_jobs(cfg: Config, todo: list[CellJob], bar, log):

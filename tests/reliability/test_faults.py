@@ -158,8 +158,14 @@ def test_failing_cell_is_recorded_the_sweep_goes_on_and_a_rerun_redoes_it(tmp_pa
         assert (out / cell / "summary.json").read_bytes() == (tmp_path / "clean" / cell / "summary.json").read_bytes()
         a, b = read_parquet(str(out / cell / "records.parquet")), read_parquet(str(tmp_path / "clean" / cell / "records.parquet"))
         assert a.keys() == b.keys()
+        # The redone cell was evaluated alone, in the clean run with the others (rbmc.mc.run batches
+        # ready cells): outcomes and every integer column are equal; float columns to rounding
+        # (the tension planner's blocks hold other instances), as across chunk sizes.
         for k in a:
-            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+            if np.issubdtype(np.asarray(a[k]).dtype, np.floating):
+                np.testing.assert_allclose(a[k], b[k], rtol=1e-12, atol=1e-12, err_msg=k)
+            else:
+                np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
 def test_cli_exit_code_is_1_when_a_cell_failed(tmp_path, monkeypatch, capsys):
