@@ -28,7 +28,7 @@ import numpy as np
 from rbmc.config import Config
 from rbmc.mc.progress import NullProgress, Progress
 from rbmc.mc.scenario import build_caves, build_robot, build_tasks
-from rbmc.plan.stance import StancePlan, plan_stance
+from rbmc.plan.stance import StancePlan, cached_stance, plan_stance
 
 
 @dataclasses.dataclass
@@ -45,10 +45,11 @@ class PlannedCell:
 
 
 def plan_cave(cfg: Config, cave, cave_index: int, cache_dir: str | None,
-              progress: Progress | None = None) -> tuple[dict, dict]:
+              progress: Progress | None = None, cache_only: bool = False) -> tuple[dict, dict] | None:
     """Plan every (family, task, planner) stance of one cave. Returns (tasks, plans) keyed by
     (cave, family) and (cave, family, task, planner). A solve that raises becomes a plan of status
-    "error" (never cached), whose trials are not evaluated."""
+    "error" (never cached), whose trials are not evaluated. ``cache_only``: read the plans from
+    the cache, None if one is missing (nothing is planned)."""
     robot = build_robot(cfg, "cable")
     p = cfg.planning
     progress = progress or NullProgress()
@@ -58,14 +59,19 @@ def plan_cave(cfg: Config, cave, cave_index: int, cache_dir: str | None,
         for ti, task in enumerate(tasks[cave_index, family]):
             for planner in p.planners:
                 t0 = time.perf_counter()
-                try:
-                    plans[cave_index, family, ti, planner] = plan_stance(
-                        robot, cave, task, planner, formulation=p.formulation, quality=p.quality,
-                        confidence=p.confidence, solver=p.solver, time_limit=p.time_limit,
-                        cache_dir=cache_dir if p.cache else None)
-                except Exception as e:  # a crashed solve: status "error", its trials NOT_EVALUATED
-                    plans[cave_index, family, ti, planner] = _error_plan(robot.n_booms, planner, p, e, t0)
-                progress.advance(1)
+                args = dict(formulation=p.formulation, quality=p.quality, confidence=p.confidence, solver=p.solver,
+                            time_limit=p.time_limit)
+                if cache_only:
+                    plan = cached_stance(robot, cave, task, planner, cache_dir=cache_dir, **args) if p.cache else None
+                    if plan is None:
+                        return None
+                else:
+                    try:
+                        plan = plan_stance(robot, cave, task, planner, cache_dir=cache_dir if p.cache else None, **args)
+                    except Exception as e:  # a crashed solve: status "error", its trials NOT_EVALUATED
+                        plan = _error_plan(robot.n_booms, planner, p, e, t0)
+                    progress.advance(1)
+                plans[cave_index, family, ti, planner] = plan
     return tasks, plans
 
 
@@ -129,6 +135,7 @@ def resolve_workers(workers: int | str, n_jobs: int) -> int:
 def _worker_init(x64: bool) -> None:
     import jax
 
+    jax.config.update("jax_platforms", "cpu")  # keep the planners off the accelerators the evaluator uses
     jax.config.update("jax_enable_x64", x64)  # as the parent has it (the plans do not depend on it)
 
 
@@ -183,12 +190,13 @@ class StancePlanner:
                 self._caves[i] = build_caves(cfg)
             except Exception as e:  # e.g. an unreadable sites file: that cell fails, the others go on
                 self._errors[i] = e
-        n_jobs = sum(len(c) for c in self._caves.values())
-        self.workers = resolve_workers(workers, n_jobs)
         self.progress.stage("planning", sum(n_stances(cfg) for i, (_, cfg) in enumerate(self.cells)
                                             if i in self._caves))
         self._pool = None
         self._parts: dict[int, dict[int, tuple[dict, dict, float]]] = {i: {} for i in self._caves}
+        self._read_cached()
+        n_jobs = sum(len(c) - len(self._parts[i]) for i, c in self._caves.items())
+        self.workers = resolve_workers(workers, n_jobs)
         self._futures: dict[cf.Future, tuple[int, int]] = {}
         self._deferred: dict[str, list[tuple[int, int]]] = {}  # digest -> jobs waiting for its first plan
         self._digest_of: dict[tuple[int, int], str] = {}
@@ -197,6 +205,23 @@ class StancePlanner:
             self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_worker_init,
                                                 initargs=(x64,))
             self._submit_all()
+
+    def _read_cached(self) -> None:
+        """Take the caves whose plans are all in the cache now (a resumed or re-run sweep): reading
+        them here is faster than starting a worker."""
+        for i, caves in self._caves.items():
+            cfg = self.cells[i][1]
+            if self._cache_for(cfg) is None:
+                continue
+            for ci, cave in enumerate(caves):
+                t0 = time.perf_counter()
+                try:
+                    part = plan_cave(cfg, cave, ci, self._cache_for(cfg), cache_only=True)
+                except Exception:  # e.g. a task that cannot be built: its planning job reports it
+                    part = None
+                if part is not None:
+                    self._parts[i][ci] = (*part, time.perf_counter() - t0)
+                    self.progress.advance(len(part[1]))
 
     # -- pool ----------------------------------------------------------------------------------
     def _cache_for(self, cfg: Config) -> str | None:
@@ -209,6 +234,8 @@ class StancePlanner:
                 continue
             digests = plan_inputs_digests(cfg) if self._cache_for(cfg) else [None] * len(self._caves[i])
             for ci, digest in enumerate(digests):
+                if ci in self._parts[i]:  # read from the cache
+                    continue
                 if digest is not None and digest in first:
                     self._deferred.setdefault(digest, []).append((i, ci))
                     continue
@@ -266,6 +293,8 @@ class StancePlanner:
             if not self._planned(i):
                 cfg = self.cells[i][1]
                 for ci, cave in enumerate(self._caves[i]):
+                    if ci in self._parts[i]:
+                        continue
                     t0 = time.perf_counter()
                     tasks, plans = plan_cave(cfg, cave, ci, self._cache_for(cfg), self.progress)
                     self._parts[i][ci] = (tasks, plans, time.perf_counter() - t0)

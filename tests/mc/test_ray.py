@@ -42,7 +42,11 @@ OVERRIDES = ["name=raytest", "caves.count=1", "caves.sites=10", "tasks.families=
              "evaluation.progress=false", "sweep.seed=[3,4]",  # seeds: same shapes, so compiled programs are shared
              # these 10-site caves have no feasible stance under the default limit-surface quality; with
              # unit quality every stance is planned, so real numbers are compared (asserted below)
-             "planning.quality=unit"]
+             "planning.quality=unit",
+             # Ray evaluates each cell alone: so does the local reference here, for bit-identical records
+             # (batched cells agree with cell-by-cell ones to rounding in float columns, byte for byte in
+             # summaries: tests/mc/test_batching.py)
+             "evaluation.batch_cells=false"]
 CELLS = ["cell-0000", "cell-0001"]
 # ray.init spawns its processes with fork+exec from this JAX-threaded process: harmless here.
 pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore:os.fork\\(\\) was called:RuntimeWarning")]

@@ -46,8 +46,14 @@ def _same_as_clean(out, clean):
         assert (out / cell / "stances.json").exists()
         a, b = read_parquet(str(out / cell / "records.parquet")), read_parquet(str(clean / cell / "records.parquet"))
         assert a.keys() == b.keys()
+        # Outcomes and every integer column are equal; float columns to rounding: a resumed cell may
+        # be evaluated in another batch of cells than in the clean run (the tension planner's blocks
+        # then hold other instances), as with another chunk size (rbmc.mc.run).
         for k in a:
-            np.testing.assert_array_equal(a[k], b[k], err_msg=f"{cell} {k}")
+            if np.issubdtype(np.asarray(a[k]).dtype, np.floating):
+                np.testing.assert_allclose(a[k], b[k], rtol=1e-12, atol=1e-12, err_msg=f"{cell} {k}")
+            else:
+                np.testing.assert_array_equal(a[k], b[k], err_msg=f"{cell} {k}")
 
 
 def _cli(out):

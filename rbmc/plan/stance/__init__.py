@@ -15,6 +15,7 @@ carries the solver status, proven gap, time and where its assignment came from.
 """
 
 from rbmc.plan.stance.api import (
+    cached_stance as cached_stance,
     FORMULATIONS as FORMULATIONS,
     METHODS as METHODS,
     StancePlan as StancePlan,
@@ -24,5 +25,5 @@ from rbmc.plan.stance.quality import QUALITIES as QUALITIES, site_qualities as s
 from rbmc.plan.stance.solve import SOLVERS as SOLVERS
 from rbmc.plan.stance.table import plan_table as plan_table
 
-__all__ = ["FORMULATIONS", "METHODS", "QUALITIES", "SOLVERS", "StancePlan", "plan_stance", "plan_table",
+__all__ = ["FORMULATIONS", "METHODS", "QUALITIES", "SOLVERS", "StancePlan", "cached_stance", "plan_stance", "plan_table",
            "site_qualities"]

@@ -173,14 +173,7 @@ def plan_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *
         formulation = "-"
     key = rejected = None
     if cache_dir is not None:
-        key = _cache.content_key(
-            robot={"attachments": robot.attachments, "cone_axes": robot.cone_axes, "cone": robot.cone_half_angle,
-                   "t_max": robot.t_max, "morphology": robot.morphology.value},
-            sites=cave.positions, normals=cave.normals,
-            strength=[cave.normal_force, cave.transverse_force, cave.normal_stdev, cave.transverse_stdev],
-            task=[task.positions, task.quats, task.wrenches, task.directions], method=method,
-            formulation=formulation, quality=quality, confidence=confidence if quality != "unit" else None,
-            solver=solver, time_limit=time_limit, seed=seed, n_starts=n_starts)
+        key = _plan_key(robot, cave, task, method, formulation, quality, confidence, solver, time_limit, seed, n_starts)
         try:
             hit = _cache.load(cache_dir, key)
             if hit is not None:
@@ -197,6 +190,38 @@ def plan_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *
     if rejected is not None:  # reported in the plan (stances.json) and counted in the cell's timings.json
         plan = dataclasses.replace(plan, details={**plan.details, "cache_rejected": rejected})
     return plan
+
+
+def _plan_key(robot, cave, task, method, formulation, quality, confidence, solver, time_limit, seed, n_starts) -> str:
+    """The stance cache's content key: everything a plan depends on."""
+    return _cache.content_key(
+        robot={"attachments": robot.attachments, "cone_axes": robot.cone_axes, "cone": robot.cone_half_angle,
+               "t_max": robot.t_max, "morphology": robot.morphology.value},
+        sites=cave.positions, normals=cave.normals,
+        strength=[cave.normal_force, cave.transverse_force, cave.normal_stdev, cave.transverse_stdev],
+        task=[task.positions, task.quats, task.wrenches, task.directions], method=method,
+        formulation=formulation, quality=quality, confidence=confidence if quality != "unit" else None,
+        solver=solver, time_limit=time_limit, seed=seed, n_starts=n_starts)
+
+
+def cached_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *, formulation: str = "fast",
+                  quality: str = "unit", confidence: float = 0.95, solver: str = "highs", time_limit: float = 300.0,
+                  cache_dir, seed: int = 0, n_starts: int = 6) -> StancePlan | None:
+    """The plan ``plan_stance`` with these arguments would read from the cache in ``cache_dir``,
+    or None when there is no valid entry (nothing is planned; a bad entry is left for
+    ``plan_stance`` to re-plan and report). Arguments as ``plan_stance``; not validated here
+    beyond what the key needs (a caller passes what it would pass to ``plan_stance``)."""
+    if method != "optimal":
+        formulation = "-"
+    key = _plan_key(robot, cave, task, method, formulation, quality, confidence, solver, float(time_limit), seed,
+                    n_starts)
+    try:
+        hit = _cache.load(cache_dir, key)
+        if hit is not None:
+            return _valid_cached(hit, robot, cave, method, formulation, quality, _cache.entry_path(cache_dir, key))
+    except _cache.BadEntry:
+        return None
+    return None
 
 
 #: Statuses a plan with a stance (every boom on a site) can carry; the others carry none.
