@@ -1,12 +1,17 @@
-"""Benchmark the Monte-Carlo evaluator end to end on the paper's Fig. 7 study.
+"""Benchmark the Monte-Carlo evaluator end to end on the paper's Fig. 7 study, cold and warm.
 
 Runs configs/paper/fig7.toml (10 caves x 1000 tasks x {naive, optimal} x {cable, boom} x
-{single-pose, pick-and-place} = 80,000 trials) twice in one process: first with an empty stance
-cache (uncached: planning included), then again with the plans cached. Reports the time of each
-stage (planning, compile, sampling, geometry, tensions, transfer, reporting) and trials per second,
-and writes results/bench/mc[-<device>].json.
+{single-pose, pick-and-place} = 80,000 trials; ``--trials-total`` rescales) in fresh processes:
+    cold   an empty JAX compilation cache (every stage program compiled),
+    warm   a second process with the cache the cold one filled (programs loaded, none compiled),
+and, with ``--before TREE`` (an rbmc source tree of an earlier revision, e.g. from ``git archive``),
+the same cold run of that tree's own bench_mc.py, so old and new are measured in one run on one
+machine. Stances come from ``--cache-dir`` (planned first if empty; planning is not timed here
+unless ``--uncached``). Each run reports its wall time (the evaluate_cell call; the process start
+and imports are reported apart), the time of each stage, the persistent-cache hits and misses and
+how each stage program was obtained. Writes results/bench/mc[-<device>].json.
 
-    python experiments/bench_mc.py [--trials-total 1e6] [--dtype float32] [--set key=value ...]
+    python experiments/bench_mc.py [--trials-total 1e6] [--cache-dir DIR] [--before TREE] [--set k=v ...]
 """
 
 from __future__ import annotations
@@ -16,17 +21,85 @@ import json
 import os
 import platform
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
 
-import jax
-
-from rbmc.config import load_config
-from rbmc.mc.evaluator import evaluate_cell
-from rbmc.mc.run import _versions
-from rbmc.results.provenance import provenance
-
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _config(args):
+    from rbmc.config import load_config
+
+    over = args.overrides + ["evaluation.progress=false"]
+    cfg = load_config(args.config, over)
+    groups = (cfg.caves.count * cfg.tasks.count * len(cfg.tasks.families) * len(cfg.planning.planners)
+              * len(cfg.robot.morphologies))
+    if args.trials_total:
+        cfg = load_config(args.config, over + [f"tasks.trials={max(1, int(args.trials_total) // groups)}"])
+    return cfg, groups
+
+
+def child(args) -> None:
+    """One evaluation in this process; prints one JSON line."""
+    t_start = time.perf_counter()
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from rbmc.mc.evaluator import evaluate_cell
+    from rbmc.mc.programs import persistent_cache_counts
+
+    cfg, _ = _config(args)
+    t_imports = time.perf_counter() - t_start
+    t0 = time.perf_counter()
+    res = evaluate_cell(cfg, cache_dir=args.cache_dir)
+    wall = time.perf_counter() - t0
+    t = res.timings
+    n = int(res.records["outcome"].size)
+    kernels = t["sampling"] + t["geometry"] + t["tensions"] + t["transfer"]
+    print("RESULT " + json.dumps({
+        "wall_s": wall, "imports_s": t_imports, "n_trials": n, "timings_s": t, "trials_per_s_end_to_end": n / wall,
+        "trials_per_s_kernels": n / max(kernels, 1e-12), "compile_share": t["compile"] / wall,
+        "persistent_cache": persistent_cache_counts(), "programs": res.programs, "dtype": res.dtype,
+        "device": res.device, "n_stances": len(res.stances)}), flush=True)
+
+
+def _spawn(argv, env, label) -> dict:
+    t = time.perf_counter()
+    p = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True)
+    took = time.perf_counter() - t
+    if p.returncode != 0:
+        raise RuntimeError(f"{label}: exit {p.returncode}\n{p.stderr[-3000:]}")
+    line = [x for x in p.stdout.splitlines() if x.startswith("RESULT ")][-1]
+    row = json.loads(line[len("RESULT "):])
+    row["process_s"] = took
+    print(f"{label}: {row['n_trials']} trials, {row['wall_s']:.1f} s (compile {row['timings_s']['compile']:.1f} s, "
+          f"kernels {row['n_trials'] / row['trials_per_s_kernels']:.1f} s), process {took:.1f} s, "
+          f"persistent cache {row.get('persistent_cache')}", flush=True)
+    return row
+
+
+def _before(args, tree: str, env: dict) -> dict:
+    """The earlier revision's own bench_mc.py, cached stances, cold compilation cache."""
+    out = tempfile.mktemp(suffix=".json")
+    argv = [sys.executable, os.path.join(tree, "experiments", "bench_mc.py"), "--config", args.config,
+            "--cache-dir", args.cache_dir, "--skip-uncached", "--out", out]
+    argv += [x for o in args.overrides for x in ("--set", o)]
+    if args.trials_total:
+        argv += ["--trials-total", str(args.trials_total)]
+    t = time.perf_counter()
+    p = subprocess.run(argv, cwd=tree, env={**env, "PYTHONPATH": tree}, capture_output=True, text=True)
+    took = time.perf_counter() - t
+    if p.returncode != 0:
+        raise RuntimeError(f"before: exit {p.returncode}\n{p.stderr[-3000:]}")
+    with open(out) as f:
+        row = json.load(f)["runs"]["cached"]
+    row["process_s"] = took
+    row["compile_share"] = row["timings_s"]["compile"] / row["wall_s"]
+    print(f"before: {row['n_trials']} trials, {row['wall_s']:.1f} s (compile {row['timings_s']['compile']:.1f} s), "
+          f"process {took:.1f} s", flush=True)
+    return row
 
 
 def main() -> None:
@@ -34,47 +107,60 @@ def main() -> None:
     ap.add_argument("--config", default=os.path.join(ROOT, "configs", "paper", "fig7.toml"))
     ap.add_argument("--trials-total", type=float, default=None,
                     help="total trials (spread over the config's groups); default: the config's")
-    ap.add_argument("--cache-dir", default=None, help="reuse this stance cache (default: a fresh temp dir)")
-    ap.add_argument("--skip-uncached", action="store_true", help="only the cached run (needs --cache-dir)")
+    ap.add_argument("--cache-dir", default=None, help="stance cache (default: a fresh temp dir, planned first)")
+    ap.add_argument("--before", default=None, help="source tree of an earlier rbmc revision to measure too")
+    ap.add_argument("--uncached", action="store_true", help="also a run that plans (empty stance cache)")
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--out", default=None)
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    cfg = load_config(args.config, args.overrides + ["evaluation.progress=false"])
-    groups = (cfg.caves.count * cfg.tasks.count * len(cfg.tasks.families) * len(cfg.planning.planners)
-              * len(cfg.robot.morphologies))
+    args.config = os.path.abspath(args.config)
+    if args.child:
+        return child(args)
+    own_cache = args.cache_dir is None
+    args.cache_dir = os.path.abspath(args.cache_dir or tempfile.mkdtemp(prefix="rbmc-bench-stances-"))
+    base = [sys.executable, os.path.abspath(__file__), "--child", "--config", args.config, "--cache-dir",
+            args.cache_dir] + [x for o in args.overrides for x in ("--set", o)]
     if args.trials_total:
-        cfg = load_config(args.config, args.overrides + ["evaluation.progress=false",
-                                                         f"tasks.trials={max(1, int(args.trials_total) // groups)}"])
-    cache = args.cache_dir or tempfile.mkdtemp(prefix="rbmc-bench-cache-")
+        base += ["--trials-total", str(args.trials_total)]
+    load_before = os.getloadavg()
     runs = {}
-    for label in ("uncached", "cached"):
-        if label == "uncached" and args.skip_uncached:
-            continue
-        t0 = time.perf_counter()
-        res = evaluate_cell(cfg, cache_dir=cache)
-        wall = time.perf_counter() - t0
-        n = int(res.records["outcome"].size)
-        t = res.timings
-        trial_time = t["sampling"] + t["geometry"] + t["tensions"] + t["transfer"]
-        runs[label] = {"wall_s": wall, "n_trials": n, "timings_s": t, "trials_per_s_end_to_end": n / wall,
-                       "trials_per_s_kernels": n / max(trial_time, 1e-12),
-                       "n_stances": len(res.stances), "dtype": res.dtype, "device": res.device}
-        print(f"{label}: {n} trials in {wall:.1f} s ({n / wall:.0f} trials/s end to end; kernels "
-              f"{n / max(trial_time, 1e-12):.0f} trials/s); stages: "
-              + ", ".join(f"{k} {v:.2f}" for k, v in t.items()))
-    if not args.cache_dir:
-        shutil.rmtree(cache, ignore_errors=True)
+    jit_root = tempfile.mkdtemp(prefix="rbmc-bench-jit-")
+    env = {**os.environ}
+    if args.uncached or own_cache:
+        # plans the stances (and fills a throw-away compilation cache): the "uncached" run
+        env["RBMC_JAX_CACHE"] = os.path.join(jit_root, "plan")
+        runs["uncached"] = _spawn(base, env, "uncached (plans the stances)")
+    env["RBMC_JAX_CACHE"] = os.path.join(jit_root, "new")
+    runs["cold"] = _spawn(base, env, "cold")
+    runs["warm"] = _spawn(base, env, "warm")
+    if args.before:
+        env["RBMC_JAX_CACHE"] = os.path.join(jit_root, "before")
+        runs["before_cold"] = _before(args, os.path.abspath(args.before), env)
+    shutil.rmtree(jit_root, ignore_errors=True)
+    if own_cache:
+        shutil.rmtree(args.cache_dir, ignore_errors=True)
+
+    import jax
+
+    from rbmc.mc.run import _versions
+    from rbmc.results.provenance import provenance
+
+    cfg, groups = _config(args)
     dev = jax.devices()[0]
     out = args.out or os.path.join(ROOT, "results", "bench",
                                    "mc.json" if dev.platform == "cpu" else f"mc-{dev.device_kind.replace(' ', '_')}.json")
     os.makedirs(os.path.dirname(out), exist_ok=True)
     with open(out, "w") as f:
-        json.dump({"benchmark": "mc", "provenance": provenance(), "config": os.path.relpath(args.config, ROOT), "overrides": args.overrides,
-                   "trials_per_group": cfg.tasks.trials, "groups": groups, "runs": runs,
+        json.dump({"benchmark": "mc", "provenance": provenance(), "config": os.path.relpath(args.config, ROOT),
+                   "overrides": args.overrides, "trials_per_group": cfg.tasks.trials, "groups": groups, "runs": runs,
+                   "before_tree": args.before and os.path.basename(os.path.abspath(args.before)),
                    "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(),
-                               "load_avg": os.getloadavg()},
+                               "load_avg_before": load_before, "load_avg_after": os.getloadavg()},
                    "device": dev.device_kind, "backend": jax.default_backend(), "versions": _versions(),
-                   "note": "shared 2-core machine: other processes were running" if dev.platform == "cpu" else ""},
+                   "note": ("every run in its own process; cold: empty JAX compilation cache; warm: the cache the "
+                            "cold run filled; wall_s is the evaluate_cell call (stances read from the stance "
+                            "cache), process_s includes interpreter start and imports")},
                   f, indent=1)
     print(f"wrote {out}")
 

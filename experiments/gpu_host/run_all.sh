@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
 # Every GPU measurement of issue 9 (one or two device calls). Usage, on the GPU host:
-#   STEPS="wrench tension mc mcwarm agree physics workspace sim tests" bash experiments/gpu_host/run_all.sh OUT_DIR [STANCE_CACHE]
-# "mcwarm" repeats the 1e6-trial run with the JAX compilation cache that "mc" filled; "tests" runs
-# the numerical cross-checks of the test suite on the GPU (float64 paths and the float32 tests).
+#   STEPS="wrench tension mc grid agree physics workspace sim tests" bash experiments/gpu_host/run_all.sh OUT_DIR [STANCE_CACHE]
+# "mc" runs the 1e6-trial Fig. 7 cold and warm (and an earlier revision's tree in .before/, if
+# carried, cold); "grid" the 100-cell sweep of configs/bench/grid.toml (stances in
+# runs/grid/stance-cache); "tests" runs the numerical cross-checks of the test suite on the GPU.
 # Each step is time-boxed and writes its JSON into OUT_DIR even if a later step fails.
 set -u
 out="${1:?OUT_DIR}"; cache="${2:-runs/fig7/stance-cache}"
-steps=" ${STEPS:-wrench tension mc mcwarm agree physics workspace sim tests} "
+steps=" ${STEPS:-wrench tension mc grid agree physics workspace sim tests} "
+before=(); [ -d .before/rbmc ] && before=(--before .before)
 source experiments/gpu_host/install_wheels.sh .whl
 export RBMC_JAX_CACHE=/tmp/rbmc-jax-cache XLA_PYTHON_CLIENT_PREALLOCATE=false
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$out/gpu.txt"
@@ -17,10 +19,10 @@ if want wrench; then
   cp results/bench/wrench-*.json "$out/" 2>/dev/null
 fi
 want tension && step 200 python3 experiments/bench_tension.py --sizes 1000 10000 100000 1000000 --chunk 1000000 --ref-count 100 --out "$out/tension-gpu.json"
-want mc && step 200 python3 experiments/bench_mc.py --trials-total 1e6 --cache-dir "$cache" --skip-uncached \
+want mc && step 300 python3 experiments/bench_mc.py --trials-total 1e6 --cache-dir "$cache" "${before[@]}" \
   --set evaluation.chunk_size=262144 --out "$out/mc-gpu.json"
-want mcwarm && step 120 python3 experiments/bench_mc.py --trials-total 1e6 --cache-dir "$cache" --skip-uncached \
-  --set evaluation.chunk_size=262144 --out "$out/mc-gpu-warm.json"
+want grid && step 300 python3 experiments/bench_grid.py --stances runs/grid/stance-cache "${before[@]}" \
+  --out "$out/grid-gpu.json"
 if want agree; then
   step 150 python3 experiments/gpu_agreement.py --trials 250 --cache-dir "$cache"
   cp results/bench/agreement-*.json "$out/" 2>/dev/null
