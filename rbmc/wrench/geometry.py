@@ -24,7 +24,7 @@ def unit_wrenches(attachments, sites, position, quat):
       length: attachment-to-site distances, m (..., n_booms).
     """
     rot = quat_to_matrix(quat)  # (..., 3, 3)
-    r = jnp.einsum("...ij,...nj->...ni", rot, attachments)  # (..., n, 3)
+    r = _rotate(rot, attachments)  # (..., n, 3)
     delta = sites - (position[..., None, :] + r)
     length = jnp.linalg.norm(delta, axis=-1)
     d = delta / jnp.maximum(length, jnp.finfo(delta.dtype).tiny)[..., None]
@@ -37,5 +37,13 @@ def cone_cosines(cone_axes, d, quat):
     """cos of the angle between each boom direction d_i (..., n_booms, 3) and its cone axis (body
     frame (n_booms, 3) or (..., n_booms, 3), rotated to the world by ``quat`` (..., 4)),
     (..., n_booms); the cone constraint holds iff this is >= cos(half_angle)."""
-    axes = jnp.einsum("...ij,...nj->...ni", quat_to_matrix(quat), cone_axes)
+    axes = _rotate(quat_to_matrix(quat), cone_axes)
     return jnp.sum(axes * d, axis=-1)
+
+
+def _rotate(rot, body):
+    """rot (..., 3, 3) applied to body-frame rows (n, 3) shared by the batch, or (..., n, 3) per
+    batch element (the Monte-Carlo groups); (..., n, 3)."""
+    if body.ndim == 2:
+        return jnp.einsum("...ij,nj->...ni", rot, body)
+    return jnp.einsum("...ij,...nj->...ni", rot, body)
