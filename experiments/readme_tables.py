@@ -243,6 +243,13 @@ def _stage(t: dict, *names: str) -> str:
     return ", ".join(f"{n} {sig(t[n])} s" for n in names)
 
 
+def _mc_run(x: dict) -> str:
+    """A bench_mc run: wall time, with its compile and kernel seconds (each measured)."""
+    t = x["timings_s"]
+    kernels = sum(t.get(k, 0.0) for k in ("sampling", "geometry", "tensions", "transfer", "refine"))
+    return f"{sig(x['wall_s'])} s (compile {sig(t['compile'])} s, kernels {sig(kernels)} s)"
+
+
 def performance_table(r: Results) -> str:
     a, b = (lambda k: r.get(STANCE_ALONE, "summary", k)), (lambda k: r.get(STANCE_BOTH, "summary", k))
     ms, mb = r.mark(STANCE_ALONE), r.mark(STANCE_BOTH)
@@ -287,18 +294,27 @@ def performance_table(r: Results) -> str:
                  "< 1 s cables, < 10 s booms",
                  f"{ws(WS_CPU, 'cable', 1, ' s')} / {ws(WS_CPU, 'boom', 1, ' s')}{r.mark(WS_CPU)}",
                  f"{ws(WS_GPU, 'cable', 1e3, ' ms')} / {ws(WS_GPU, 'boom', 1e3, ' ms')}{r.mark(WS_GPU)}"))
-    unc, cac = r.get(MC_CPU, "runs", "uncached"), r.get(MC_CPU, "runs", "cached")
+    mc = r.get(MC_CPU, "runs")
     fr = r.get(FIRST_RUN, "cold")
-    rows.append(("Fig. 7 Monte-Carlo, 80,000 trials", "not reported", "< 60 s end to end",
-                 f"plans cached: {sig(cac['wall_s'])} s ({_stage(cac['timings_s'], 'compile', 'tensions', 'geometry')}); "
-                 f"planning included: {sig(unc['wall_s'])} s; both with the JAX compilation cache of earlier runs "
-                 f"(`mc.json`){r.mark(MC_CPU)}; a first `rbmc run`, empty compilation cache: {fr['wall_s']:.0f} s "
+    rows.append(("Fig. 7 Monte-Carlo, 80,000 trials", "not reported", "< 60 s end to end; < 30 s cold, plans cached",
+                 f"plans cached, empty compilation cache: {_mc_run(mc['cold'])}; second process: "
+                 f"{_mc_run(mc['warm'])}"
+                 + (f"; the earlier revision, cold: {_mc_run(mc['before_cold'])}" if "before_cold" in mc else "")
+                 + (f"; planning included: {sig(mc['uncached']['wall_s'])} s" if "uncached" in mc else "")
+                 + f" (`mc.json`){r.mark(MC_CPU)}; a first `rbmc run`, empty compilation cache: {fr['wall_s']:.0f} s "
                  f"(`first-run.json`){r.mark(FIRST_RUN)}", "-"))
-    g = r.get(MC_GPU, "runs", "cached")
-    rows.append((f"Monte-Carlo, {sci(g['n_trials']).replace('1.0e', '1e')} trials (Fig. 7 config), plans cached", "-",
-                 "< 60 s end to end", "-",
-                 f"{sig(g['wall_s'], 3)} s (compile {sig(g['timings_s']['compile'])} s; kernels "
-                 f"{sci(g['trials_per_s_kernels'])} trials/s){r.mark(MC_GPU)}"))
+    g = r.get(MC_GPU, "runs")
+    if "cold" in g:
+        n = g["cold"]["n_trials"]
+        gpu = (f"cold {_mc_run(g['cold'])}; warm {_mc_run(g['warm'])}"
+               + (f"; earlier revision, cold: {_mc_run(g['before_cold'])}" if "before_cold" in g else "")
+               + f"; kernels {sci(g['cold']['trials_per_s_kernels'])} trials/s{r.mark(MC_GPU)}")
+    else:
+        n = g["cached"]["n_trials"]
+        gpu = (f"{sig(g['cached']['wall_s'], 3)} s (compile {sig(g['cached']['timings_s']['compile'])} s; kernels "
+               f"{sci(g['cached']['trials_per_s_kernels'])} trials/s){r.mark(MC_GPU)}")
+    rows.append((f"Monte-Carlo, {sci(n).replace('1.0e', '1e')} trials (Fig. 7 config), plans cached", "-",
+                 "< 10 s cold, < 3 s warm", "-", gpu))
     rows.append(("float32 vs float64 outcomes, same trials", "-", ">= 99.99 % identical, rest in band",
                  f"{_agreement(r, AGREE)}; {_agreement(r, AGREE_ALONE)}", _agreement(r, AGREE_GPU)))
     rows.append((f"dashboard, {sci(r.get(DASH, 'n_trials')).replace('1.0e', '1e')} trials (synthetic run)", "-",
@@ -448,75 +464,58 @@ SWEEP = "results/bench/sweep.json"
 
 
 def sweep_table(r: Results) -> str:
-    """bench_sweep.py: the same seed sweep locally and on loopback Ray clusters, measured in one run."""
+    """bench_sweep.py: one seed sweep batched, cell by cell, in a second process, on loopback Ray
+    clusters and by an earlier revision, measured in one run; then the issue-18 targets."""
     d = r(SWEEP)
     m = r.mark(SWEEP)
-    loc = d["local"]
-    lines = [f"| executor ({d['cells']} cells){m} | wall | per cell | vs local | compile (sum over cells) | "
-             "summary / records identical to local |", "|---|---|---|---|---|---|",
-             f"| local | {loc['wall_s']:.0f} s | {loc['per_cell_s']:.1f} s | 1 | {loc['sum_compile_s']:.0f} s | - |"]
-    for x in d["ray"]:
-        same = "yes / yes" if x["summary_identical_to_local"] and x["records_identical_to_local"] else (
-            f"{'yes' if x['summary_identical_to_local'] else 'NO'} / {'yes' if x['records_identical_to_local'] else 'NO'}")
-        lines.append(f"| Ray, {x['ray_cpus']} worker CPU{'s' if x['ray_cpus'] > 1 else ''} | {x['wall_s']:.0f} s "
-                     f"(+ {x['cluster_start_s']:.0f} s cluster start) | {x['per_cell_s']:.1f} s | "
-                     f"{x['speedup_vs_local']:.2f}x | {x['sum_compile_s']:.0f} s | {same} |")
-    load = d.get("load") or d.get("machine", {}).get("load") or {}
-    if load:
-        lines.append("")
-        lines.append(f"Load average (1 min) before / after: {load['before'][0]:.1f} / {load['after'][0]:.1f}.")
+    runs = d["runs"]
+    names = {"local": "local, batched (default)", "second": "local, second process (compilation cache warm)",
+             "cellwise": "local, cell by cell (`evaluation.batch_cells = false`)", "ray1": "Ray, 1 worker CPU",
+             "ray2": "Ray, 2 worker CPUs", "before": f"local, earlier revision ({d.get('before_tree') or '-'})"}
+    lines = [f"| run ({d['cells']} cells){m} | sweep wall | planning (sum over cells) | compile | kernels | "
+             "persistent-cache misses | summaries identical to batched |", "|---|---|---|---|---|---|---|"]
+    for key in ("local", "second", "cellwise", "ray1", "ray2", "before"):
+        x = runs.get(key)
+        if x is None:
+            continue
+        miss = x.get("persistent_cache_in_sweep", {}).get("misses", "-")
+        kern = f"{x['kernels_s']:.1f} s" if "kernels_s" in x else "-"
+        same = "-" if key in ("local", "before") else (
+            "yes" if x["summary_identical_to_local"] and x["cell_summaries_identical_to_local"] else "NO")
+        lines.append(f"| {names[key]} | {x['wall_s']:.1f} s | {x['planning_s']:.1f} s | {x['compile_s']:.1f} s | "
+                     f"{kern} | {miss} | {same} |")
+    t = d["targets"]
+    lines += ["", "| target (issue 18) | measured |", "|---|---|"]
+    fmt = {"further_cells_compile_share_max (< 0.05)": lambda v: f"{100 * v:.1f} % (largest of cells 2-{d['cells']})",
+           "second_process_cache_misses (0)": lambda v: str(v),
+           "local_wall_over_planning_plus_kernels (<= 2)": lambda v: f"{v:.2f}",
+           "ray2_speedup_over_ray1 (>= 1.6)": lambda v: f"{v:.2f}x",
+           "local_speedup_over_before": lambda v: f"{v:.1f}x"}
+    for k, v in t.items():
+        lines.append(f"| {k.replace('_', ' ')} | {fmt.get(k, str)(v)} |")
+    load = d["machine"]["load"]
+    lines += ["", f"Load average (1 min) before / after: {load['before'][0]:.1f} / {load['after'][0]:.1f} "
+                  f"({d['machine']['cpu_count']} cores)."]
     return "\n".join(lines) + "\n"
 
 
-def _skipped(e: dict) -> str:
-    return f" ({e['skipped']} skipped)" if e["skipped"] else ""
+GRID_GPU = "results/bench/grid-h100.json"
 
 
-def reliability_table(r: Results) -> str:
-    """tests/reliability by category: test cases tried and clean, in every recorded run of the suite."""
-    runs = r.get(SUITE, "runs")
-    m = r.mark(SUITE)
-    cats = runs[-1]["reliability"]
-    lines = [f"| category (tests/reliability){m} | file | test cases | clean in each of the {len(runs)} runs |",
-             "|---|---|---|---|"]
-    for module, e in cats.items():
-        clean = [x["reliability"].get(module, {}).get("clean", 0) for x in runs]
-        lines.append(f"| {e['category']} | `{module}.py` | {e['tried']} | "
-                     f"{'all' if all(c == e['tried'] - e['skipped'] for c in clean) else ', '.join(map(str, clean))}"
-                     f"{_skipped(e)} |")
-    total = sum(e["tried"] for e in cats.values())
-    lines.append(f"| **total** | | **{total}** | |")
+def grid_table(r: Results) -> str:
+    """bench_grid.py on one GPU: the 100-cell sweep cold, warm and by an earlier revision."""
+    d = r(GRID_GPU)
+    m = r.mark(GRID_GPU)
+    lines = [f"| run{m} | cells | wall | per cell | compile | kernels | batches |", "|---|---|---|---|---|---|---|"]
+    for key, name in (("cold", "cold compilation cache"), ("warm", "second process, cache warm"),
+                      ("before_cold", f"earlier revision ({d.get('before_tree') or '-'}), cold")):
+        x = d["runs"].get(key)
+        if x is None:
+            continue
+        lines.append(f"| {name} | {x['cells']} | {x['wall_s']:.1f} s | {x['per_cell_wall_s']:.2f} s | "
+                     f"{x['compile_s']:.1f} s | {x['kernels_s']:.2f} s | {x['batches']} |")
+    lines += ["", f"Device: {d['device']}; each run in its own process, stances read from a prepared cache."]
     return "\n".join(lines) + "\n"
-
-
-PHYSICS = "results/paper/physics.json"
-SIM_GPU = "results/bench/sim-h100.json"
-SIM_CPU = "results/bench/sim.json"
-
-
-def physics_table(r: Results) -> str:
-    """physics_study.py pooled over caves: static success, and dynamic outcomes of the statically
-    successful trials, per planner and disturbance level; then MJX throughput with the planner."""
-    m = r.mark(PHYSICS)
-    lines = [f"| planner / level{m} | trials | static success % | lost % of static successes | not held % of static successes |",
-             "|---|---|---|---|---|"]
-    for g in r.get(PHYSICS, "pooled"):
-        lines.append(f"| {g['planner']} / {g['level']} | {g['trials']} | {_p1(g['static_success_rate'])} | "
-                     f"{_p1(g['lost_rate_given_static_success'])} | {_p1(g['not_held_rate_given_static_success'])} |")
-    lines.append("")
-    parts = []
-    for rel, where in ((SIM_GPU, "one H100"), (SIM_CPU, "2 shared CPU cores")):
-        rows = [x for x in r.get(rel, "rows") if x["kind"] == "planner"]
-        best = max(rows, key=lambda x: x["body_steps_per_s"])
-        parts.append(f"{sci(best['body_steps_per_s'])} body-steps/s on {where} at batch {best['batch']}{r.mark(rel)}")
-    lines.append("MJX throughput with the tension planner in the loop (`experiments/bench_sim.py`, float32): "
-                 + "; ".join(parts) + ".")
-    return "\n".join(lines) + "\n"
-
-
-# --- quick start --------------------------------------------------------------------------------
-
-SUITE = "results/bench/suite.json"
 
 
 def _load(values) -> str:
@@ -538,7 +537,8 @@ def quickstart_table(r: Results) -> str:
     passed = sum(x["returncode"] == 0 for x in st["runs"])
     lines = ["| command | wall time | notes |", "|---|---|---|",
              f"| `rbmc run`, first time{mf} | {cold['wall_s'] / 60:.1f} min | empty compilation cache: planning "
-             f"{t['planning']:.0f} s, compiling {t['compile']:.0f} s, trials {t['total'] - t['planning'] - t['compile']:.0f} s; "
+             f"{t['planning']:.0f} s, compiling {t['compile']:.0f} s, trials "
+             f"{sum(t.get(k, 0.0) for k in ('sampling', 'geometry', 'tensions', 'transfer', 'refine')):.0f} s; "
              f"table {'equals' if fr['table_equals_headline_fig7'] else 'DIFFERS from'} the headline Fig. 7 |",
              f"| `rbmc run` again{mf} | {fr['again']['wall_s']:.0f} s | every cell kept |",
              f"| `rbmc --help`{mf} | {fr['help_wall_s']:.1f} s | |",
@@ -558,6 +558,7 @@ TABLES: dict[str, Callable[[Results], str]] = {
     "quickstart-timings": quickstart_table,
     "fig7-sensitivity": fig7_sensitivity_table,
     "sweep": sweep_table,
+    "grid": grid_table,
     "reliability": reliability_table,
     "physics": physics_table,
 }
