@@ -93,7 +93,7 @@ def evaluate_planned(cells: list[PlannedCell], *, progress: Progress | None = No
     if dtype_name == "float64":
         jax.config.update("jax_enable_x64", True)
     placement = placement or Placement.create(cfg0.evaluation.shard)
-    run = _Batch(cells, dtype_name, placement, programs or PROGRAMS, progress)
+    run = _Batch(cells, dtype_name, placement, PROGRAMS if programs is None else programs, progress)
     parts: dict[tuple[int, str, str], dict[str, np.ndarray]] = {}
     for family in _union(c.cfg.tasks.families for c in cells):
         for morphology in _union(c.cfg.robot.morphologies for c in cells):

@@ -1,0 +1,90 @@
+"""Stage programs (issue 18): compiled once per signature for the life of the process, whatever
+the continuous parameters of the cells, and found in the persistent compilation cache by a second
+process, which then compiles nothing (0 cache misses)."""
+
+import collections
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from rbmc.config import expand_sweep, load_config
+from rbmc.mc.evaluator import evaluate_planned
+from rbmc.mc.planning import plan_cell
+from rbmc.mc.programs import ProgramCache
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+TINY = ["caves.count=1", "caves.sites=10", "tasks.trials=20", "tasks.families=['single_pose']",
+        "evaluation.chunk_size=32", "evaluation.progress=false", "planning.time_limit=30", "planning.workers=1",
+        "planning.quality=unit", "evaluation.dtype=float64"]
+#: sampling (one program for both morphologies: same signature), geometry and tensions per morphology
+STAGES = {"sampling": 1, "geometry": 2, "tensions": 2}
+
+
+def _cells(sweep: str, cache_dir) -> list:
+    cfg = load_config(None, TINY + [sweep])
+    return [plan_cell(c, str(cache_dir)) for _, c in expand_sweep(cfg)]
+
+
+def _stage(event: dict) -> str:
+    return event["program"].split("[")[0]
+
+
+def test_a_sweep_over_continuous_parameters_compiles_each_stage_once(tmp_path):
+    programs = ProgramCache()
+    sweeps = ["sweep.robot.t_max=[25.0, 30.0, 45.0]", "sweep.tasks.wrench_std=[[0.5, 0.5, 0.5, 0.1, 0.1, 0.1], "
+              "[2.0, 2.0, 2.0, 0.3, 0.3, 0.3]]", "sweep.robot.shoulder_moment=[0.5, 3.0]"]
+    first = _cells(sweeps[0], tmp_path)
+    obtained = collections.Counter()  # programs compiled or loaded, by stage
+    for k, cell in enumerate(first):  # cell by cell: each later cell reuses every program
+        (result,) = evaluate_planned([cell], programs=programs)
+        events = result.programs
+        assert {_stage(e) for e in events} == set(STAGES), events
+        if k > 0:
+            assert {e["source"] for e in events} == {"reused"}, (k, events)
+        obtained.update(_stage(e) for e in events if e["source"] != "reused")
+    assert dict(obtained) == STAGES
+    assert len(programs) == sum(STAGES.values())
+    # other parameters, evaluated alone and all together (padded to the same shapes): nothing new
+    for sweep in sweeps[1:]:
+        cells = _cells(sweep, tmp_path)
+        results = [evaluate_planned([c], programs=programs)[0] for c in cells]
+        results += evaluate_planned(cells, programs=programs)
+        assert results[-1].batch_cells == len(cells)
+        for r in results:
+            assert r.programs and {e["source"] for e in r.programs} == {"reused"}, r.programs
+    assert len(programs) == sum(STAGES.values())
+
+
+SCRIPT = textwrap.dedent("""
+    import json, sys
+    from rbmc.config import load_config
+    from rbmc.mc.run import run
+    from rbmc.mc.programs import persistent_cache_counts
+    top = run(load_config(None, json.loads(sys.argv[1])), sys.argv[2], log=lambda *_: None)
+    assert top["complete"], top
+    print("COUNTS", json.dumps(persistent_cache_counts()))
+""")
+
+
+@pytest.mark.slow
+def test_a_second_process_loads_every_program_from_the_persistent_cache(tmp_path):
+    env = {**os.environ, "RBMC_JAX_CACHE": str(tmp_path / "jax-cache"), "JAX_PLATFORMS": "cpu"}
+    base = TINY + ["robot.morphologies=['cable']", "planning.planners=['optimal']"]
+    counts, programs = [], []
+    for k in range(2):
+        out = tmp_path / f"run-{k}"
+        res = subprocess.run([sys.executable, "-c", SCRIPT, json.dumps(base), str(out)], cwd=ROOT, env=env,
+                             capture_output=True, text=True, timeout=580)
+        assert res.returncode == 0, res.stderr[-3000:]
+        (line,) = [x for x in res.stdout.splitlines() if x.startswith("COUNTS ")]
+        counts.append(json.loads(line[len("COUNTS "):]))
+        programs.append(json.loads((out / "cells/cell-0000/timings.json").read_text())["programs"])
+    assert counts[0]["misses"] > 0 and {e["source"] for e in programs[0]} == {"compiled"}, (counts, programs)
+    assert counts[1]["misses"] == 0 and counts[1]["hits"] == counts[1]["requests"] > 0, counts
+    assert {_stage(e) for e in programs[1]} == {"sampling", "geometry", "tensions"}
+    assert {e["source"] for e in programs[1]} <= {"loaded", "reused"}, programs[1]
+    assert os.listdir(tmp_path / "jax-cache")
