@@ -16,6 +16,7 @@ plans many caves. The pool never changes results: plans are the same wherever th
 from __future__ import annotations
 
 import concurrent.futures as cf
+from concurrent.futures.process import BrokenProcessPool
 import contextlib
 import dataclasses
 import math
@@ -192,6 +193,7 @@ class StancePlanner:
         self._futures: dict[cf.Future, tuple[int, int]] = {}
         self._deferred: dict[str, list[tuple[int, int]]] = {}  # digest -> jobs waiting for its first plan
         self._digest_of: dict[tuple[int, int], str] = {}
+        self._broken = False  # a worker died: the pool takes no more jobs, the rest is planned here
         if self.workers > 1:
             ctx = multiprocessing.get_context("spawn")
             self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_worker_init,
@@ -219,22 +221,38 @@ class StancePlanner:
 
     def _submit(self, i: int, ci: int) -> None:
         cfg = self.cells[i][1]
-        with _main_module_hidden():  # a submit may start a worker
-            self._futures[self._pool.submit(_pool_job, cfg, ci, self._cache_for(cfg))] = (i, ci)
+        if not self._broken:
+            try:
+                with _main_module_hidden():  # a submit may start a worker
+                    self._futures[self._pool.submit(_pool_job, cfg, ci, self._cache_for(cfg))] = (i, ci)
+                return
+            except BrokenProcessPool:  # a worker died: the pool takes no more jobs
+                self._broken = True
+        self._plan_here(i, ci)
 
     def _collect(self, fut: cf.Future) -> None:
         i, ci = self._futures.pop(fut)
         try:
             part = fut.result()
         except Exception as e:  # a worker that died: plan that cave here instead
-            t0 = time.perf_counter()
-            cfg = self.cells[i][1]
-            try:
-                tasks, plans = plan_cave(cfg, self._caves[i][ci], ci, self._cache_for(cfg))
-                part = (tasks, plans, time.perf_counter() - t0)
-            except Exception:
-                self._errors[i] = e
-                part = ({}, {}, 0.0)
+            self._plan_here(i, ci, e)
+            return
+        self._store(i, ci, part)
+
+    def _plan_here(self, i: int, ci: int, worker_error: BaseException | None = None) -> None:
+        """Plan cave ci of cell i in this process (its job failed or could not be submitted)."""
+        t0 = time.perf_counter()
+        cfg = self.cells[i][1]
+        try:
+            tasks, plans = plan_cave(cfg, self._caves[i][ci], ci, self._cache_for(cfg))
+            part = (tasks, plans, time.perf_counter() - t0)
+        except Exception as e:
+            self._errors[i] = worker_error or e
+            part = ({}, {}, 0.0)
+        self._store(i, ci, part)
+
+    def _store(self, i: int, ci: int, part: tuple[dict, dict, float]) -> None:
+        """Keep a planned cave and submit the jobs that waited for its plans (they read the cache)."""
         self._parts[i][ci] = part
         self.progress.advance(len(part[1]))
         digest = self._digest_of.pop((i, ci), None)
