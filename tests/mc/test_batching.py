@@ -148,3 +148,43 @@ def test_a_batched_float32_sweep_with_refinement_writes_the_cell_by_cell_bytes(t
     assert (batched / "summary.json").read_bytes() == (alone / "summary.json").read_bytes()
     # band 0 refines nothing; a wider band refines more (some of a cell's trials, not all)
     assert refined[0] == 0 < refined[1] <= refined[2] < 80, refined
+
+
+def _two_batches(p, clock):
+    """The events of a run of two batches (``rbmc.mc.progress``): planning once, then per batch
+    [evaluating (not evaluable)], compiling, evaluating, done; ``clock[0]`` is the time, s."""
+    p.stage("planning", 4)
+    p.advance(4)
+    for skipped, n in ((0, 100), (10, 40)):
+        if skipped:
+            p.stage("evaluating", n, "1 stance not evaluable")
+            p.advance(skipped)
+        p.stage("compiling", None, "sample, geometry, tensions")
+        clock[0] += 1.0
+        p.stage("evaluating", n)
+        p.advance(n - skipped)
+        clock[0] += 2.0
+        p.stage("done")
+
+
+def test_progress_renderers_count_each_batch_afresh():
+    import io
+
+    from rich.console import Console
+
+    from rbmc.commands.progress_view import RichStages
+    from rbmc.mc.progress import StageLog
+
+    clock = [0.0]
+    lines = []
+    _two_batches(StageLog(lines.append, clock=lambda: clock[0]), clock)
+    assert lines == ["planning 0/4 stances", "compiling sample, geometry, tensions", "evaluating 0/100 trials",
+                     "done 100 trials in 3.0 s", "evaluating 0/40 trials 1 stance not evaluable",
+                     "compiling sample, geometry, tensions", "evaluating 10/40 trials", "done 40 trials in 3.0 s"], lines
+    clock[0] = 0.0
+    buf = io.StringIO()
+    with RichStages(Console(file=buf, width=200), clock=lambda: clock[0]) as view:
+        _two_batches(view, clock)
+    done = [x.split() for x in buf.getvalue().splitlines() if "evaluating" in x or "done" in x]
+    assert [x[2] for x in done] == ["100/100", "100", "10/40", "40/40", "40"], done
+    assert done[-1][-2:] == ["3.0", "s"]
