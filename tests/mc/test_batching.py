@@ -36,7 +36,8 @@ TINY = ["caves.count=1", "caves.sites=10", "tasks.trials=20", "tasks.families=['
 
 #: One sweep per parameter that used to be a compile-time constant (each value must change results).
 SWEEPS = {
-    "t_max": ["sweep.robot.t_max=[25.0, 30.0, 45.0]"],
+    # t_max caps the plans' tensions (upper = t_max q) and is the constant strength model's mean
+    "t_max": ["sweep.robot.t_max=[25.0, 30.0, 45.0]", "sweep.evaluation.strength=['constant', 'limit-surface']"],
     "shoulder_moment": ["sweep.robot.shoulder_moment=[0.2, 1.0, 5.0]"],
     "cone_half_angle": ["evaluation.cone_check=true", "tasks.orientation_std_deg=10.0", "tasks.position_std=0.3",
                         "sweep.robot.cone_half_angle_deg=[70.0, 80.0, 90.0]"],
