@@ -131,6 +131,10 @@ def _worker_init(x64: bool) -> None:
     import jax
 
     jax.config.update("jax_enable_x64", x64)  # as the parent has it (the plans do not depend on it)
+    # The planner's few array ops run on the CPU: on a GPU machine every worker would otherwise
+    # start a CUDA backend and preallocate 75 % of the GPU's memory (JAX's default), which the
+    # evaluating parent holds already.
+    jax.config.update("jax_platforms", "cpu")
 
 
 @contextlib.contextmanager
