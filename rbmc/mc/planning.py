@@ -136,7 +136,6 @@ def resolve_workers(workers: int | str, n_jobs: int) -> int:
 def _worker_init(x64: bool) -> None:
     import jax
 
-    jax.config.update("jax_platforms", "cpu")  # keep the planners off the accelerators the evaluator uses
     jax.config.update("jax_enable_x64", x64)  # as the parent has it (the plans do not depend on it)
     # The planner's few array ops run on the CPU: on a GPU machine every worker would otherwise
     # start a CUDA backend and preallocate 75 % of the GPU's memory (JAX's default), which the
@@ -310,9 +309,9 @@ class StancePlanner:
         todo = [i for i in range(len(self.cells)) if i not in self._returned]
         if not todo:
             return []
-        if self._pool is None:  # in this process: plan the next cell
+        if self._pool is None:  # in this process: every cell planned already (cached), else plan the next
             i = todo[0]
-            if not self._planned(i):
+            if not any(self._planned(j) for j in todo):
                 cfg = self.cells[i][1]
                 for ci, cave in enumerate(self._caves[i]):
                     if ci in self._parts[i]:
@@ -320,7 +319,7 @@ class StancePlanner:
                     t0 = time.perf_counter()
                     tasks, plans = plan_cave(cfg, cave, ci, self._cache_for(cfg), self.progress)
                     self._parts[i][ci] = (tasks, plans, time.perf_counter() - t0)
-            done = [i]
+            done = [j for j in todo if self._planned(j)]
         else:
             while not any(self._planned(i) for i in todo):
                 finished, _ = cf.wait(list(self._futures), return_when=cf.FIRST_COMPLETED)
