@@ -83,8 +83,13 @@ def evaluate_cell(cfg: Config, *, cache_dir: str | None = None,
 
 
 def evaluate_planned(cells: list[PlannedCell], *, progress: Progress | None = None,
-                     placement: Placement | None = None, programs: ProgramCache | None = None) -> list[CellResult]:
-    """Evaluate planned cells of one ``batch_signature`` together; one CellResult per cell, in order."""
+                     placement: Placement | None = None, programs: ProgramCache | None = None,
+                     capacity: tuple[int, int] | None = None) -> list[CellResult]:
+    """Evaluate planned cells of one ``batch_signature`` together; one CellResult per cell, in order.
+
+    ``capacity`` (stances, tasks): pad the stacked stances and tasks to at least these many rows
+    (then to a power of two), so that the programs' shapes do not depend on which cells happen
+    to be ready together (``rbmc.mc.run`` passes the whole run's counts; default: these cells')."""
     if len({batch_signature(c.cfg) for c in cells}) != 1:
         raise ValueError("evaluate_planned: cells of different batch signatures (dtype, n_booms, chunking)")
     progress = progress or NullProgress()
@@ -93,7 +98,8 @@ def evaluate_planned(cells: list[PlannedCell], *, progress: Progress | None = No
     if dtype_name == "float64":
         jax.config.update("jax_enable_x64", True)
     placement = placement or Placement.create(cfg0.evaluation.shard)
-    run = _Batch(cells, dtype_name, placement, PROGRAMS if programs is None else programs, progress)
+    run = _Batch(cells, dtype_name, placement, PROGRAMS if programs is None else programs, progress,
+                 capacity or capacity_of(cells))
     parts: dict[tuple[int, str, str], dict[str, np.ndarray]] = {}
     for family in _union(c.cfg.tasks.families for c in cells):
         for morphology in _union(c.cfg.robot.morphologies for c in cells):
@@ -114,6 +120,12 @@ def evaluate_planned(cells: list[PlannedCell], *, progress: Progress | None = No
         results.append(CellResult(records, stances, timings, dtype_name, placement.describe(), len(cells),
                                   list(run.events)))
     return results
+
+
+def capacity_of(cells) -> tuple[int, int]:
+    """(stances, tasks) of these cells, all families together: an upper bound of any one
+    (family, morphology) batch of them (see ``evaluate_planned``)."""
+    return (sum(len(c.plans) for c in cells), sum(len(t) for c in cells for t in c.tasks.values()))
 
 
 def _union(lists) -> list:
@@ -153,9 +165,10 @@ class _Batch:
     """The bookkeeping of ``evaluate_planned``: stacking the cells' tasks and stances, chunking
     the trials, timing and accounting for the stage programs."""
 
-    def __init__(self, cells, dtype_name, placement, programs, progress):
+    def __init__(self, cells, dtype_name, placement, programs, progress, capacity):
         self.cells, self.dtype_name, self.placement, self.programs, self.progress = (
             cells, dtype_name, placement, programs, progress)
+        self.capacity = capacity
         self.dtype = jnp.float64 if dtype_name == "float64" else jnp.float32
         self.timings = dict.fromkeys(STAGE_TIMES, 0.0)
         self.events: list[dict] = []
@@ -180,7 +193,7 @@ class _Batch:
             wrench_var=f(lambda t: t.wrench_var), position_var=f(lambda t: t.position_var),
             orientation_var=f(lambda t: np.float64(t.orientation_var)),
             keys=np.stack([k for _, k in rows]))
-        return _pad_rows(arrays, _bucket(len(rows))), slot
+        return _pad_rows(arrays, _bucket(max(len(rows), self.capacity[1]))), slot
 
     def group_arrays(self, entries, slot, morphology, dtype, refine: bool) -> kernels.Groups:
         cols = {k: [] for k in kernels.Groups._fields}
@@ -208,7 +221,7 @@ class _Batch:
             cols["refine_band"].append(cfg.evaluation.refine_band if refine else 0.0)
         kinds = {"task": np.int32, "cone_check": bool, "constant_strength": bool}
         groups = kernels.Groups(**{k: np.asarray(np.stack(v), kinds.get(k, dtype)) for k, v in cols.items()})
-        return _pad_rows(groups, _bucket(len(entries)))
+        return _pad_rows(groups, _bucket(max(len(entries), self.capacity[0])))
 
     # -- one (family, morphology) over the member cells -------------------------------------------------
     def family_morphology(self, members, family, morphology) -> dict[int, dict[str, np.ndarray]]:
@@ -339,8 +352,8 @@ class _Batch:
         ``evaluation.refine_band`` of a boundary (``kernels.ambiguous``), in place: their record
         columns are replaced by the float64 ones and ``refined`` is set. The float64 run draws
         the same samples (every draw is made in float32, see ``rbmc.models.task.standard_normal``),
-        so a refined trial is the float64 reference's trial. Chunks are padded to a power of two
-        (at least 256, at most REFINE_CHUNK) so that few float64 programs are compiled."""
+        so a refined trial is the float64 reference's trial. Every chunk has REFINE_CHUNK trials
+        (padded), so that one float64 program serves every batch."""
         amb = rec.pop("ambiguous")
         rec["refined"] = np.zeros(amb.size, bool)
         idx = np.flatnonzero(amb)
@@ -349,7 +362,7 @@ class _Batch:
         placement = self.placement
         self.progress.stage("refining", int(idx.size), "float64 re-check near a boundary")
         t0 = time.perf_counter()
-        size = placement.round(min(REFINE_CHUNK, max(256, 1 << int(idx.size - 1).bit_length())))
+        size = placement.round(REFINE_CHUNK)  # one shape, whatever the count: no program depends on the batch
         part = dict.fromkeys(("compile", "sampling", "geometry", "tensions"), 0.0)
         with jax.enable_x64(True):
             f64 = jnp.float64
@@ -372,7 +385,7 @@ class _Batch:
         self.timings["refine"] += time.perf_counter() - t0 - part["compile"]
 
 
-REFINE_CHUNK = 4096  # trials re-checked together in float64 (a power of two)
+REFINE_CHUNK = 1024  # trials re-checked together in float64
 
 
 def _concat(chunks: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:

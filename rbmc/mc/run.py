@@ -38,7 +38,7 @@ import numpy as np
 import rbmc
 from rbmc.config import Config, expand_sweep
 from rbmc.mc.evaluator import LABELS, CellResult, batch_signature, evaluate_planned, resolve_dtype
-from rbmc.mc.planning import StancePlanner, plan_cell
+from rbmc.mc.planning import StancePlanner, n_stances, plan_cell
 from rbmc.mc.programs import enable_compilation_cache
 from rbmc.mc.progress import StageLog, as_progress
 from rbmc.mc.rundir import claim, remove_derived
@@ -213,6 +213,13 @@ def _evaluate_jobs(cfg: Config, todo: list[CellJob], bar, log):
         jax.config.update("jax_enable_x64", True)  # the float64 reference path needs x64 arrays
     enable_compilation_cache()
     batch = cfg.evaluation.batch_cells
+    # every batch of a signature is padded to the whole run's stance and task counts, so that its
+    # programs' shapes do not depend on which cells happen to be ready together
+    capacity: dict = {}
+    for job in todo:
+        c = job.config
+        n = capacity.get(batch_signature(c), (0, 0))
+        capacity[batch_signature(c)] = (n[0] + n_stances(c), n[1] + c.caves.count * len(c.tasks.families) * c.tasks.count)
     with StancePlanner([(job, job.config) for job in todo], todo[0].cache_dir, cfg.planning.workers, bar,
                        x64=x64) as planner:
         while ready := planner.ready():
@@ -224,14 +231,14 @@ def _evaluate_jobs(cfg: Config, todo: list[CellJob], bar, log):
                 key = batch_signature(job.config) if batch else job.name
                 groups.setdefault(key, []).append((job, cell))
             for members in groups.values():
-                yield from _evaluate_group(members, bar, log)
+                yield from _evaluate_group(members, bar, log, capacity[batch_signature(members[0][0].config)])
 
 
-def _evaluate_group(members, bar, log):
+def _evaluate_group(members, bar, log, capacity=None):
     """Evaluate planned cells together and write each; if the batch fails, each cell alone."""
     t0 = time.perf_counter()
     try:
-        results = evaluate_planned([cell for _, cell in members], progress=bar)
+        results = evaluate_planned([cell for _, cell in members], progress=bar, capacity=capacity)
     except Exception as e:
         if len(members) == 1:
             job, _ = members[0]
@@ -239,7 +246,7 @@ def _evaluate_group(members, bar, log):
             return
         log(f"  a batch of {len(members)} cells failed ({type(e).__name__}: {e}); evaluating them one by one")
         for member in members:
-            yield from _evaluate_group([member], bar, log)
+            yield from _evaluate_group([member], bar, log, capacity)
         return
     wall = time.perf_counter() - t0
     names = [job.name for job, _ in members]
