@@ -86,7 +86,7 @@ def measure(name: str, fn, static: tuple, args: tuple) -> tuple[dict, object]:
 
 def stage_rows(cell, dtype_name: str, chunk: int) -> list[dict]:
     placement = Placement.create(False)
-    batch = evaluator._Batch([cell], dtype_name, placement, ProgramCache(), NullProgress())
+    batch = evaluator._Batch([cell], dtype_name, placement, ProgramCache(), NullProgress(), evaluator.capacity_of([cell]))
     rows = []
     for family in cell.cfg.tasks.families:
         tasks_h, slot = batch.task_arrays([0], family, batch.dtype)
