@@ -504,6 +504,10 @@ GRID_GPU = "results/bench/grid-h100.json"
 
 def grid_table(r: Results) -> str:
     """bench_grid.py on one GPU: the 100-cell sweep cold, warm and by an earlier revision."""
+    if not os.path.exists(os.path.join(r.root, GRID_GPU)):
+        return (f"Not measured yet (`{GRID_GPU}` does not exist): no GPU machine could be started in the session "
+                "that built the batched evaluator. Run `STEPS=grid bash experiments/gpu_host/run_all.sh OUT` on a GPU "
+                "host and copy `OUT/grid-gpu.json` there.\n")
     d = r(GRID_GPU)
     m = r.mark(GRID_GPU)
     lines = [f"| run{m} | cells | wall | per cell | compile | kernels | batches |", "|---|---|---|---|---|---|---|"]
@@ -515,6 +519,28 @@ def grid_table(r: Results) -> str:
         lines.append(f"| {name} | {x['cells']} | {x['wall_s']:.1f} s | {x['per_cell_wall_s']:.2f} s | "
                      f"{x['compile_s']:.1f} s | {x['kernels_s']:.2f} s | {x['batches']} |")
     lines += ["", f"Device: {d['device']}; each run in its own process, stances read from a prepared cache."]
+    return "\n".join(lines) + "\n"
+
+
+COMPILE = "results/bench/compile.json"
+
+
+def compile_table(r: Results) -> str:
+    """bench_compile.py: trace + lower and XLA compile seconds and size of every stage program."""
+    d = r.get(COMPILE, "runs", "current")
+    m = r.mark(COMPILE)
+    lines = [f"| program{m} | dtype | trace + lower | compile | StableHLO ops |", "|---|---|---|---|---|"]
+    for x in d["programs"]:
+        name = x["program"].split("[")[0]
+        lines.append(f"| {name}, {x['family']} ({x['trials']} trials x {x['steps']} steps) | {x['dtype']} | "
+                     f"{x['lower_s']:.2f} s | {x['compile_s']:.1f} s | {x['stablehlo_ops']:,} |")
+    tot = d["totals_s"]
+    share = {dt: sum(v for k, v in tot.items() if k.startswith("tensions/") and k.endswith(dt))
+             / sum(v for k, v in tot.items() if k.endswith(dt)) for dt in ("float64", "float32")
+             if any(k.endswith(dt) for k in tot)}
+    lines += ["", "Tension programs' share of all programs' build time: "
+              + ", ".join(f"{100 * v:.0f} % ({dt})" for dt, v in share.items())
+              + f"; load average {d['load_average_before'][0]:.1f} before, {d['load_average_after'][0]:.1f} after."]
     return "\n".join(lines) + "\n"
 
 
@@ -559,6 +585,7 @@ TABLES: dict[str, Callable[[Results], str]] = {
     "fig7-sensitivity": fig7_sensitivity_table,
     "sweep": sweep_table,
     "grid": grid_table,
+    "compile": compile_table,
     "reliability": reliability_table,
     "physics": physics_table,
 }
