@@ -562,8 +562,10 @@ def quickstart_table(r: Results) -> str:
     loads = [v for x in st["runs"] for v in (x["load_average_start"][0], x["load_average_end"][0])]
     passed = sum(x["returncode"] == 0 for x in st["runs"])
     lines = ["| command | wall time | notes |", "|---|---|---|",
-             f"| `rbmc run`, first time{mf} | {cold['wall_s'] / 60:.1f} min | empty compilation cache: planning "
-             f"{t['planning']:.0f} s, compiling {t['compile']:.0f} s, trials "
+             f"| `rbmc run`, first time{mf} | {cold['wall_s'] / 60:.1f} min | empty compilation cache: stances "
+             + (f"ready after {t['stances_ready']:.0f} s ({t['planning']:.0f} s of solves, in parallel)"
+                if "stances_ready" in t else f"planned in {t['planning']:.0f} s")
+             + f", compiling {t['compile']:.0f} s, trials "
              f"{sum(t.get(k, 0.0) for k in ('sampling', 'geometry', 'tensions', 'transfer', 'refine')):.0f} s; "
              f"table {'equals' if fr['table_equals_headline_fig7'] else 'DIFFERS from'} the headline Fig. 7 |",
              f"| `rbmc run` again{mf} | {fr['again']['wall_s']:.0f} s | every cell kept |",

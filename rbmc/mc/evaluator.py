@@ -45,8 +45,9 @@ __all__ = ["CellResult", "evaluate_cell", "evaluate_planned", "batch_signature",
 @dataclasses.dataclass
 class CellResult:
     """records: per-trial columns; stances: one dict per planned stance; timings: seconds per
-    stage (planning is the cell's own; the others were measured on the batch the cell was
-    evaluated in, shared by ``batch_cells`` cells: never add them up across those cells);
+    stage (planning, the cell's stance solves summed, and stances_ready, from the planner's start
+    until they were handed over, are the cell's own; the others were measured on the batch the
+    cell was evaluated in, shared by ``batch_cells`` cells: never add them up across those cells);
     programs: how each stage program of the batch was obtained (``rbmc.mc.programs``)."""
 
     records: dict[str, np.ndarray]
@@ -116,7 +117,7 @@ def evaluate_planned(cells: list[PlannedCell], *, progress: Progress | None = No
         records = {key: np.concatenate([c[key] for c in chunks]) for key in chunks[0]} if chunks else {}
         stances = [dict(cave=ci, family=fam, task=ti, planner=pl, **cell.plans[ci, fam, ti, pl].to_dict())
                    for (ci, fam, ti, pl) in cell.plans]
-        timings = {"planning": cell.planning_s, **run.timings}
+        timings = {"planning": cell.planning_s, "stances_ready": cell.ready_s, **run.timings}
         results.append(CellResult(records, stances, timings, dtype_name, placement.describe(), len(cells),
                                   list(run.events)))
     return results

@@ -35,14 +35,16 @@ from rbmc.plan.stance import StancePlan, cached_stance, plan_stance
 @dataclasses.dataclass
 class PlannedCell:
     """One cell, ready to evaluate: its config, caves, nominal tasks (cave, family) -> [Task],
-    stance plans (cave, family, task, planner) -> StancePlan, and planning_s: the wall time of
-    its stance solves, s (summed over caves when they were planned in parallel)."""
+    stance plans (cave, family, task, planner) -> StancePlan; planning_s: the wall time of its
+    stance solves, s (summed over its caves, which may have been planned in parallel); ready_s:
+    seconds from the planner's start until all its stances were there (time to stances)."""
 
     cfg: Config
     caves: list
     tasks: dict
     plans: dict
     planning_s: float
+    ready_s: float = 0.0
 
 
 def plan_cave(cfg: Config, cave, cave_index: int, cache_dir: str | None,
@@ -183,6 +185,7 @@ class StancePlanner:
 
     def __init__(self, cells: list[tuple[object, Config]], cache_dir: str | None, workers: int | str = "auto",
                  progress: Progress | None = None, x64: bool = False):
+        self.started = time.perf_counter()
         self.cells = list(cells)
         self.cache_dir = cache_dir
         self.progress = progress or NullProgress()
@@ -302,7 +305,7 @@ class StancePlanner:
             tasks.update(t)
             plans.update(p)
             seconds += s
-        return PlannedCell(cfg, self._caves[i], tasks, plans, seconds)
+        return PlannedCell(cfg, self._caves[i], tasks, plans, seconds, time.perf_counter() - self.started)
 
     # -- public ----------------------------------------------------------------------------------
     def ready(self) -> list[tuple[object, PlannedCell | BaseException]]:

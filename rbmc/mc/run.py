@@ -231,10 +231,11 @@ def _evaluate_jobs(cfg: Config, todo: list[CellJob], bar, log):
                 key = batch_signature(job.config) if batch else job.name
                 groups.setdefault(key, []).append((job, cell))
             for members in groups.values():
-                yield from _evaluate_group(members, bar, log, capacity[batch_signature(members[0][0].config)])
+                yield from _evaluate_group(members, bar, log, capacity[batch_signature(members[0][0].config)],
+                                           planner.started)
 
 
-def _evaluate_group(members, bar, log, capacity=None):
+def _evaluate_group(members, bar, log, capacity=None, started=None):
     """Evaluate planned cells together and write each; if the batch fails, each cell alone."""
     t0 = time.perf_counter()
     try:
@@ -246,14 +247,14 @@ def _evaluate_group(members, bar, log, capacity=None):
             return
         log(f"  a batch of {len(members)} cells failed ({type(e).__name__}: {e}); evaluating them one by one")
         for member in members:
-            yield from _evaluate_group([member], bar, log, capacity)
+            yield from _evaluate_group([member], bar, log, capacity, started)
         return
     wall = time.perf_counter() - t0
     names = [job.name for job, _ in members]
     for (job, _), result in zip(members, results):
-        summary = write_cell(job, result, batch={"cells": names, "evaluation_s": wall,
-                                                 "n_trials": sum(int(r.records["outcome"].size) if r.records else 0
-                                                                 for r in results)})
+        summary = write_cell(job, result, started=t0 if started is None else started,
+                             batch={"cells": names, "evaluation_s": wall,
+                                    "n_trials": sum(int(r.records["outcome"].size) if r.records else 0 for r in results)})
         if len(members) > 1:
             log(f"  {job.name}: done (evaluated with {len(members) - 1} other cells)")
         yield job, summary
@@ -285,6 +286,7 @@ def run_cell(job: CellJob, *, progress=False, log=print) -> dict:
         if resolve_dtype(job.config) == "float64":
             jax.config.update("jax_enable_x64", True)  # the float64 reference path needs x64 arrays
         enable_compilation_cache()
+        started = time.perf_counter()
         cell = plan_cell(job.config, job.cache_dir, bar, workers=1)
         t0 = time.perf_counter()
         result = evaluate_planned([cell], progress=bar)[0]
@@ -292,13 +294,15 @@ def run_cell(job: CellJob, *, progress=False, log=print) -> dict:
     except Exception as e:  # a broken cell is recorded and the sweep goes on
         return _failed(job, e, traceback.format_exc(limit=8), log)
     n = int(result.records["outcome"].size) if result.records else 0
-    return write_cell(job, result, batch={"cells": [job.name], "evaluation_s": wall, "n_trials": n}, log=log)
+    return write_cell(job, result, started=started, batch={"cells": [job.name], "evaluation_s": wall, "n_trials": n},
+                      log=log)
 
 
-def write_cell(job: CellJob, result: CellResult, *, batch: dict, log=print) -> dict:
+def write_cell(job: CellJob, result: CellResult, *, batch: dict, started: float, log=print) -> dict:
     """Write a cell's files (config, stances, records, timings, summary, then the seal last) and
     return its summary. ``batch``: the cells evaluated together with this one ("cells"), their
-    trials ("n_trials") and the wall time of their evaluation ("evaluation_s", planning excluded)."""
+    trials ("n_trials") and the wall time of their evaluation ("evaluation_s", planning excluded);
+    ``started``: time.perf_counter() when planning began (timings' "total" runs from there)."""
     cell_dir, name, digest = job.cell_dir, job.name, job.digest
     os.makedirs(cell_dir, exist_ok=True)
     with contextlib.suppress(FileNotFoundError):
@@ -312,7 +316,7 @@ def write_cell(job: CellJob, result: CellResult, *, batch: dict, log=print) -> d
     groups = summarise(rec, LABELS) if rec else []
     timings = dict(result.timings)
     timings["reporting"] = time.perf_counter() - t_report
-    timings["total"] = timings["planning"] + batch["evaluation_s"] + timings["reporting"]
+    timings["total"] = time.perf_counter() - started  # measured: planning began -> this cell's records written
     n = int(rec["outcome"].size) if rec else 0
     rejected = [s["details"]["cache_rejected"] for s in result.stances if "cache_rejected" in (s.get("details") or {})]
     if rejected:
@@ -321,9 +325,10 @@ def write_cell(job: CellJob, result: CellResult, *, batch: dict, log=print) -> d
     # any chunking or batching); what varies between runs (timings, device, versions) goes to timings.json.
     write_json(os.path.join(cell_dir, "timings.json"), {
         "cell": name, "timings_s": timings,
-        "timings_note": ("planning and reporting are this cell's; the other stages were measured on its batch "
-                         "(batch.cells), shared by every cell in it; total = planning + batch.evaluation_s + "
-                         "reporting"),
+        "timings_note": ("planning (its stance solves, summed over its caves, which may run in parallel), "
+                         "stances_ready, reporting and total (from the start of planning to this cell's records "
+                         "written) are this cell's; the other stages were measured on its batch (batch.cells), "
+                         "shared by every cell in it"),
         "batch": batch, "programs": result.programs,
         "trials_per_s": batch["n_trials"] / max(batch["evaluation_s"], 1e-9),
         "stance_cache_rejected": len(rejected),
