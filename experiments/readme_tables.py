@@ -522,6 +522,57 @@ def grid_table(r: Results) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _skipped(e: dict) -> str:
+    return f" ({e['skipped']} skipped)" if e["skipped"] else ""
+
+
+def reliability_table(r: Results) -> str:
+    """tests/reliability by category: test cases tried and clean, in every recorded run of the suite."""
+    runs = r.get(SUITE, "runs")
+    m = r.mark(SUITE)
+    cats = runs[-1]["reliability"]
+    lines = [f"| category (tests/reliability){m} | file | test cases | clean in each of the {len(runs)} runs |",
+             "|---|---|---|---|"]
+    for module, e in cats.items():
+        clean = [x["reliability"].get(module, {}).get("clean", 0) for x in runs]
+        lines.append(f"| {e['category']} | `{module}.py` | {e['tried']} | "
+                     f"{'all' if all(c == e['tried'] - e['skipped'] for c in clean) else ', '.join(map(str, clean))}"
+                     f"{_skipped(e)} |")
+    total = sum(e["tried"] for e in cats.values())
+    lines.append(f"| **total** | | **{total}** | |")
+    return "\n".join(lines) + "\n"
+
+
+PHYSICS = "results/paper/physics.json"
+SIM_GPU = "results/bench/sim-h100.json"
+SIM_CPU = "results/bench/sim.json"
+
+
+def physics_table(r: Results) -> str:
+    """physics_study.py pooled over caves: static success, and dynamic outcomes of the statically
+    successful trials, per planner and disturbance level; then MJX throughput with the planner."""
+    m = r.mark(PHYSICS)
+    lines = [f"| planner / level{m} | trials | static success % | lost % of static successes | not held % of static successes |",
+             "|---|---|---|---|---|"]
+    for g in r.get(PHYSICS, "pooled"):
+        lines.append(f"| {g['planner']} / {g['level']} | {g['trials']} | {_p1(g['static_success_rate'])} | "
+                     f"{_p1(g['lost_rate_given_static_success'])} | {_p1(g['not_held_rate_given_static_success'])} |")
+    lines.append("")
+    parts = []
+    for rel, where in ((SIM_GPU, "one H100"), (SIM_CPU, "2 shared CPU cores")):
+        rows = [x for x in r.get(rel, "rows") if x["kind"] == "planner"]
+        best = max(rows, key=lambda x: x["body_steps_per_s"])
+        parts.append(f"{sci(best['body_steps_per_s'])} body-steps/s on {where} at batch {best['batch']}{r.mark(rel)}")
+    lines.append("MJX throughput with the tension planner in the loop (`experiments/bench_sim.py`, float32): "
+                 + "; ".join(parts) + ".")
+    return "\n".join(lines) + "\n"
+
+
+# --- quick start --------------------------------------------------------------------------------
+
+SUITE = "results/bench/suite.json"
+
+
 COMPILE = "results/bench/compile.json"
 
 
