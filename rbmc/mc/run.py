@@ -254,7 +254,8 @@ def _evaluate_group(members, bar, log, capacity=None, started=None):
     for (job, _), result in zip(members, results):
         summary = write_cell(job, result, started=t0 if started is None else started,
                              batch={"cells": names, "evaluation_s": wall,
-                                    "n_trials": sum(int(r.records["outcome"].size) if r.records else 0 for r in results)})
+                                    "n_trials": sum(int(r.records["outcome"].size) if r.records else 0 for r in results)},
+                             log=log)
         if len(members) > 1:
             log(f"  {job.name}: done (evaluated with {len(members) - 1} other cells)")
         yield job, summary
