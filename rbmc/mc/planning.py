@@ -83,6 +83,11 @@ def n_stances(cfg: Config) -> int:
     return cfg.caves.count * len(cfg.tasks.families) * cfg.tasks.count * len(cfg.planning.planners)
 
 
+def n_tasks(cfg: Config) -> int:
+    """Nominal tasks of one cell: caves x families x tasks."""
+    return cfg.caves.count * len(cfg.tasks.families) * cfg.tasks.count
+
+
 def plan_stances(cfg: Config, caves, cache_dir: str | None, progress: Progress | None = None):
     """Plan every (cave, family, task, planner) stance of one cell in this process, with the
     cable model (the paper's planner has no boom variant; booms reuse the stance). Returns

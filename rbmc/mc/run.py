@@ -38,7 +38,7 @@ import numpy as np
 import rbmc
 from rbmc.config import Config, expand_sweep
 from rbmc.mc.evaluator import LABELS, CellResult, batch_signature, evaluate_planned, resolve_dtype
-from rbmc.mc.planning import StancePlanner, n_stances, plan_cell
+from rbmc.mc.planning import StancePlanner, n_stances, n_tasks, plan_cell
 from rbmc.mc.programs import enable_compilation_cache
 from rbmc.mc.progress import StageLog, as_progress
 from rbmc.mc.rundir import claim, remove_derived
@@ -219,7 +219,7 @@ def _evaluate_jobs(cfg: Config, todo: list[CellJob], bar, log):
     for job in todo:
         c = job.config
         n = capacity.get(batch_signature(c), (0, 0))
-        capacity[batch_signature(c)] = (n[0] + n_stances(c), n[1] + c.caves.count * len(c.tasks.families) * c.tasks.count)
+        capacity[batch_signature(c)] = (n[0] + n_stances(c), n[1] + n_tasks(c))
     with StancePlanner([(job, job.config) for job in todo], todo[0].cache_dir, cfg.planning.workers, bar,
                        x64=x64) as planner:
         while ready := planner.ready():
