@@ -77,7 +77,7 @@ def validate(data: dict, source: str = "config") -> Config:
 def _check_combinations(cfg: Config, source: str) -> None:
     """Cross-field rules the per-key schema cannot express (checked before anything runs)."""
     if cfg.physics.enabled:
-        from rbmc.sim.options import PhysicsOptions  # validates e.g. physics_hz / control_hz, settle_time
+        from rbmc.models import PhysicsOptions  # validates e.g. physics_hz / control_hz, settle_time
 
         try:
             PhysicsOptions.from_table(cfg.physics)
@@ -103,13 +103,6 @@ def set_key(data: dict, dotted: str, value: Any, source: str) -> None:
     if not isinstance(node, dict) or parts[-1] not in node:
         raise ConfigError(f"{source}: unknown key {dotted!r}")
     node[parts[-1]] = value
-
-
-def get_key(data: dict, dotted: str):
-    node = data
-    for p in dotted.split("."):
-        node = node[p]
-    return node
 
 
 def apply_overrides(data: dict, overrides: dict[str, Any], source: str = "--set") -> Config:

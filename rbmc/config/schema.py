@@ -129,7 +129,7 @@ class Evaluation(_Table):
 
 class Physics(_Table):
     """The dynamic check (rbmc.sim), run on the first ``max_trials`` statically successful trials
-    of every group. Names follow rbmc.sim.PhysicsOptions (which validates the combination, e.g.
+    of every group. Names follow rbmc.models.PhysicsOptions (which validates the combination, e.g.
     physics_hz / control_hz must be an integer)."""
 
     enabled: Bool = False

@@ -1,6 +1,7 @@
 """Numpy models of the robot, the cave and its grasp sites, and tasks (frozen, validated)."""
 
 from rbmc.models.cave import Cave as Cave, StrengthPriors as StrengthPriors, sample_cave as sample_cave
+from rbmc.models.physics import PhysicsOptions as PhysicsOptions
 from rbmc.models.robot import Morphology as Morphology, Robot as Robot, cube_corners as cube_corners
 from rbmc.models.task import (
     Task as Task,

@@ -5,7 +5,7 @@ planner (rbmc.plan.tension) is imported when a rollout first needs it.
 """
 
 from rbmc.sim.model import SimModel as SimModel, build_mjcf as build_mjcf, make_sim_model as make_sim_model
-from rbmc.sim.options import PhysicsOptions as PhysicsOptions
+from rbmc.models.physics import PhysicsOptions as PhysicsOptions
 from rbmc.sim.outcomes import Outcome as Outcome, SimOutcome as SimOutcome
 from rbmc.sim.rollout import (
     TrialInputs as TrialInputs,

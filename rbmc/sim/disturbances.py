@@ -18,7 +18,7 @@ import math
 import jax
 import jax.numpy as jnp
 
-from rbmc.sim.options import PhysicsOptions
+from rbmc.models.physics import PhysicsOptions
 
 
 def _unit(key, shape, dtype):

@@ -38,7 +38,7 @@ from rbmc.sim import disturbances as dist
 from rbmc.sim._mjx import mjx
 from rbmc.sim.controller import BodyState, default_planner, desired_wrench, plan_tensions, site_strength
 from rbmc.sim.model import SimModel
-from rbmc.sim.options import PhysicsOptions
+from rbmc.models.physics import PhysicsOptions
 from rbmc.sim.outcomes import Outcome, SimOutcome
 from rbmc.sim.trajectory import reference
 from rbmc.wrench.geometry import unit_wrenches

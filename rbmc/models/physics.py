@@ -1,4 +1,5 @@
-"""Physics-rollout options (host-side, frozen, validated once; errors name the field)."""
+"""Physics-rollout options (host-side, frozen, validated once; errors name the field). A model type
+(read by rbmc.sim, and by rbmc.config to check a [physics] table before anything runs)."""
 
 from __future__ import annotations
 
