@@ -1,7 +1,8 @@
 """Host-side input validation shared by the whole package: one InputError naming the field.
 
-Every number a user gives (model arguments, sites files, configs, planner options) goes through
-``number``, ``integer`` or ``finite_array``. They reject booleans (``True`` is not 1.0 here),
+Every number a user gives (model arguments, sites files, planner options) goes through
+``number``, ``integer`` or ``finite_array``; every range, the config schema's included, through
+``check_range``; every flag through ``check_flag`` / ``flag`` (one strict bool rule). They reject booleans (``True`` is not 1.0 here),
 numeric strings (``"40"``), None and anything else that is not an int/float (numpy numbers and
 arrays included), non-finite values, and values outside the field's range.
 
@@ -103,13 +104,11 @@ def finite_array(name: str, value: Any, shape: tuple[int | None, ...] | None = N
     if not np.all(np.isfinite(arr)):
         raise InputError(f"{name}: must be finite (no NaN or Inf)")
     if arr.size and (lo is not None or hi is not None):
-        rng = f"{'(' if lo_open else '['}{_fmt(lo) if lo is not None else '-inf'}, {_fmt(hi) if hi is not None else 'inf'}]"
-        u = f" {unit}" if unit else ""
-        bad_lo = lo is not None and (np.any(arr < lo) or (lo_open and np.any(arr == lo)))
-        bad_hi = hi is not None and np.any(arr > hi)
-        if bad_lo or bad_hi:
-            worst = float(arr.min()) if bad_lo else float(arr.max())
-            raise InputError(f"{name}: {worst:g}{u} is outside the allowed range {rng}{u}")
+        try:  # the smallest and the largest entry, by the one range rule
+            for worst in (float(arr.min()), float(arr.max())):
+                check_range(worst, lo=lo, hi=hi, lo_open=lo_open, unit=unit)
+        except InputError as e:
+            raise InputError(f"{name}: {e}") from None
     arr.setflags(write=False)
     return arr
 
@@ -135,14 +134,46 @@ def directions(name: str, value: Any, shape: tuple[int | None, ...]) -> np.ndarr
     return out
 
 
+def _range_text(lo, hi, lo_open: bool, hi_open: bool, unit: str) -> str:
+    u = f" {unit}" if unit else ""
+    return (f"{'(' if lo_open else '['}{'-inf' if lo is None else _fmt(lo)}, "
+            f"{'inf' if hi is None else _fmt(hi)}{')' if hi_open else ']'}{u}")
+
+
+def check_range(value, *, lo=None, hi=None, lo_open: bool = False, hi_open: bool = False, unit: str = ""):
+    """THE range rule of rbmc: return ``value`` (a real int or float, already type-checked)
+    unchanged if it lies in the range, else InputError "<value> is outside the allowed range
+    [lo, hi]" (no field name: callers prefix it; the config schema's loader adds the dotted key).
+    Used by ``number``, ``integer`` and every ranged field of rbmc.config.schema."""
+    if (lo is not None and (value < lo or (lo_open and value == lo))) or \
+            (hi is not None and (value > hi or (hi_open and value == hi))):
+        u = f" {unit}" if unit else ""
+        shown = f"{value:g}" if isinstance(value, float) else str(value)
+        raise InputError(f"{shown}{u} is outside the allowed range {_range_text(lo, hi, lo_open, hi_open, unit)}")
+    return value
+
+
+def check_flag(value) -> bool:
+    """THE strict bool rule of rbmc: True/False (Python or numpy bool) only; 1, 0, "true" and None
+    are not flags. Returns a Python bool; InputError "expected true or false" (no field name)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise InputError(f"expected true or false, got {value!r}"[:300])
+    return bool(value)
+
+
+def flag(name: str, value: Any) -> bool:
+    """``check_flag`` with the field name in the error."""
+    try:
+        return check_flag(value)
+    except InputError as e:
+        raise InputError(f"{name}: {e}") from None
+
+
 def number(name: str, value: Any, *, lo: float | None = None, hi: float | None = None,
            lo_open: bool = False, hi_open: bool = False, unit: str = "") -> float:
     """Return ``value`` as a finite float inside the given range, else InputError naming the
     field. Booleans, strings and None are not numbers."""
-    lo_s = "(" if lo_open else "["
-    hi_s = ")" if hi_open else "]"
-    u = f" {unit}" if unit else ""
-    rng = f"{lo_s}{'-inf' if lo is None else _fmt(lo)}, {'inf' if hi is None else _fmt(hi)}{hi_s}{u}"
+    rng = _range_text(lo, hi, lo_open, hi_open, unit)
     if _bad_type(value) and not (hasattr(value, "__array__") and np.ndim(value) == 0
                                  and np.asarray(value).dtype.kind in "iuf"):
         raise InputError(f"{name}: expected a number in {rng}, got {value!r}"[:300])
@@ -152,11 +183,10 @@ def number(name: str, value: Any, *, lo: float | None = None, hi: float | None =
         raise InputError(f"{name}: too large for float64; allowed range {rng}") from None
     if not math.isfinite(x):
         raise InputError(f"{name}: must be finite, got {x}; allowed range {rng}")
-    if lo is not None and (x < lo or (lo_open and x == lo)):
-        raise InputError(f"{name}: {x:g}{u} is outside the allowed range {rng}")
-    if hi is not None and (x > hi or (hi_open and x == hi)):
-        raise InputError(f"{name}: {x:g}{u} is outside the allowed range {rng}")
-    return x
+    try:
+        return check_range(x, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, unit=unit)
+    except InputError as e:
+        raise InputError(f"{name}: {e}") from None
 
 
 def quantity(name: str, value: Any, kind: str, *, lo_open: bool = False, unit: str = "") -> float:
@@ -169,7 +199,7 @@ def integer(name: str, value: Any, *, lo: int | None = None, hi: int | None = No
     """Return ``value`` as an int inside [lo, hi], else InputError naming the field."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
         raise InputError(f"{name}: expected an integer, got {value!r}"[:300])
-    x = int(value)
-    if (lo is not None and x < lo) or (hi is not None and x > hi):
-        raise InputError(f"{name}: {x} is outside the allowed range [{lo}, {'inf' if hi is None else hi}]")
-    return x
+    try:
+        return check_range(int(value), lo=lo, hi=hi)
+    except InputError as e:
+        raise InputError(f"{name}: {e}") from None

@@ -27,20 +27,25 @@ NOT_SWEEPABLE = ("name", "output", "evaluation.chunk_size", "evaluation.progress
 
 #: One wording for the strict type errors of the schema (booleans and strings are not numbers).
 _TYPE_MESSAGES = {"float_type": "expected a number", "int_type": "expected a number (an integer)",
-                  "bool_type": "expected true or false", "string_type": "expected a string"}
+                  "bool_type": "expected true or false", "string_type": "expected a string",
+                  "model_type": "expected a table", "model_attributes_type": "expected a table",
+                  "dict_type": "expected a table"}
 
 
 def _format_validation_error(err: ValidationError, source: str) -> str:
     lines = []
     for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"] if not isinstance(p, int))
+        loc = ".".join(str(p) for p in e["loc"] if not isinstance(p, int) and not str(p).startswith("function-"))
         entry = [str(p) for p in e["loc"] if isinstance(p, int)]
         msg = e["msg"]
         if e["type"] == "extra_forbidden":
             msg = "unknown key"
         msg = _TYPE_MESSAGES.get(e["type"], msg)
+        if e["type"] == "value_error":  # rbmc._validate's rules (ranges, flags) and the schema's own checks
+            msg = msg.removeprefix("Value error, ")
         got = e.get("input")
-        shown = "" if e["type"] in ("extra_forbidden", "missing") or isinstance(got, dict) else f"got {got!r}"
+        shown = "" if e["type"] in ("extra_forbidden", "missing") or isinstance(got, dict) or \
+            (e["type"] == "value_error" and (" got " in msg or "outside the allowed range" in msg)) else f"got {got!r}"
         shown = ", ".join(([f"entry {'.'.join(entry)}"] if entry else []) + ([shown] if shown else []))
         shown = f" ({shown})" if shown else ""
         lines.append(f"{loc}: {msg}{shown}")

@@ -6,23 +6,33 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, Strict, model_validator
+from functools import partial
 
-from rbmc._validate import LIMITS
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PlainValidator, Strict, model_validator
+
+from rbmc._validate import LIMITS, check_flag, check_range
 
 # Strict leaves: a TOML boolean or string where a number belongs is an error naming the key (lax
 # pydantic would read true as 1 and "40" as 40). A float field still takes an integer.
 Int = Annotated[int, Strict()]
 Float = Annotated[float, Strict(), Field(allow_inf_nan=False)]
-Bool = Annotated[bool, Strict()]
-PositiveInt = Annotated[Int, Field(gt=0)]
-NonNegFloat = Annotated[Float, Field(ge=0, le=1e12)]  # noise levels, impulses: at most 1e12 (N, Nm, N s)
-PositiveFloat = Annotated[Float, Field(gt=0, le=1e12)]
+Bool = Annotated[bool, PlainValidator(check_flag)]  # the one strict bool rule (rbmc._validate)
+
+
+def In(lo=None, hi=None, *, lo_open: bool = False, hi_open: bool = False):  # noqa: N802 (reads as a type)
+    """The allowed range of a schema number, checked by ``rbmc._validate.check_range`` (the one
+    range rule of rbmc: the error names the dotted key and the range, e.g. "robot.mass: 0 is outside
+    the allowed range [1e-06, 1e+06]")."""
+    return AfterValidator(partial(check_range, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open))
+
+
+NonNegFloat = Annotated[Float, In(0, 1e12)]  # noise levels, impulses: at most 1e12 (N, Nm, N s)
+PositiveFloat = Annotated[Float, In(0, 1e12, lo_open=True)]
 # The documented physical ranges of rbmc._validate.LIMITS.
-Length = Annotated[Float, Field(ge=LIMITS["length"][0], le=LIMITS["length"][1])]  # m
-Size = Annotated[Float, Field(gt=0, le=LIMITS["size"][1])]  # m
-PriorMean = Annotated[Float, Field(ge=LIMITS["prior_mean"][0], le=LIMITS["prior_mean"][1])]  # N
-PriorStdev = Annotated[Float, Field(ge=0, le=LIMITS["prior_stdev"][1])]  # N
+Length = Annotated[Float, In(*LIMITS["length"])]  # m
+Size = Annotated[Float, In(0, LIMITS["size"][1], lo_open=True)]  # m
+PriorMean = Annotated[Float, In(*LIMITS["prior_mean"])]  # N
+PriorStdev = Annotated[Float, In(0, LIMITS["prior_stdev"][1])]  # N
 Vec3 = Annotated[list[Length], Field(min_length=3, max_length=3)]
 
 
@@ -46,12 +56,12 @@ class Priors(_Table):
 
 
 class Caves(_Table):
-    count: Annotated[Int, Field(gt=0, le=100_000)] = 10
-    seed: Annotated[Int, Field(ge=0)] | None = None  # default: the run's seed
-    sites: Annotated[Int, Field(gt=0, le=10_000)] = 20
+    count: Annotated[Int, In(0, 100_000, lo_open=True)] = 10
+    seed: Annotated[Int, In(0)] | None = None  # default: the run's seed
+    sites: Annotated[Int, In(0, 10_000, lo_open=True)] = 20
     radius: Size = 10.0
     length: Size = 40.0
-    normal_noise: Annotated[Float, Field(ge=1e-6, le=10)] = 0.15
+    normal_noise: Annotated[Float, In(1e-6, 10)] = 0.15
     sites_file: str | None = None  # load one cave from a sites file (JSON) instead of sampling
     priors: Priors = Priors()
 
@@ -64,37 +74,37 @@ class Caves(_Table):
 
 class RobotConfig(_Table):
     morphologies: Annotated[list[Literal["cable", "boom"]], Field(min_length=1), AfterValidator(_distinct)] = ["cable", "boom"]
-    n_booms: Annotated[Int, Field(ge=1, le=8)] = 8  # the first n cube corners in the original order
-    cone_half_angle_deg: Annotated[Float, Field(gt=0, le=180, allow_inf_nan=False)] = 90.0
-    t_max: Annotated[Float, Field(ge=LIMITS["force"][0], le=1e9)] = 30.0
-    shoulder_moment: Annotated[Float, Field(ge=0, le=LIMITS["moment"][1])] = 1.0
-    mass: Annotated[Float, Field(ge=LIMITS["mass"][0], le=LIMITS["mass"][1])] = 10.0
-    gravity: Annotated[Float, Field(ge=0, le=LIMITS["gravity"][1])] = 3.71
+    n_booms: Annotated[Int, In(1, 8)] = 8  # the first n cube corners in the original order
+    cone_half_angle_deg: Annotated[Float, In(0, 180, lo_open=True)] = 90.0
+    t_max: Annotated[Float, In(LIMITS["force"][0], 1e9)] = 30.0
+    shoulder_moment: Annotated[Float, In(0, LIMITS["moment"][1])] = 1.0
+    mass: Annotated[Float, In(LIMITS["mass"][0], LIMITS["mass"][1])] = 10.0
+    gravity: Annotated[Float, In(0, LIMITS["gravity"][1])] = 3.71
     body_size: Size = 1.0
 
 
 class SinglePose(_Table):
     position: Vec3 = [0.0, 0.0, 0.0]
-    position_range: Annotated[Float, Field(ge=0, le=LIMITS["size"][1])] = 0.0  # half-width of a uniform jitter of the nominal position per task, m
+    position_range: Annotated[Float, In(0, LIMITS["size"][1])] = 0.0  # half-width of a uniform jitter of the nominal position per task, m
 
 
 class PickAndPlace(_Table):
     pick: Vec3 = [-2.0, 0.0, -8.0]
     place: Vec3 = [2.0, 0.0, -8.0]
-    lift: Annotated[Float, Field(ge=0, le=LIMITS["size"][1])] = 1.0
-    position_range: Annotated[Float, Field(ge=0, le=LIMITS["size"][1])] = 0.0
+    lift: Annotated[Float, In(0, LIMITS["size"][1])] = 1.0
+    position_range: Annotated[Float, In(0, LIMITS["size"][1])] = 0.0
 
 
 class Tasks(_Table):
     families: Annotated[list[Literal["single_pose", "pick_and_place"]], Field(min_length=1), AfterValidator(_distinct)] = [
         "single_pose", "pick_and_place"]
-    count: Annotated[Int, Field(gt=0, le=100_000)] = 1  # nominal tasks per (cave, family); each gets its stances
-    trials: Annotated[Int, Field(gt=0, le=100_000_000)] = 1000  # sampled realisations per nominal task
-    object_mass: Annotated[Float, Field(ge=0, le=LIMITS["object_mass"][1])] = 1.0
+    count: Annotated[Int, In(0, 100_000, lo_open=True)] = 1  # nominal tasks per (cave, family); each gets its stances
+    trials: Annotated[Int, In(0, 100_000_000, lo_open=True)] = 1000  # sampled realisations per nominal task
+    object_mass: Annotated[Float, In(0, LIMITS["object_mass"][1])] = 1.0
     wrench_std: Annotated[list[NonNegFloat], Field(min_length=6, max_length=6)] = [1.0, 1.0, 1.0, 0.1, 0.1, 0.1]
-    position_std: Annotated[Float, Field(ge=0, le=LIMITS["size"][1])] = 0.05
-    orientation_std_deg: Annotated[Float, Field(ge=0, le=90, allow_inf_nan=False)] = 2.0
-    sigma: Annotated[list[Annotated[Float, Field(ge=LIMITS["weight"][0], le=LIMITS["weight"][1])]], Field(min_length=6, max_length=6)] = [1.0] * 6
+    position_std: Annotated[Float, In(0, LIMITS["size"][1])] = 0.05
+    orientation_std_deg: Annotated[Float, In(0, 90)] = 2.0
+    sigma: Annotated[list[Annotated[Float, In(LIMITS["weight"][0], LIMITS["weight"][1])]], Field(min_length=6, max_length=6)] = [1.0] * 6
     orientation_heuristic: Bool = False
     single_pose: SinglePose = SinglePose()
     pick_and_place: PickAndPlace = PickAndPlace()
@@ -104,17 +114,17 @@ class Planning(_Table):
     planners: Annotated[list[Literal["naive", "optimal"]], Field(min_length=1), AfterValidator(_distinct)] = ["naive", "optimal"]
     formulation: Literal["fast", "paper"] = "fast"
     quality: Literal["unit", "limit-surface"] = "unit"
-    confidence: Annotated[Float, Field(gt=0.5, lt=1.0)] = 0.95
+    confidence: Annotated[Float, In(0.5, 1.0, lo_open=True, hi_open=True)] = 0.95
     solver: Literal["highs", "scip"] = "highs"
-    time_limit: Annotated[Float, Field(gt=0, le=86_400, allow_inf_nan=False)] = 120.0
+    time_limit: Annotated[Float, In(0, 86_400, lo_open=True)] = 120.0
     cache: Bool = True
     # worker processes planning a run's stances in parallel ("auto": one per CPU core; 1: in the
     # evaluating process). Execution only: the plans do not depend on it.
-    workers: Literal["auto"] | Annotated[Int, Field(ge=1, le=1024)] = "auto"
+    workers: Literal["auto"] | Annotated[Int, In(1, 1024)] = "auto"
 
 
 class Evaluation(_Table):
-    chunk_size: Annotated[Int, Field(gt=0, le=10_000_000)] = 65536
+    chunk_size: Annotated[Int, In(0, 10_000_000, lo_open=True)] = 65536
     dtype: Literal["auto", "float32", "float64"] = "auto"  # auto: float64 on CPU, float32 on GPU
     strength: Literal["limit-surface", "constant"] = "limit-surface"  # constant: mean t_max, stdev t_max/5
     cone_check: Bool = True
@@ -124,7 +134,7 @@ class Evaluation(_Table):
     # float32 runs only: trials decided within this many N (Nm) of a boundary (wrench margin,
     # tension vs strength), near a cone edge, or whose phase 1 ran out of iterations are
     # re-checked in float64, so float32 outcomes match the float64 reference; 0 disables it.
-    refine_band: Annotated[Float, Field(ge=0, le=1e3, allow_inf_nan=False)] = 1e-2
+    refine_band: Annotated[Float, In(0, 1e3)] = 1e-2
 
 
 class Physics(_Table):
@@ -133,27 +143,27 @@ class Physics(_Table):
     physics_hz / control_hz must be an integer)."""
 
     enabled: Bool = False
-    max_trials: Annotated[Int, Field(gt=0, le=10_000_000)] = 1024
-    duration: Annotated[Float, Field(gt=0, le=3600, allow_inf_nan=False)] = 10.0
-    physics_hz: Annotated[Float, Field(gt=0, le=100_000, allow_inf_nan=False)] = 240.0
-    control_hz: Annotated[Float, Field(gt=0, le=10_000, allow_inf_nan=False)] = 60.0
-    impulse_count: Annotated[Int, Field(ge=0, le=1000)] = 2
+    max_trials: Annotated[Int, In(0, 10_000_000, lo_open=True)] = 1024
+    duration: Annotated[Float, In(0, 3600, lo_open=True)] = 10.0
+    physics_hz: Annotated[Float, In(0, 100_000, lo_open=True)] = 240.0
+    control_hz: Annotated[Float, In(0, 10_000, lo_open=True)] = 60.0
+    impulse_count: Annotated[Int, In(0, 1000)] = 2
     impulse_force: NonNegFloat = 3.0  # linear impulse per push, N s (3 N s = 0.3 m/s on the 10 kg body)
     impulse_torque: NonNegFloat = 0.3  # angular impulse per push, N m s
     vibration_force_std: NonNegFloat = 1.0  # band-limited vibration, stationary stdev per axis, N
     vibration_torque_std: NonNegFloat = 0.1  # Nm
     vibration_bandwidth: PositiveFloat = 2.0  # Hz
     position_tolerance: PositiveFloat = 0.05  # m
-    orientation_tolerance_deg: Annotated[Float, Field(gt=0, le=180, allow_inf_nan=False)] = 5.0
+    orientation_tolerance_deg: Annotated[Float, In(0, 180, lo_open=True)] = 5.0
     settle_time: PositiveFloat = 2.0  # s
     dwell_time: NonNegFloat = 1.0  # s at each pose of a multi-pose task
     move_time: PositiveFloat = 4.0  # s between poses
-    chunk_size: Annotated[Int, Field(gt=0, le=10_000_000)] = 4096
+    chunk_size: Annotated[Int, In(0, 10_000_000, lo_open=True)] = 4096
 
 
 class Config(_Table):
     name: Annotated[str, Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9_.\-]+$")] = "rbmc"
-    seed: Annotated[Int, Field(ge=0, le=2**31 - 1)] = 0
+    seed: Annotated[Int, In(0, 2**31 - 1)] = 0
     output: str = "runs/default"
     caves: Caves = Caves()
     robot: RobotConfig = RobotConfig()
