@@ -11,7 +11,10 @@ from rbmc.errors import InputError
 def add_parser(subparsers):
     help_ = "compute the manipulation-workspace volumes of naive vs optimal stances (paper Fig. 6)"
     p = subparsers.add_parser("workspace", help=help_, description=help_ + ".")
-    p.add_argument("config", help="workspace-study config, TOML (e.g. configs/paper/fig6.toml)")
+    p.add_argument("config", help="an rbmc config with a [workspace] section, TOML (e.g. configs/paper/fig6.toml)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                   help="override a config value, e.g. --set workspace.samples=100000 or "
+                        "--set 'workspace.metrics=[\"ball_radius\"]' (repeatable)")
     p.add_argument("--json", metavar="FILE", help="also write the study's records and summary to this JSON file")
     p.add_argument("--quiet", action="store_true", help="print only the table, no progress lines")
     p.set_defaults(func=run)
@@ -22,11 +25,11 @@ def run(args) -> int:
 
     # Entry point, not library: the boom margin's barrier path needs float64 (see shoulder.py).
     jax.config.update("jax_enable_x64", True)
-    from rbmc.workspace.study import format_table, load_config, run_study
+    from rbmc.workspace.study import format_table, load_study, run_study
 
     if args.json and os.path.isdir(args.json):  # before hours of work
         raise InputError(f"--json {args.json!r}: is a directory, expected a file path")
-    cfg = load_config(args.config)
+    cfg = load_study(args.config, args.overrides)
     log = (lambda *a, **k: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
     result = run_study(cfg, log=log)
     print(format_table(result))

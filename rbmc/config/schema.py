@@ -8,7 +8,7 @@ from typing import Annotated, Literal
 
 from functools import partial
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PlainValidator, Strict, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PlainValidator, Strict, model_serializer, model_validator
 
 from rbmc._validate import LIMITS, check_flag, check_range
 
@@ -161,6 +161,55 @@ class Physics(_Table):
     chunk_size: Annotated[Int, In(0, 10_000_000, lo_open=True)] = 4096
 
 
+class Grid(_Table):
+    """The grid of body positions (identity orientation) a workspace is evaluated on."""
+
+    spacing: Annotated[Float, In(0.05, 20)] = 1.0  # m
+    limits: Annotated[list[Annotated[list[Length], Field(min_length=2, max_length=2)]],
+                      Field(min_length=3, max_length=3)] = [[-10.0, 10.0]] * 3  # [lo, hi] per axis, m
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if any(lo >= hi for lo, hi in self.limits):
+            raise ValueError(f"workspace.grid.limits: expected 3 [lo, hi] pairs with lo < hi, got {self.limits!r}")
+        return self
+
+
+class Variant(_Table):
+    """One filter set of a workspace study (rbmc.workspace.WorkspaceOptions)."""
+
+    name: Annotated[str, Field(min_length=1, max_length=200)]
+    cone: Bool = False  # every boom inside its cone at the displaced pose
+    cave: Literal["body", "center", "off"] = "center"  # body box / body centre inside the cave, or no check
+    max_reach: Annotated[Float, In(0, LIMITS["size"][1], lo_open=True)] | None = None  # longest boom, m
+
+
+#: Quality metrics a workspace study can report at the task pose (rbmc.workspace.quality).
+METRICS = ("ball_radius", "task_polytope", "ellipsoid", "min_singular_value")
+
+
+class WorkspaceStudy(_Table):
+    """``rbmc workspace CONFIG`` (paper Fig. 6): the workspace of each planned stance of each cave,
+    per morphology and filter variant. It reads [caves], [robot] and [planning] of the same config
+    (the hold-against-gravity task at the origin; [tasks], [evaluation], [physics] are not used)."""
+
+    grid: Grid = Grid()
+    variants: Annotated[list[Variant], Field(min_length=1), AfterValidator(lambda v: _distinct_names(v))] = [
+        Variant(name="paper")]
+    cache_dir: Annotated[str, Field(min_length=1)] | None = None  # stance-plan cache folder (with planning.cache)
+    # Monte-Carlo volume (rbmc.workspace.sample_volume) beside the grid's, per workspace: uniform
+    # positions in the grid box, seeded by the cave seed; 0: off.
+    samples: Annotated[Int, In(0, 10_000_000)] = 0
+    metrics: Annotated[list[Literal[METRICS]], AfterValidator(_distinct)] = []
+    metric_length: Annotated[Float, In(1e-6, LIMITS["size"][1])] = 1.0  # m: torques / L (ball radius, sigma_min)
+
+
+def _distinct_names(variants: list) -> list:
+    if len({v.name for v in variants}) != len(variants):
+        raise ValueError("variant names must be unique")
+    return variants
+
+
 class Config(_Table):
     name: Annotated[str, Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9_.\-]+$")] = "rbmc"
     seed: Annotated[Int, In(0, 2**31 - 1)] = 0
@@ -172,6 +221,16 @@ class Config(_Table):
     evaluation: Evaluation = Evaluation()
     physics: Physics = Physics()
     sweep: dict[str, Annotated[list, Field(min_length=1)]] = Field(default_factory=dict)
+    workspace: WorkspaceStudy | None = None  # the [workspace] study section (rbmc workspace)
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        # A config without a [workspace] section dumps (and so hashes, rbmc.mc.run.cell_hash) as
+        # before the section existed.
+        data = handler(self)
+        if self.workspace is None:
+            data.pop("workspace", None)
+        return data
 
     @property
     def cone_half_angle(self) -> float:
