@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rbmc._validate import bounded, directions, number, quantity
+from rbmc._validate import bounded, directions, flag, number, quantity
 from rbmc.errors import InputError
 from rbmc.models.robot import Robot
 from rbmc.rotations import axis_angle_to_quat, quat_multiply
@@ -85,8 +85,7 @@ class Task:
         if self.orientation_error is not None:
             set_("orientation_error", number("task.orientation_error", self.orientation_error, lo=0.0, hi=math.pi,
                                              unit="rad"))
-        if not isinstance(self.orientation_heuristic, (bool, np.bool_)):
-            raise InputError(f"task.orientation_heuristic: expected true or false, got {self.orientation_heuristic!r}")
+        flag("task.orientation_heuristic", self.orientation_heuristic)  # the one strict bool rule
         try:
             set_("family", TaskFamily(self.family))
         except ValueError:

@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rbmc._validate import finite_array, integer, number
+from rbmc._validate import finite_array, flag, integer, number
 from rbmc.errors import InputError
 from rbmc.models import Cave, Morphology, Robot
 from rbmc.rotations import quat_to_matrix
@@ -64,6 +64,9 @@ class WorkspaceOptions:
     chunk: int = 16384
 
     def __post_init__(self):
+        # A public API (experiments and tests build options directly): checked by rbmc._validate's
+        # rules, the ones the config schema's [workspace] section uses.
+        flag("options.cone", self.cone)
         if self.max_reach is not None:
             object.__setattr__(self, "max_reach", number("options.max_reach", self.max_reach, lo=0.0, lo_open=True))
         if self.cave not in CAVE_CHECKS:

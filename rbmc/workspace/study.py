@@ -14,22 +14,22 @@ import os
 
 import numpy as np
 
-from rbmc.config import Config, load_config
+from rbmc.config import Config, ConfigError, load_config
 from rbmc.config.schema import WorkspaceStudy
-from rbmc.errors import InputError
 from rbmc.models import hold_task
 from rbmc.workspace.core import WorkspaceOptions, sample_volume, workspace
 
 
 def load_study(path, overrides: list[str] | None = None) -> Config:
     """Read and validate a workspace-study config (``rbmc.config.load_config``, ``key=value``
-    overrides included); a config without a [workspace] section gets its defaults. InputError
+    overrides included); a config without a [workspace] section gets its defaults. ConfigError
     (one line naming the key) on bad input."""
     cfg = load_config(path, overrides)
+    src = os.fspath(path)
     if cfg.sweep:
-        raise InputError(f"sweep: rbmc workspace does not expand sweep axes, got {sorted(cfg.sweep)}")
+        raise ConfigError(f"{src}: sweep: rbmc workspace does not expand sweep axes, got {sorted(cfg.sweep)}")
     if cfg.caves.sites < cfg.robot.n_booms:
-        raise InputError(f"caves.sites: {cfg.caves.sites} sites cannot hold robot.n_booms = {cfg.robot.n_booms} "
+        raise ConfigError(f"{src}: caves.sites: {cfg.caves.sites} sites cannot hold robot.n_booms = {cfg.robot.n_booms} "
                          f"booms; allowed range [{cfg.robot.n_booms}, 10000]")
     return cfg if cfg.workspace is not None else cfg.model_copy(update={"workspace": WorkspaceStudy()})
 

@@ -298,12 +298,13 @@ def _workspace_toml(tmp_path, text):
 @pytest.mark.parametrize("text,needle", [
     ("[robot]\nmass = true\n", "robot.mass"), ('[robot]\nt_max = "30"\n', "robot.t_max"),
     ("[robot]\nt_max = 1e300\n", "robot.t_max"), ("[robot]\nmass = 1e-300\n", "robot.mass"),
-    ("[planner]\ntime_limit = true\n", "planner.time_limit"), ("caves = 5\n", "caves"),
-    ('[grid]\nlimits = [["-1", "1"], [-1, 1], [-1, 1]]\n', "grid.limits"), ("[grid]\nlimits = [[-1e160, 1], [-1, 1], [-1, 1]]\n", "grid.limits"),
-    ("variants = 5\n", "variants"), ("[caves]\nsites = true\n", "caves.sites"),
+    ("[planning]\ntime_limit = true\n", "planning.time_limit"), ("caves = 5\n", "caves"),
+    ('[workspace.grid]\nlimits = [["-1", "1"], [-1, 1], [-1, 1]]\n', "grid.limits"),
+    ("[workspace.grid]\nlimits = [[-1e160, 1], [-1, 1], [-1, 1]]\n", "grid.limits"),
+    ("[workspace]\nvariants = 5\n", "variants"), ("[caves]\nsites = true\n", "caves.sites"),
 ])
 def test_workspace_study_config_rejects_booleans_strings_and_extremes(tmp_path, text, needle):
-    from rbmc.workspace.study import load_config as load_study
+    from rbmc.workspace.study import load_study
 
     with pytest.raises(InputError, match=needle):
         load_study(_workspace_toml(tmp_path, text))
