@@ -50,7 +50,7 @@ import uuid
 
 import rbmc
 from rbmc.config import Config
-from rbmc.errors import InputError
+from rbmc._validate import integer, number
 from rbmc.mc.planning import plan_inputs_digests
 from rbmc.mc.run import CellJob, finished, opened, run_cell, write_top
 from rbmc.results import RESULTS_FORMAT, SEAL, write_json
@@ -309,10 +309,9 @@ def run_ray(cfg: Config, output: str | None = None, *, address: str | None = Non
       _driver_identity: testing only: the identity the tasks compare theirs with, in place of
         ``code_identity()`` (as if the driver ran other code).
     """
-    if not isinstance(max_retries, int) or max_retries < 0:
-        raise InputError(f"max_retries: {max_retries!r} must be an integer >= 0")
-    if gpus_per_cell is not None and not (0 <= gpus_per_cell <= 64):
-        raise InputError(f"gpus_per_cell: {gpus_per_cell!r} must be in [0, 64]")
+    max_retries = integer("max_retries", max_retries, lo=0)  # True is not 1 (rbmc._validate's rules)
+    if gpus_per_cell is not None:
+        gpus_per_cell = number("gpus_per_cell", gpus_per_cell, lo=0, hi=64)
     ray = _import_ray()
     with opened(cfg, output, overwrite=overwrite) as (out, jobs, done, _):
         return _drive(ray, cfg, out, jobs, done, address, log, max_retries, gpus_per_cell, _fault_dir, _unshared,

@@ -217,16 +217,19 @@ INPUT_RANGES = {"G": (-1e6, 1e6), "w": (-1e15, 1e15), "upper": (0.0, 1e9), "mu":
 
 
 def _check_range(name: str, xv: np.ndarray) -> None:
+    """Finite, and the smallest and largest entry inside ``INPUT_RANGES[name]`` by rbmc's one range
+    rule (``rbmc._validate.check_range``; upper and shoulder >= 0: 0 marks a detached boom)."""
+    from rbmc._validate import check_range
+
     if not np.all(np.isfinite(xv)):
         raise InputError(f"{name}: must be finite (no NaN or Inf)")
-    if name in ("upper", "shoulder") and xv.size and xv.min() < 0:
-        raise InputError(f"{name}: must be >= 0 (0 marks a detached boom), got min {xv.min()}")
-    if name == "sigma" and xv.size and xv.min() <= 0:
-        raise InputError(f"{name}: must be > 0, got min {xv.min()}")
     lo, hi = INPUT_RANGES[name]
-    if xv.size and (xv.min() < lo or xv.max() > hi):
-        worst = xv.min() if xv.min() < lo else xv.max()
-        raise InputError(f"{name}: {float(worst):g} is outside the allowed range [{lo:g}, {hi:g}]")
+    if xv.size:
+        try:
+            for worst in (float(xv.min()), float(xv.max())):
+                check_range(worst, lo=lo, hi=hi)
+        except InputError as e:
+            raise InputError(f"{name}: {e}") from None
 
 
 def _prepare(G, w, upper, mu, sigma, shoulder, need_objective: bool):
