@@ -5,8 +5,8 @@
 
 For each stage program of ``rbmc.mc.evaluator`` (sampling, geometry, tensions; cables and booms;
 the single-pose task (1 step) and pick-and-place (4 steps)), built from the evaluator's own stage
-inputs (``_Batch.task_arrays`` / ``group_arrays`` of one tiny planned cell of the default config,
-a chunk of ``--chunk // steps`` trials, as ``_Batch._evaluate`` makes them), it measures:
+inputs (``rbmc.mc.batch.Batch.arrays`` of one tiny planned cell of the default config, a chunk of
+``--chunk // steps`` trials, as ``evaluate_planned`` makes them), it measures:
 
 - ``lower_s``: trace + lower (``jax.jit(f).lower(*args)``);
 - ``compile_s``: XLA compile of the lowered module (``.compile()``);
@@ -21,7 +21,7 @@ compiled first, so that XLA's one-time start-up is not charged to the first stag
 run once after compiling, to give the next stage real inputs. ``--label`` names the code measured
 (e.g. "before" / "after"); results of other labels already in ``--out`` are kept, so the same
 script run on two source trees leaves both in one file. The float64 re-check of float32 runs
-(``_Batch._refine``) compiles the float64 programs again at chunks of 256-4096; not measured here.
+(``evaluator._refine``) compiles the float64 programs again at chunks of 256-4096; not measured here.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ jax.config.update("jax_enable_x64", True)  # float64 programs; float32 ones take
 import numpy as np  # noqa: E402
 
 from rbmc.config import load_config  # noqa: E402
-from rbmc.mc import evaluator  # noqa: E402
+from rbmc.mc import batch as mc_batch  # noqa: E402
 from rbmc.mc.devices import Placement  # noqa: E402
 from rbmc.mc.planning import plan_cell  # noqa: E402
 from rbmc.mc.programs import ProgramCache  # noqa: E402
@@ -86,38 +86,34 @@ def measure(name: str, fn, static: tuple, args: tuple) -> tuple[dict, object]:
 
 def stage_rows(cell, dtype_name: str, chunk: int) -> list[dict]:
     placement = Placement.create(False)
-    batch = evaluator._Batch([cell], dtype_name, placement, ProgramCache(), NullProgress(), evaluator.capacity_of([cell]))
-    rows = []
-    for family in cell.cfg.tasks.families:
-        tasks_h, slot = batch.task_arrays([0], family, batch.dtype)
-        n_steps = tasks_h.positions.shape[1]
+    batch = mc_batch.Batch([cell], dtype_name, placement, ProgramCache(), NullProgress(), mc_batch.capacity_of([cell]))
+    rows, sampled = [], {}
+    for block in batch.blocks():
+        family, morphology = block.family, block.morphology
+        if not block.entries:
+            raise SystemExit(f"bench_compile: no evaluable stance for {family}; change CELL")
+        data = batch.arrays(block, batch.dtype, refine=False)
+        n_steps = data.n_steps
         per_chunk = placement.round(max(1, chunk // n_steps))
-        samples = None
-        for morphology in cell.cfg.robot.morphologies:
-            entries = [(0, ci, ti, plan) for (ci, fam, ti, pl), plan in cell.plans.items()
-                       if fam == family and plan.status in evaluator.EVALUABLE]
-            if not entries:
-                raise SystemExit(f"bench_compile: no evaluable stance for {family}; change CELL")
-            groups = placement.replicate(batch.group_arrays(entries, slot, morphology, batch.dtype, refine=False))
-            tasks = placement.replicate(tasks_h)
-            gi = placement.shard(np.zeros(per_chunk, np.int32))
-            tj = placement.shard(np.arange(per_chunk, dtype=np.int32) % cell.cfg.tasks.trials)
-            tag = f"[{family}, {dtype_name}, {per_chunk} x {n_steps}]"
-            dtype = groups.sites.dtype.type
-            n_booms = groups.sites.shape[1]
-            if samples is None:  # sampling does not depend on the morphology
-                row, samples = measure(f"sampling{tag}", evaluator._sample, (n_booms, dtype),
-                                       (tasks, groups.task, gi, tj))
-                rows.append(dict(row, stage="sampling", family=family, morphology=None, dtype=dtype_name,
-                                 trials=per_chunk, steps=n_steps))
-            row, geo = measure(f"geometry/{morphology}{tag}", evaluator._geometry, (morphology,),
-                               (groups, gi, samples))
-            rows.append(dict(row, stage="geometry", family=family, morphology=morphology, dtype=dtype_name,
+        gi = placement.shard(np.zeros(per_chunk, np.int32))
+        tj = placement.shard(np.arange(per_chunk, dtype=np.int32) % cell.cfg.tasks.trials)
+        tag = f"[{family}, {dtype_name}, {per_chunk} x {n_steps}]"
+        groups, tasks = data.groups, data.tasks
+        dtype = groups.sites.dtype.type
+        n_booms = groups.sites.shape[1]
+        if family not in sampled:  # sampling does not depend on the morphology: once per family
+            row, sampled[family] = measure(f"sampling{tag}", mc_batch._sample, (n_booms, dtype),
+                                           (tasks, groups.task, gi, tj))
+            rows.append(dict(row, stage="sampling", family=family, morphology=None, dtype=dtype_name,
                              trials=per_chunk, steps=n_steps))
-            row, _ = measure(f"tensions/{morphology}{tag}", evaluator._tensions, (morphology,),
-                             (groups, gi, geo, samples))
-            rows.append(dict(row, stage="tensions", family=family, morphology=morphology, dtype=dtype_name,
-                             trials=per_chunk, steps=n_steps))
+        samples = sampled[family]
+        row, geo = measure(f"geometry/{morphology}{tag}", mc_batch._geometry, (morphology,), (groups, gi, samples))
+        rows.append(dict(row, stage="geometry", family=family, morphology=morphology, dtype=dtype_name,
+                         trials=per_chunk, steps=n_steps))
+        row, _ = measure(f"tensions/{morphology}{tag}", mc_batch._tensions, (morphology,),
+                         (groups, gi, geo, samples))
+        rows.append(dict(row, stage="tensions", family=family, morphology=morphology, dtype=dtype_name,
+                         trials=per_chunk, steps=n_steps))
     return rows
 
 

@@ -37,6 +37,8 @@ from rbmc.mc.run import run
 cfg = load_config(sys.argv[1], json.loads(sys.argv[3]))
 out = sys.argv[2]
 t_imports = time.perf_counter() - t0
+from rbmc.mc.programs import enable_compilation_cache
+enable_compilation_cache()  # the entry point's choice (the library leaves it alone)
 t = time.perf_counter()
 top = run(cfg, out, progress=False, log=lambda m: None)
 wall = time.perf_counter() - t

@@ -48,7 +48,9 @@ def child(args) -> None:
 
     jax.config.update("jax_enable_x64", True)
     from rbmc.mc.evaluator import evaluate_cell
-    from rbmc.mc.programs import persistent_cache_counts
+    from rbmc.mc.programs import enable_compilation_cache, persistent_cache_counts
+
+    enable_compilation_cache()  # the entry point's choice (the library leaves it alone)
 
     cfg, _ = _config(args)
     t_imports = time.perf_counter() - t_start

@@ -67,8 +67,10 @@ def child(args) -> None:
 
     jax.config.update("jax_enable_x64", True)
     from rbmc.config import load_config
-    from rbmc.mc.programs import persistent_cache_counts
+    from rbmc.mc.programs import enable_compilation_cache, persistent_cache_counts
     from rbmc.mc.run import run
+
+    enable_compilation_cache()  # the entry point's choice (the library leaves it alone)
 
     quiet = lambda m: None  # noqa: E731
     mode, out = args.child, args.work

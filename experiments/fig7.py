@@ -19,7 +19,6 @@ Each run directory (runs/fig7/<variant>, runs/fig7/sensitivity/<setting>) is an 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import time
 
@@ -30,7 +29,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 import rbmc  # noqa: E402
 from rbmc.config import load_config  # noqa: E402
-from rbmc.mc.run import opened, run_cell, write_top  # noqa: E402
+from rbmc.mc.programs import enable_compilation_cache  # noqa: E402
+from rbmc.mc.run import cell_name, run  # noqa: E402
 from rbmc.results import provenance, read_json, write_json  # noqa: E402
 from rbmc.results.summary import wilson  # noqa: E402
 
@@ -77,22 +77,19 @@ MIN_FEASIBLE = 100  # claim (d): geometrically feasible trials a group needs for
 
 
 def run_one(cfg, out: str, cache_dir: str, log=print) -> dict:
-    """Evaluate the (single-cell) config into ``out`` with the shared stance cache; keep a finished
-    cell. Returns the cell summary plus what was measured about the run."""
+    """``rbmc run`` of the (single-cell) config into ``out`` with the shared stance cache (a
+    finished cell is kept). Returns the cell summary plus what was measured about the run."""
     load0 = os.getloadavg()
     t0 = time.perf_counter()
-    with opened(cfg, out) as (out, jobs, done, _):  # claimed and locked like any `rbmc run`
-        (job,) = jobs
-        job = dataclasses.replace(job, cache_dir=cache_dir)
-        summary = done.get(job.name)
-        reused = summary is not None
-        if summary is None:
-            summary = run_cell(job, progress=False, log=log)
-        write_top(out, cfg, [summary], 1)
+    timings_path = os.path.join(out, "cells", cell_name(0), "timings.json")
+    before = os.stat(timings_path).st_mtime_ns if os.path.exists(timings_path) else None
+    top = run(cfg, out, progress=False, log=log, stance_cache=cache_dir)
+    (summary,) = top["cells"]
     if summary.get("status") != "done":
         raise RuntimeError(f"{out}: cell failed: {summary.get('error')}")
-    timings = read_json(os.path.join(job.cell_dir, "timings.json"))
-    return {"summary": summary, "run_dir": os.path.relpath(out, ROOT), "reused_finished_cell": reused,
+    timings = read_json(timings_path)
+    return {"summary": summary, "run_dir": os.path.relpath(os.path.abspath(out), ROOT),
+            "reused_finished_cell": os.stat(timings_path).st_mtime_ns == before,
             "wall_s": round(time.perf_counter() - t0, 2), "load_average_start": [round(x, 2) for x in load0],
             "load_average_end": [round(x, 2) for x in os.getloadavg()], "dtype": timings["dtype"],
             "device": timings["device"], "cell_timings_s": {k: round(v, 2) for k, v in timings["timings_s"].items()}}
@@ -340,6 +337,7 @@ def main() -> None:
     if args.report_only:
         report_only(args.results)
         return
+    enable_compilation_cache()
     log = lambda msg: print(msg, flush=True)  # noqa: E731
     os.makedirs(args.results, exist_ok=True)
     t0 = time.perf_counter()

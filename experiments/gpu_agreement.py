@@ -24,6 +24,7 @@ import numpy as np
 from rbmc.config import load_config
 from rbmc.mc.devices import Placement
 from rbmc.mc.evaluator import evaluate_cell
+from rbmc.mc.programs import enable_compilation_cache
 from rbmc.results.provenance import provenance
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -39,6 +40,7 @@ def main() -> None:
     ap.add_argument("--out", default=None, help="JSON path (default: results/bench/agreement-<device>.json)")
     args = ap.parse_args()
     jax.config.update("jax_enable_x64", True)
+    enable_compilation_cache()  # the entry point's choice (the library leaves it alone)
     cache = args.cache_dir or tempfile.mkdtemp(prefix="rbmc-agree-")
     base = args.overrides + ["evaluation.progress=false", f"tasks.trials={args.trials}"]
     cpu = jax.devices("cpu")[0]

@@ -44,7 +44,10 @@ def run(args) -> int:
 
             top = run_ray(cfg, output, address=args.address, log=_log, overwrite=args.overwrite)
         else:
+            from rbmc.mc.programs import enable_compilation_cache
             from rbmc.mc.run import run as run_local
+
+            enable_compilation_cache()  # the CLI's choice (RBMC_JAX_CACHE), not the library's
 
             if args.no_progress or not cfg.evaluation.progress:
                 top = run_local(cfg, output, progress=False, log=_log, overwrite=args.overwrite)

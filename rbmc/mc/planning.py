@@ -140,13 +140,12 @@ def resolve_workers(workers: int | str, n_jobs: int) -> int:
     return max(1, min(int(workers), n_jobs))
 
 
-def _worker_init(x64: bool) -> None:
+def _worker_init() -> None:
     import jax
 
-    jax.config.update("jax_enable_x64", x64)  # as the parent has it (the plans do not depend on it)
     # The planner's few array ops run on the CPU: on a GPU machine every worker would otherwise
     # start a CUDA backend and preallocate 75 % of the GPU's memory (JAX's default), which the
-    # evaluating parent holds already.
+    # evaluating parent holds already. (A worker is a process of its own: this is its entry.)
     jax.config.update("jax_platforms", "cpu")
 
 
@@ -189,7 +188,7 @@ class StancePlanner:
     or the exception that stopped it)]; [] once all cells were returned."""
 
     def __init__(self, cells: list[tuple[object, Config]], cache_dir: str | None, workers: int | str = "auto",
-                 progress: Progress | None = None, x64: bool = False):
+                 progress: Progress | None = None):
         self.started = time.perf_counter()
         self.cells = list(cells)
         self.cache_dir = cache_dir
@@ -215,8 +214,7 @@ class StancePlanner:
         self._broken = False  # a worker died: the pool takes no more jobs, the rest is planned here
         if self.workers > 1:
             ctx = multiprocessing.get_context("spawn")
-            self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_worker_init,
-                                                initargs=(x64,))
+            self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_worker_init)
             self._submit_all()
 
     def _read_cached(self) -> None:
@@ -357,16 +355,8 @@ def plan_cell(cfg: Config, cache_dir: str | None, progress: Progress | None = No
               workers: int | str = 1) -> PlannedCell:
     """Plan one cell (``StancePlanner`` of one cell; workers 1: in this process). Raises what
     stopped it (e.g. a cave that could not be built)."""
-    with StancePlanner([(0, cfg)], cache_dir, workers, progress, x64=_x64()) as planner:
+    with StancePlanner([(0, cfg)], cache_dir, workers, progress, ) as planner:
         (_, cell), = planner.ready()
     if isinstance(cell, BaseException):
         raise cell
     return cell
-
-
-def _x64() -> bool:
-    import jax
-
-    return bool(jax.config.jax_enable_x64)
-
-

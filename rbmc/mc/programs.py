@@ -90,7 +90,8 @@ class ProgramCache:
 
     @staticmethod
     def _key(name, fn, static, args):
-        return (name, fn, static, jax.tree_util.tree_structure(args),
+        # x64 is part of the signature: the same avals trace to other programs with it on or off
+        return (name, fn, static, bool(jax.config.jax_enable_x64), jax.tree_util.tree_structure(args),
                 tuple(_aval(x) for x in jax.tree_util.tree_leaves(args)))
 
     def has(self, name: str, fn: Callable, static: tuple, args: tuple) -> bool:
@@ -132,7 +133,8 @@ def enable_compilation_cache() -> str | None:
     compilation: every program is written, however quick its compile (a program that is not
     written would be compiled again by the next process). RBMC_JAX_CACHE overrides the folder
     (default ~/.cache/rbmc/jax); RBMC_JAX_CACHE=off disables it. Process-wide JAX state: called
-    by the entry points (the CLI, the run functions), never inside a stage. Returns the folder."""
+    by the entry points (the CLI, Ray workers, the experiments' scripts), never by the library's
+    functions. Returns the folder."""
     folder = os.environ.get("RBMC_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "rbmc", "jax"))
     if folder.lower() in ("", "off", "0", "none"):
         return None

@@ -198,11 +198,11 @@ def _plan_cave(cfg: Config, cave_index: int, out: str, token: str, x64: bool, id
     _check_identity(identity)
     _rendezvous(barrier, "plan")
 
-    from rbmc.mc.evaluator import enable_compilation_cache
+    from rbmc.mc.programs import enable_compilation_cache
     from rbmc.mc.scenario import build_caves, build_robot, build_tasks
     from rbmc.plan.stance import plan_stance
 
-    jax.config.update("jax_enable_x64", x64)  # as evaluate_cell has it while it plans
+    jax.config.update("jax_enable_x64", x64)  # a Ray task is its worker's entry point: as the driver plans
     enable_compilation_cache()
     shared = _visible(out, token)
     cache_dir = os.path.join(out, "stance-cache") if shared else tempfile.mkdtemp(prefix="rbmc-stance-")
@@ -238,9 +238,12 @@ def _evaluate(job: CellJob, out: str, token: str, cache_files: dict[str, bytes],
     """Ray task: run one cell. Returns (summary, files or None, new cache files or None, worker):
     the files come back only when the run directory is not visible here; worker says who ran it
     (host, pid, the rbmc folder it imported)."""
+    from rbmc.mc.programs import enable_compilation_cache
+
     _check_identity(identity)
     _crash_once(fault_dir, job.name)
     _rendezvous(barrier, "cell")
+    enable_compilation_cache()  # a Ray task is an entry point of its worker process
     if _visible(out, token):
         done = finished(job)  # a retried task whose first attempt finished the cell
         if done is not None:

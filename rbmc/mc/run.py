@@ -37,9 +37,8 @@ import numpy as np
 
 import rbmc
 from rbmc.config import Config, expand_sweep
-from rbmc.mc.evaluator import LABELS, CellResult, batch_signature, evaluate_planned, resolve_dtype
+from rbmc.mc.evaluator import LABELS, CellResult, batch_signature, evaluate_planned
 from rbmc.mc.planning import StancePlanner, n_stances, n_tasks, plan_cell
-from rbmc.mc.programs import enable_compilation_cache
 from rbmc.mc.progress import StageLog, as_progress
 from rbmc.mc.rundir import claim, remove_derived
 from rbmc.results import RESULTS_FORMAT, SEAL, provenance, read_json, seal_cell, seal_problem, summarise, write_json, write_parquet
@@ -78,7 +77,8 @@ def config_hash(cfg: Config) -> str:
     return hashlib.sha256(json.dumps(_results_keys(cfg), sort_keys=True).encode()).hexdigest()[:16]
 
 
-def cell_name(index: int, point: dict) -> str:
+def cell_name(index: int) -> str:
+    """A cell's folder name: its position in the sweep (its point is in its config and summary)."""
     return f"cell-{index:04d}"
 
 
@@ -143,20 +143,22 @@ class CellJob:
 
 
 @contextlib.contextmanager
-def opened(cfg: Config, output: str | None = None, *, overwrite: bool = False):
+def opened(cfg: Config, output: str | None = None, *, overwrite: bool = False, stance_cache: str | None = None):
     """Claim the run directory (rbmc.mc.rundir.claim: marker, lock, --overwrite) for the ``with``
     block, store the resolved config, and write the top-level summary of the cells finished so
     far (0 of N for a new run). Yields (out, jobs, done, why): the absolute run directory, every
     sweep cell's CellJob, the summaries of the cells finished earlier by cell name, and why each
-    other cell that has a folder is redone (damaged, unfinished, another config, ...)."""
+    other cell that has a folder is redone (damaged, unfinished, another config, ...).
+    ``stance_cache``: the stance cache folder (default ``<run dir>/stance-cache``)."""
     out = os.path.abspath(output or cfg.output)
+    cache_dir = os.path.abspath(stance_cache) if stance_cache else os.path.join(out, "stance-cache")
     with claim(out, config_hash(cfg), overwrite=overwrite):
         write_json(os.path.join(out, "config.json"), cfg.model_dump(mode="json"))
         jobs = []
         for index, (point, cell_cfg) in enumerate(expand_sweep(cfg)):
-            name = cell_name(index, point)
+            name = cell_name(index)
             jobs.append(CellJob(index, name, point, cell_cfg, cell_hash(cell_cfg), os.path.join(out, "cells", name),
-                                os.path.join(out, "stance-cache")))
+                                cache_dir))
         done, why = {}, {}
         for job in jobs:
             summary, problem = _cell_done(job.cell_dir, job.digest, job.name)
@@ -176,10 +178,11 @@ def finished(job: CellJob) -> dict | None:
 
 
 def run(cfg: Config, output: str | None = None, *, progress: bool | None = None, log=print,
-        overwrite: bool = False) -> dict:
+        overwrite: bool = False, stance_cache: str | None = None) -> dict:
     """Evaluate every sweep cell of ``cfg`` into ``output`` (default cfg.output); return the
     top-level summary. Finished cells with a matching hash and checksums are reused; ``overwrite``
-    replaces a run directory of another config (see rbmc.mc.rundir).
+    replaces a run directory of another config (see rbmc.mc.rundir); ``stance_cache``: a stance
+    cache folder shared with other runs (default: the run directory's own).
 
     The unfinished cells' stances are planned in a process pool (``planning.workers``), and the
     cells are evaluated as their stances become ready: all cells ready at that moment that share a
@@ -187,7 +190,7 @@ def run(cfg: Config, output: str | None = None, *, progress: bool | None = None,
     cell by cell). Each cell's files are written as soon as its batch is done; its summary does not
     depend on the batching."""
     show = cfg.evaluation.progress if progress is None else progress
-    with opened(cfg, output, overwrite=overwrite) as (out, jobs, done, why):
+    with opened(cfg, output, overwrite=overwrite, stance_cache=stance_cache) as (out, jobs, done, why):
         summaries = dict(done)
         todo = []
         for job in jobs:
@@ -208,10 +211,6 @@ def run(cfg: Config, output: str | None = None, *, progress: bool | None = None,
 
 def _evaluate_jobs(cfg: Config, todo: list[CellJob], bar, log):
     """Plan (in parallel) and evaluate the cells of ``todo``; yield (job, summary) as each is written."""
-    x64 = any(resolve_dtype(job.config) == "float64" for job in todo)
-    if x64:
-        jax.config.update("jax_enable_x64", True)  # the float64 reference path needs x64 arrays
-    enable_compilation_cache()
     batch = cfg.evaluation.batch_cells
     # every batch of a signature is padded to the whole run's stance and task counts, so that its
     # programs' shapes do not depend on which cells happen to be ready together
@@ -220,8 +219,7 @@ def _evaluate_jobs(cfg: Config, todo: list[CellJob], bar, log):
         c = job.config
         n = capacity.get(batch_signature(c), (0, 0))
         capacity[batch_signature(c)] = (n[0] + n_stances(c), n[1] + n_tasks(c))
-    with StancePlanner([(job, job.config) for job in todo], todo[0].cache_dir, cfg.planning.workers, bar,
-                       x64=x64) as planner:
+    with StancePlanner([(job, job.config) for job in todo], todo[0].cache_dir, cfg.planning.workers, bar) as planner:
         while ready := planner.ready():
             groups: dict = {}
             for job, cell in ready:
@@ -284,9 +282,6 @@ def run_cell(job: CellJob, *, progress=False, log=print) -> dict:
     "error" and its message (unsealed, so a re-run redoes it), never raised."""
     bar = StageLog(log, prefix=f"  {job.name}") if progress is True else as_progress(progress)
     try:
-        if resolve_dtype(job.config) == "float64":
-            jax.config.update("jax_enable_x64", True)  # the float64 reference path needs x64 arrays
-        enable_compilation_cache()
         started = time.perf_counter()
         cell = plan_cell(job.config, job.cache_dir, bar, workers=1)
         t0 = time.perf_counter()

@@ -170,10 +170,9 @@ def _chunked(fn, chunk, positions, quats, *args, **kw):
 
 
 def _default_dtype(dtype):
-    """float64 when JAX has x64 enabled, else float32 (the library never toggles x64)."""
-    if dtype is not None:
-        return np.dtype(dtype)
-    return np.dtype(np.float64) if jax.config.jax_enable_x64 else np.dtype(np.float32)
+    """float64 unless float32 is asked for: the result never depends on the caller's x64 flag
+    (``check_points`` runs inside ``jax.enable_x64`` of its dtype)."""
+    return np.dtype(np.float64 if dtype is None else dtype)
 
 
 def stance_arrays(robot: Robot, cave: Cave, assignment, upper=None, dtype=None):
@@ -207,11 +206,16 @@ def check_points(robot: Robot, cave: Cave, assignment, positions, quats=None, *,
       wrench: task wrench the booms apply to the body, world, N / Nm (6,); default
         ``robot.weight_wrench`` (hold the body against gravity).
       upper: tension bound per boom, N (n_booms,); default robot.t_max.
-      dtype: float64 or float32; default float64 when JAX x64 is on, else float32.
+      dtype: float64 (default) or float32.
     Returns:
       PointChecks.
     """
     dtype = _default_dtype(dtype)
+    with jax.enable_x64(dtype == np.float64):
+        return _check_points(robot, cave, assignment, positions, quats, wrench, upper, options, dtype)
+
+
+def _check_points(robot, cave, assignment, positions, quats, wrench, upper, options, dtype) -> PointChecks:
     positions = finite_array("positions", positions, (None, 3))
     n = positions.shape[0]
     quats = np.tile(IDENTITY, (n, 1)) if quats is None else finite_array("quats", quats, (n, 4))

@@ -63,7 +63,8 @@ SCRIPT = textwrap.dedent("""
     import json, sys
     from rbmc.config import load_config
     from rbmc.mc.run import run
-    from rbmc.mc.programs import persistent_cache_counts
+    from rbmc.mc.programs import enable_compilation_cache, persistent_cache_counts
+    enable_compilation_cache()  # an entry point's choice, as the CLI makes it
     top = run(load_config(None, json.loads(sys.argv[1])), sys.argv[2], log=lambda *_: None)
     assert top["complete"], top
     print("COUNTS", json.dumps(persistent_cache_counts()))
