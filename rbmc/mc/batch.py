@@ -108,7 +108,7 @@ class Batch:
         self.refine = dtype_name == "float32"
         self.timings = dict.fromkeys(STAGE_TIMES, 0.0)
         self.events: list[dict] = []
-        self.done: list[Block] = []  # blocks whose records are split per cell
+        self.blocks_seen: list[Block] = []  # every block so far, with the records split per cell
         self.n_trials = sum(len(c.plans) * len(c.cfg.robot.morphologies) * c.cfg.tasks.trials for c in cells)
         self.n_booms = cells[0].cfg.robot.n_booms
 
@@ -122,7 +122,9 @@ class Batch:
                 members = [k for k, c in enumerate(cells)
                            if family in c.cfg.tasks.families and morphology in c.cfg.robot.morphologies]
                 if members:
-                    yield self._block(members, family, morphology)
+                    block = self._block(members, family, morphology)
+                    self.blocks_seen.append(block)
+                    yield block
 
     def _block(self, members, family, morphology) -> Block:
         entries, labels, skipped = [], [], {k: [] for k in members}

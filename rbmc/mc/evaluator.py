@@ -159,12 +159,11 @@ def _split_by_cell(batch: Batch, block: Block, data: Data, rec: dict[str, np.nda
                            data.groups, data.tasks, part, block.group_of[rows], batch.dtype, batch.progress)
             batch.timings["physics"] = batch.timings.get("physics", 0.0) + time.perf_counter() - t
         block.parts[k].append(part)
-    batch.done.append(block)
 
 
 def _cell_result(batch: Batch, k: int, cell: PlannedCell) -> CellResult:
     """Cell k's records (its families and morphologies in config order), stances and timings."""
-    parts = {(b.family, b.morphology): _concat(b.parts[k]) for b in batch.done if k in b.parts}
+    parts = {(b.family, b.morphology): _concat(b.parts[k]) for b in batch.blocks_seen if k in b.parts}
     chunks = [parts.get((f, m)) for f in cell.cfg.tasks.families for m in cell.cfg.robot.morphologies]
     chunks = [c for c in chunks if c and c["outcome"].size]
     records = {key: np.concatenate([c[key] for c in chunks]) for key in chunks[0]} if chunks else {}
