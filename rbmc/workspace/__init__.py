@@ -14,8 +14,7 @@ from rbmc.workspace.core import (
     stance_arrays as stance_arrays,
     workspace as workspace,
 )
-from rbmc.workspace.facets import fast_facets as fast_facets
-from rbmc.workspace.shoulder import ShoulderMargin as ShoulderMargin, shoulder_margin as shoulder_margin
+from rbmc.wrench.shoulder import ShoulderMargin as ShoulderMargin, shoulder_margin as shoulder_margin
 from rbmc.workspace.quality import (
     ball_radius as ball_radius,
     ellipsoid_scale as ellipsoid_scale,

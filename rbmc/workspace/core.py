@@ -5,7 +5,7 @@ A pose (p, q) is in the workspace of a stance (site s_i per boom, tension bound 
 wrench w when
   - wrench:  w is in the stance's wrench space at (p, q): the zonotope {G t : 0 <= t <= u} for
     cables (exact facet test), plus the shoulder-torque ball |tau| <= n_booms * shoulder_moment
-    for booms (certified convex test, ``rbmc.workspace.shoulder``);
+    for booms (certified convex test, ``rbmc.wrench.shoulder``);
   - cone:    every boom direction lies in its cone at the displaced pose (optional);
   - reach:   every boom is at most ``max_reach`` long (optional; the original defines 20 m and
     never uses it);
@@ -32,9 +32,7 @@ from rbmc._validate import finite_array, integer, number
 from rbmc.errors import InputError
 from rbmc.models import Cave, Morphology, Robot
 from rbmc.rotations import quat_to_matrix
-from rbmc.wrench import cone_cosines, default_tol, signed_distance, unit_wrenches
-from rbmc.workspace.facets import fast_facets
-from rbmc.workspace.shoulder import shoulder_margin
+from rbmc.wrench import cone_cosines, default_tol, facets, is_degenerate, shoulder_margin, signed_distance, unit_wrenches
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 CAVE_CHECKS = ("body", "center", "off")
@@ -114,11 +112,19 @@ def inside_cylinder(points, center, axis, radius, length):
     return (jnp.sum(radial * radial, axis=-1) <= radius * radius) & (jnp.abs(along) <= 0.5 * length)
 
 
-def _pose_kernel(position, quat, stance, wrench, shoulder, tol, *, cone, reach, cave):
-    """Cheap per-pose tests for one stance (pure JAX, one pose; vmapped by the caller)."""
+def _stance_facets(positions, quats, stance):
+    """Unit wrenches and wrench-space facets of one stance at a batch of poses (B, 3), (B, 4):
+    (facets (batched over B), degenerate (B,), d (B, n, 3), length (B, n)). The facets are built
+    for the whole batch at once (``rbmc.wrench.minors`` is slow under ``jax.vmap``)."""
+    att, _, _, sites, upper, *_ = stance
+    g, d, length = unit_wrenches(att, sites, positions, quats)  # (B, 6, n)
+    gen = g * upper[None, :]
+    return facets(gen), is_degenerate(gen), d, length
+
+
+def _pose_kernel(f, degenerate, d, length, position, quat, stance, wrench, shoulder, tol, *, cone, reach, cave):
+    """Cheap per-pose tests for one stance (pure JAX, one pose and its facets; vmapped by the caller)."""
     att, axes, cos_half, sites, upper, body_size, c_center, c_axis, c_radius, c_length = stance
-    g, d, length = unit_wrenches(att, sites, position, quat)
-    f, degenerate = fast_facets(g * upper[None, :])
     tol_ = default_tol(f) if tol is None else tol
     sd = signed_distance(f, wrench)
     c = f.normals @ wrench
@@ -135,22 +141,18 @@ def _pose_kernel(position, quat, stance, wrench, shoulder, tol, *, cone, reach, 
     return sd, outer, degenerate, cone_ok, reach_ok, cave_ok, tol_
 
 
-def _solve_kernel(position, quat, stance, wrench, shoulder):
-    att, _, _, sites, upper, *_ = stance
-    g, _, _ = unit_wrenches(att, sites, position, quat)
-    f, _ = fast_facets(g * upper[None, :])
-    m = shoulder_margin(f, wrench, shoulder)
-    return m.lower, m.upper
-
-
 @partial(jax.jit, static_argnames=("cone", "reach", "cave"))
 def _pose_batch(positions, quats, stance, wrench, shoulder, tol, *, cone, reach, cave):
-    return jax.vmap(lambda p, q: _pose_kernel(p, q, stance, wrench, shoulder, tol, cone=cone, reach=reach, cave=cave))(positions, quats)
+    f, degenerate, d, length = _stance_facets(positions, quats, stance)
+    return jax.vmap(lambda *a: _pose_kernel(*a, stance, wrench, shoulder, tol, cone=cone, reach=reach, cave=cave))(
+        f, degenerate, d, length, positions, quats)
 
 
 @jax.jit
 def _solve_batch(positions, quats, stance, wrench, shoulder):
-    return jax.vmap(lambda p, q: _solve_kernel(p, q, stance, wrench, shoulder))(positions, quats)
+    f, _, _, _ = _stance_facets(positions, quats, stance)
+    m = jax.vmap(lambda f: shoulder_margin(f, wrench, shoulder))(f)
+    return m.lower, m.upper
 
 
 def _chunked(fn, chunk, positions, quats, *args, **kw):

@@ -26,9 +26,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from rbmc.wrench import polytope_metric, signed_distance
-from rbmc.workspace.facets import fast_facets
-from rbmc.workspace.shoulder import shoulder_margin
+from rbmc.wrench import default_tol, facets, is_degenerate, polytope_metric, ray_extent, shoulder_margin, signed_distance
 
 
 def _scale(length, dtype):
@@ -44,7 +42,7 @@ def ball_radius(generators, w, *, shoulder=0.0, length=1.0):
       length: characteristic length L, m (torques divided by L).
     """
     d = _scale(length, generators.dtype)
-    f, degenerate = fast_facets(generators * d[:, None])
+    f, degenerate = facets(generators * d[:, None]), is_degenerate(generators * d[:, None])
     if isinstance(shoulder, (int, float)) and shoulder == 0:
         r = signed_distance(f, w * d)
     else:
@@ -63,7 +61,7 @@ def ellipsoid_scale(generators, w, shape, *, shoulder=0.0):
     Returns:
       kappa (dimensionless); negative when w is outside (minus the scaled violation).
     """
-    f, degenerate = fast_facets(generators)
+    f, degenerate = facets(generators), is_degenerate(generators)
     weight = 1.0 / jnp.maximum(jnp.linalg.norm(f.normals @ shape, axis=-1), jnp.finfo(generators.dtype).tiny)
     if isinstance(shoulder, (int, float)) and shoulder == 0:
         c = f.normals @ w
@@ -89,20 +87,18 @@ def task_polytope_metric(generators, w, directions, *, shoulder=0.0, n_bisect: i
         {lo - s|a_tau| <= a.w <= hi + s|a_tau|}; the result is a lower bound within
         2^-n_bisect of that bracket.
     """
-    f, degenerate = fast_facets(generators)
+    f, degenerate = facets(generators), is_degenerate(generators)
     if isinstance(shoulder, (int, float)) and shoulder == 0:
         return jnp.where(degenerate, -jnp.inf, polytope_metric(f, w, directions))
     s = jnp.asarray(shoulder, generators.dtype)
     pad = s * jnp.linalg.norm(f.normals[:, 3:], axis=-1)
     outer = f._replace(hi=f.hi + pad, lo=f.lo - pad)
-    tol = 64.0 * jnp.finfo(generators.dtype).eps * jnp.maximum(f.scale, 1.0)
+    tol = default_tol(f)
 
     def inside(x):
         return shoulder_margin(f, x, s).lower >= -tol
 
     def along(e):
-        from rbmc.wrench import ray_extent
-
         hi0 = ray_extent(outer, w, e)
         hi0 = jnp.where(jnp.isfinite(hi0), hi0, 0.0)
 

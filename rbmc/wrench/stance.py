@@ -5,7 +5,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from rbmc.wrench.geometry import unit_wrenches
-from rbmc.wrench.zonotope import facets, polytope_metric
+from rbmc.wrench.rays import polytope_metric
+from rbmc.wrench.zonotope import facets
 
 
 def stance_metric(attachments, sites, upper, positions, quats, wrenches, directions, *, complete: bool = False):

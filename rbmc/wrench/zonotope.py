@@ -1,4 +1,5 @@
-"""Exact H-description of the L-inf wrench space of eq. (1) and the closed-form tests on it.
+"""Exact H-description of the L-inf wrench space of eq. (1): facets, the rank test, the tolerance,
+membership and signed distance; one implementation for JAX and numpy callers.
 
 With generators g_i = u_i [d_i; r_i x d_i] (u_i = t_max q_i the tension bound of boom i), the wrench
 space is the zonotope Z = {sum_i t_i g_i : 0 <= t_i <= 1}. Every facet normal of a full-dimensional
@@ -17,25 +18,40 @@ subsets of (r - 1) generators plus the (6 - r) complement vectors give the relat
 complement vectors themselves the equalities. It costs C(n + 6, 5) instead of C(n, 5) subsets;
 use ``is_degenerate`` to pick the few instances that need it.
 
-Every function takes leading batch axes itself (see ``_cross5_all`` for why this kernel is not
-written for one stance and vmapped). Wrenches are (force; torque), N and Nm mixed as in the paper.
+One construction for every caller. Each function takes ``xp``, the array namespace: ``jax.numpy``
+(default: the Monte-Carlo kernels, the workspace, the reported stance metric) or ``numpy`` (the
+host-side stance search, which evaluates thousands of candidate stances of changing batch shape
+and must not pay JAX compile times). Both run the same operations in the same order
+(``tests/wrench/test_geometry_xp.py`` holds them equal to 1e-12).
+
+Why Laplace minors and not an SVD: the cofactors come from all k x k minors built level by level
+(``rbmc.wrench.minors``: constant-index gathers and multiply-adds, no LAPACK call). The SVD
+alternative (one SVD per pose; the normal of S from the null space of G restricted to the other
+n - 5 generators) was measured by ``experiments/bench_geometry.py`` (results/bench/geometry-cpu.json):
+on 2 CPU cores, 8 generators, float32 and float64, the minors are faster in every batch size
+measured, and they need no per-instance LAPACK call on a GPU either. Both give the same facets.
+
+Every function takes leading batch axes itself (see ``rbmc.wrench.minors.cross5_all`` for why this
+kernel is not written for one stance and vmapped). Wrenches are (force; torque), N and Nm mixed as
+in the paper.
 """
 
 from __future__ import annotations
 
-import itertools
-from functools import lru_cache
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
-import numpy as np
 
-@lru_cache(maxsize=None)
-def subsets(n: int, k: int = 5) -> np.ndarray:
-    """All k-subsets of range(n), shape (C(n, k), k) int32 (static index table)."""
-    combos = list(itertools.combinations(range(n), k))
-    return np.array(combos, dtype=np.int32).reshape(len(combos), k)
+from rbmc.wrench.minors import cross5_all, subsets
+
+__all__ = ["Facets", "facets", "is_degenerate", "rank_rtol", "default_tol", "signed_distance", "contains", "subsets"]
+
+#: Membership tolerance in machine epsilons of the wrench-space size (``default_tol``).
+TOL_EPS = 64.0
+#: Relative singular-value threshold of the rank test in machine epsilons (``is_degenerate``).
+RANK_EPS = 1e4
+#: A facet normal is valid when |a_S| of the unit rows exceeds this many machine epsilons.
+VALID_EPS = 1e3
 
 
 class Facets(NamedTuple):
@@ -52,96 +68,46 @@ class Facets(NamedTuple):
     scale: jnp.ndarray
 
 
-@lru_cache(maxsize=None)
-def _minor_tables(n: int):
-    """Index tables for all k x k minors (k = 2..5) of an (n, 6) matrix by Laplace expansion along
-    the first row: minor(R, C) = sum_j (-1)^j M[R[0], C[j]] minor(R[1:], C without C[j]).
-
-    Level 1 is the matrix itself (flattened, index r * 6 + c). Returns, per level k >= 2,
-    (first_row (N_k,), cols (N_k, k), sub (N_k, k)) and the level-5 index of each (5-subset, dropped
-    column j) so that the cross product is a_S[j] = (-1)^j minor5[idx[S, j]]."""
-    prev = {((r,), (c,)): r * 6 + c for r in range(n) for c in range(6)}
-    levels = []
-    for k in range(2, 6):
-        rows = list(itertools.combinations(range(n), k))
-        cols = list(itertools.combinations(range(6), k))
-        index, first, colidx, sub = {}, [], [], []
-        for R in rows:
-            for C in cols:
-                index[(R, C)] = len(first)
-                first.append(R[0])
-                colidx.append(C)
-                sub.append([prev[(R[1:], C[:j] + C[j + 1:])] for j in range(k)])
-        levels.append((np.array(first, np.int32), np.array(colidx, np.int32), np.array(sub, np.int32)))
-        prev = index
-    five = [[prev[(S, tuple(c for c in range(6) if c != j))] for j in range(6)]
-            for S in itertools.combinations(range(n), 5)]
-    return levels, np.array(five, np.int32)
+def rank_rtol(dtype) -> float:
+    """Default relative singular-value threshold of the rank test: 1e4 machine epsilons of dtype."""
+    return float(RANK_EPS * jnp.finfo(dtype).eps)
 
 
-_ALTERNATING = (1.0, -1.0, 1.0, -1.0, 1.0, -1.0)
-
-
-def _cross5_all(m):
-    """Generalised cross products of every 5-subset of the rows of m (..., n, 6) -> (..., C(n, 5), 6),
-    in the order of ``subsets(n)``.
-
-    Built from all minors level by level (constant-index row gathers and multiply-adds only, no LU).
-    The batch is moved to the trailing axis so each gather copies contiguous rows: measured on 2 CPU
-    cores this is ~37x faster than the same code under ``jax.vmap`` (whose batched gathers are scalar
-    loops), which is why this kernel takes leading batch axes itself instead of being vmapped."""
-    n = m.shape[-2]
-    batch = m.shape[:-2]
-    levels, five = _minor_tables(n)
-    flat = jnp.moveaxis(m.reshape((-1, n * 6)), 0, -1)  # (n * 6, B)
-    minors = flat
-    for first, cols, sub in levels:
-        acc = 0.0
-        for j in range(cols.shape[1]):
-            acc = acc + _ALTERNATING[j] * flat[first * 6 + cols[:, j]] * minors[sub[:, j]]
-        minors = acc
-    out = minors[five.reshape(-1)].reshape(five.shape + minors.shape[1:])  # (C, 6, B)
-    out = out * jnp.asarray(_ALTERNATING, m.dtype)[None, :, None]
-    return jnp.moveaxis(out, -1, 0).reshape(batch + five.shape)
-
-
-def _rank_rtol(dtype) -> float:
-    return float(1e4 * jnp.finfo(dtype).eps)
-
-
-def is_degenerate(generators, rtol: float | None = None):
+def is_degenerate(generators, rtol: float | None = None, *, xp=jnp):
     """True when the generators (..., 6, n) do not span R^6 (relative singular-value test), (...,)."""
-    rtol = _rank_rtol(generators.dtype) if rtol is None else rtol
+    rtol = rank_rtol(generators.dtype) if rtol is None else rtol
     n = generators.shape[-1]
     if n < 6:
-        return jnp.ones(generators.shape[:-2], bool)
-    s = jnp.linalg.svd(generators, compute_uv=False)
-    return s[..., -1] <= rtol * jnp.maximum(s[..., 0], jnp.finfo(generators.dtype).tiny)
+        return xp.ones(generators.shape[:-2], bool)
+    s = xp.linalg.svd(generators, compute_uv=False)
+    return s[..., -1] <= rtol * xp.maximum(s[..., 0], xp.finfo(generators.dtype).tiny)
 
 
-def facets(generators, *, complete: bool = False, rtol: float | None = None) -> Facets:
+def facets(generators, *, complete: bool = False, rtol: float | None = None, xp=jnp) -> Facets:
     """Facet description of Z = generators @ [0, 1]^n, batched over leading axes.
 
     Args:
       generators: (..., 6, n) columns g_i (N / Nm). Zero columns (detached booms) are allowed.
       complete: also handle generators that do not span R^6 (static; see module docstring).
       rtol: relative singular-value threshold of the rank test used when ``complete``.
+      xp: array namespace, ``jax.numpy`` (default) or ``numpy``.
     Returns:
       Facets with m = C(n, 5) rows, or C(n + 6, 5) rows when ``complete``: normals (..., m, 6),
       lo, hi, valid (..., m), scale (...).
     """
-    g = jnp.swapaxes(generators, -1, -2)  # (..., n, 6)
+    g = xp.swapaxes(generators, -1, -2)  # (..., n, 6)
     n = g.shape[-2]
     dtype = g.dtype
-    scale = jnp.sum(jnp.linalg.norm(g, axis=-1), axis=-1)
+    scale = xp.sum(xp.linalg.norm(g, axis=-1), axis=-1)
     if complete:
-        u, s, _ = jnp.linalg.svd(generators, full_matrices=True)
-        s_full = jnp.zeros(generators.shape[:-2] + (6,), dtype).at[..., : s.shape[-1]].set(s)
-        rtol = _rank_rtol(dtype) if rtol is None else rtol
-        tiny = jnp.finfo(dtype).tiny
-        in_complement = s_full <= rtol * jnp.maximum(s_full[..., :1], tiny)
-        comp = jnp.swapaxes(u * in_complement[..., None, :], -1, -2)  # rows: complement basis or zero
-        ext = jnp.concatenate([g, comp], axis=-2)
+        u, s, _ = xp.linalg.svd(generators, full_matrices=True)
+        if s.shape[-1] < 6:  # fewer than 6 generators: the missing singular values are zero
+            s = xp.concatenate([s, xp.zeros(s.shape[:-1] + (6 - s.shape[-1],), dtype)], axis=-1)
+        rtol = rank_rtol(dtype) if rtol is None else rtol
+        tiny = xp.finfo(dtype).tiny
+        in_complement = s <= rtol * xp.maximum(s[..., :1], tiny)
+        comp = xp.swapaxes(u * in_complement[..., None, :], -1, -2)  # rows: complement basis or zero
+        ext = xp.concatenate([g, comp], axis=-2)
     else:
         if n < 5:
             raise ValueError(f"facets: {n} generators cannot span R^6; use complete=True")
@@ -153,78 +119,40 @@ def facets(generators, *, complete: bool = False, rtol: float | None = None) -> 
     # 0 <= 0 . w <= 0, or every facet invalid, called far-outside wrenches inside). Zero rows
     # (detached booms, unused complement slots) stay zero. Dividing by the largest entry first
     # keeps the row norm itself from overflowing (float32 squares overflow above 1.8e19).
-    big = jnp.max(jnp.abs(ext), axis=-1, keepdims=True)
-    unit = ext / jnp.where(big > 0, big, 1.0)
-    row_norm = jnp.linalg.norm(unit, axis=-1, keepdims=True)
-    unit = unit / jnp.where(row_norm > 0, row_norm, 1.0)
-    a = _cross5_all(unit)  # (..., m, 6), rows in the order of subsets(n) (or subsets(n + 6))
-    norm = jnp.linalg.norm(a, axis=-1)
+    big = xp.max(xp.abs(ext), axis=-1, keepdims=True)
+    unit = ext / xp.where(big > 0, big, 1.0)
+    row_norm = xp.linalg.norm(unit, axis=-1, keepdims=True)
+    unit = unit / xp.where(row_norm > 0, row_norm, 1.0)
+    a = cross5_all(unit, xp)  # (..., m, 6), rows in the order of subsets(n) (or subsets(n + 6))
+    norm = xp.linalg.norm(a, axis=-1)
     # |a_S| is the 5-volume spanned by five unit rows (<= 1; exactly 0 with a zero row): a facet
     # is valid when it is well above the rounding of the minors (the same relative test as
     # |a_S(g)| > 1e3 eps prod |g_i| on the unscaled rows).
-    valid = norm > 1e3 * jnp.finfo(dtype).eps
-    a = a / jnp.where(valid, norm, 1.0)[..., None]
-    proj = jnp.einsum("...mk,...nk->...mn", a, g)  # only real generators contribute to the support
-    hi = jnp.sum(jnp.maximum(proj, 0.0), axis=-1)
-    lo = jnp.sum(jnp.minimum(proj, 0.0), axis=-1)
+    valid = norm > VALID_EPS * xp.finfo(dtype).eps
+    a = a / xp.where(valid, norm, 1.0)[..., None]
+    proj = xp.einsum("...mk,...nk->...mn", a, g)  # only real generators contribute to the support
+    hi = xp.sum(xp.maximum(proj, 0.0), axis=-1)
+    lo = xp.sum(xp.minimum(proj, 0.0), axis=-1)
     return Facets(a, lo, hi, valid, scale)
 
 
-def signed_distance(f: Facets, w):
+def signed_distance(f: Facets, w, *, xp=jnp):
     """Facet-signed distance of wrench w (..., 6) to the boundary of Z, (...).
 
     Inside Z this is the exact Euclidean distance to the boundary (the radius of the largest ball
     about w inside Z); outside it is minus the largest facet violation, a lower bound on the
     distance to Z. A zonotope without interior gives <= 0 everywhere."""
-    c = jnp.einsum("...mk,...k->...m", f.normals, w)
-    slack = jnp.minimum(f.hi - c, c - f.lo)
-    return jnp.min(jnp.where(f.valid, slack, jnp.inf), axis=-1)
+    c = xp.einsum("...mk,...k->...m", f.normals, w)
+    slack = xp.minimum(f.hi - c, c - f.lo)
+    return xp.min(xp.where(f.valid, slack, xp.inf), axis=-1)
 
 
-def default_tol(f: Facets):
-    """Membership tolerance, N: 64 machine epsilons of the wrench-space size."""
-    return 64.0 * jnp.finfo(f.normals.dtype).eps * jnp.maximum(f.scale, 1.0)
+def default_tol(f: Facets, *, xp=jnp):
+    """Membership tolerance, N: ``TOL_EPS`` (64) machine epsilons of the wrench-space size, (...)."""
+    return TOL_EPS * xp.finfo(f.normals.dtype).eps * xp.maximum(f.scale, 1.0)
 
 
-def contains(f: Facets, w, tol=None):
+def contains(f: Facets, w, tol=None, *, xp=jnp):
     """True iff w (..., 6) lies in Z, to ``tol`` (default ``default_tol``), (...)."""
-    tol = default_tol(f) if tol is None else tol
-    return signed_distance(f, w) >= -tol
-
-
-def ray_extent(f: Facets, w, direction, tol=None):
-    """max{s >= 0 : w + s * direction in Z}, or -inf if no s >= 0 works; w, direction (..., 6) -> (...).
-
-    Ray shooting through the facet description: each facet bounds s to an interval; the answer
-    is the upper end of their intersection with [0, inf)."""
-    tol = default_tol(f) if tol is None else tol
-    c = jnp.einsum("...mk,...k->...m", f.normals, w)
-    b = jnp.einsum("...mk,...k->...m", f.normals, direction)
-    tol = jnp.asarray(tol)[..., None]
-    nonzero = b != 0
-    safe_b = jnp.where(nonzero, b, 1.0)
-
-    def bounds(slack):  # interval of s allowed by each facet, with the facet widened by ``slack``
-        up = jnp.where(b > 0, (f.hi + slack - c) / safe_b, (f.lo - slack - c) / safe_b)
-        dn = jnp.where(b > 0, (f.lo - slack - c) / safe_b, (f.hi + slack - c) / safe_b)
-        inside_slab = (c <= f.hi + slack) & (c >= f.lo - slack)
-        up = jnp.where(nonzero, up, jnp.where(inside_slab, jnp.inf, -jnp.inf))
-        dn = jnp.where(nonzero, dn, jnp.where(inside_slab, -jnp.inf, jnp.inf))
-        return (jnp.min(jnp.where(f.valid, up, jnp.inf), axis=-1),
-                jnp.max(jnp.where(f.valid, dn, -jnp.inf), axis=-1))
-
-    # Feasibility is decided with the tolerance (so a wrench on the boundary counts as reachable);
-    # the extent itself is the exact exit point.
-    s_hi_tol, s_lo_tol = bounds(tol)
-    s_hi, _ = bounds(0.0)
-    feasible = jnp.maximum(s_lo_tol, 0.0) <= s_hi_tol
-    return jnp.where(feasible, jnp.maximum(s_hi, 0.0), -jnp.inf)
-
-
-def polytope_metric(f: Facets, w, directions, tol=None):
-    """The paper's stance metric at one pose: min_k max{kappa >= 0 : w + kappa E_k in Z}, (...).
-
-    ``directions`` (n_basis, 6) are E_k = sigma_k B_k (see ``Task.directions``); -inf if the task
-    wrench cannot be reached along some direction (the stance MILP would be infeasible)."""
-    ext = [ray_extent(f, w, directions[k], tol) for k in range(directions.shape[0])]
-    return jnp.min(jnp.stack(ext, axis=-1), axis=-1)
+    tol = default_tol(f, xp=xp) if tol is None else tol
+    return signed_distance(f, w, xp=xp) >= -tol

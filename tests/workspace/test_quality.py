@@ -64,8 +64,8 @@ def test_ball_radius_is_tight_against_lp(setup, length):
         u /= np.linalg.norm(u)
         assert _in_zonotope(d[:, None] * G, d * w + 0.999 * r * u)
     # ... and no larger ball is: some direction leaves Z just beyond r (the nearest facet normal)
-    from rbmc.workspace import fast_facets
-    f, _ = fast_facets(jnp.asarray(d[:, None] * G))
+    from rbmc.wrench import facets
+    f = facets(jnp.asarray(d[:, None] * G))
     c = np.asarray(f.normals) @ (d * w)
     slack = np.where(np.asarray(f.valid), np.minimum(np.asarray(f.hi) - c, c - np.asarray(f.lo)), np.inf)
     j = int(np.argmin(slack))

@@ -1,6 +1,7 @@
 """Workspace membership, volumes and symmetry against independent references (HiGHS LP,
 Clarabel SOCP, analytic geometry, Monte Carlo)."""
 
+import itertools
 import math
 
 import cvxpy as cp
@@ -8,15 +9,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import scipy.linalg
 import scipy.optimize
 
 jax.config.update("jax_enable_x64", True)
 
 from rbmc.models import Cave, Robot, cube_corners  # noqa: E402
 from rbmc.plan.tension import wrench_margin_reference  # noqa: E402
-from rbmc.wrench import facets, unit_wrenches  # noqa: E402
+from rbmc.wrench import facets, is_degenerate, unit_wrenches  # noqa: E402
 from rbmc.workspace import (  # noqa: E402
-    WorkspaceOptions, check_points, fast_facets, grid_points, grid_volume, inside_cylinder, body_corners,
+    WorkspaceOptions, check_points, grid_points, grid_volume, inside_cylinder, body_corners,
     sample_volume, shoulder_margin, workspace,
 )
 
@@ -51,27 +53,33 @@ def _socp_residual(G, w, upper):
     return math.inf if prob.status.startswith("infeasible") else float(prob.value)
 
 
-def test_fast_facets_match_reference_facets():
+def test_workspace_facets_match_null_space_reference():
+    # The workspace uses rbmc.wrench.facets (Laplace minors); the reference normal of each
+    # 5-subset is the null space of those 5 generators by scipy's SVD (the construction the
+    # workspace used before), its supports summed in numpy.
     key = jax.random.PRNGKey(3)
     for n in (6, 7, 8, 9):
         key, sub = jax.random.split(key)
         g = jax.random.normal(sub, (6, n))
-        ref = jax.jit(facets)(g)
-        fast, deg = jax.jit(fast_facets)(g)
-        assert not bool(deg)
-        sign = np.sign(np.sum(np.asarray(ref.normals) * np.asarray(fast.normals), axis=1))
-        assert np.all(np.abs(sign) == 1)
-        np.testing.assert_allclose(sign[:, None] * np.asarray(fast.normals), ref.normals, atol=1e-12)
-        # a flipped normal swaps the two supports: hi(-a) = -lo(a)
-        np.testing.assert_allclose(np.where(sign > 0, fast.hi, -fast.lo), ref.hi, atol=1e-12)
-        np.testing.assert_array_equal(fast.valid, ref.valid)
+        f = jax.jit(facets)(g)
+        assert not bool(is_degenerate(g))
+        gn = np.asarray(g)
+        for row, S in enumerate(itertools.combinations(range(n), 5)):
+            ref = scipy.linalg.null_space(gn[:, list(S)].T)[:, 0]
+            sign = np.sign(ref @ np.asarray(f.normals[row]))
+            assert abs(sign) == 1
+            np.testing.assert_allclose(sign * np.asarray(f.normals[row]), ref, atol=1e-12)
+            proj = ref @ gn
+            # a flipped normal swaps the two supports: hi(-a) = -lo(a)
+            hi = float(f.hi[row]) if sign > 0 else -float(f.lo[row])
+            assert hi == pytest.approx(np.sum(np.maximum(proj, 0.0)), abs=1e-12)
+        assert bool(np.all(np.asarray(f.valid)))
 
 
-def test_fast_facets_flag_rank_deficient_generators():
+def test_rank_test_flags_rank_deficient_generators():
     g = np.array(jax.random.normal(jax.random.PRNGKey(0), (6, 8)))
     g[5] = 0.0  # no generator has a z-torque: rank 5
-    _, deg = fast_facets(jnp.asarray(g))
-    assert bool(deg)
+    assert bool(is_degenerate(jnp.asarray(g)))
 
 
 def test_cable_membership_matches_highs_lp(cave):
@@ -116,7 +124,7 @@ def test_shoulder_margin_brackets_and_agrees_with_tension_phase1(cave):
     rng = np.random.default_rng(2)
     pts = rng.uniform(-6, 6, (24, 3))
     w = jnp.asarray(robot.weight_wrench)
-    margin = jax.jit(lambda g: shoulder_margin(fast_facets(g)[0], w, 8.0))
+    margin = jax.jit(lambda g: shoulder_margin(facets(g), w, 8.0))
     n_checked = 0
     for p in pts:
         G, _, _ = _unit_g(robot, cave, OPT, p)

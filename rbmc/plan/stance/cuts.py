@@ -19,8 +19,10 @@ import time
 
 import numpy as np
 
-from rbmc.plan.stance.evaluate import _EPS, facet_normals
+from rbmc.plan.stance.evaluate import direction_axis, search_geometry
 from rbmc.plan.stance.problem import StanceProblem
+from rbmc.wrench.rays import exit_facets
+from rbmc.wrench.zonotope import default_tol
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,31 +42,14 @@ def stance_facets(prob: StanceProblem, pairs: np.ndarray) -> StanceFacets:
     """Per-(pose, direction) extents of the stance ``pairs`` and the facets that determine them."""
     idx = np.asarray(pairs, np.int64)
     gen = prob.g[:, :, idx] * prob.upper[idx]  # (P, 6, n)
-    a, valid, rank_def = facet_normals(gen)  # (P, m, 6)
-    a = np.concatenate([a, -a], axis=1)  # both orientations: every constraint is then a . z <= h(a)
-    valid = np.concatenate([valid, valid], axis=1)
-    h = np.sum(np.maximum(a @ gen, 0.0), axis=-1)  # (P, 2m)
-    scale = np.sum(np.linalg.norm(gen, axis=-2), axis=-1)  # (P,)
-    tol = 64.0 * _EPS * np.maximum(scale, 1.0)
-    c = np.einsum("pmk,pk->pm", a, prob.wrenches)
-    slack = h + tol[:, None] - c  # (P, 2m), >= 0 where w is inside the half-space
-    b = a @ prob.directions.T  # (P, 2m, K)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        up = np.where((b > 0) & valid[..., None], slack[..., None] / b, np.inf)  # exits
-        lo = np.where((b < 0) & valid[..., None], slack[..., None] / b, -np.inf)  # entries (<= 0 if inside)
-    par = (b == 0) & valid[..., None] & (slack[..., None] < 0)  # parallel facet already violated
-    i_up = np.argmin(up, axis=1)  # (P, K)
-    i_lo = np.argmax(lo, axis=1)
-    s_hi = np.take_along_axis(up, i_up[:, None, :], 1)[:, 0]
-    # a . (w + s E) <= h with b = a . E < 0 means s >= slack / b: the ray enters there.
-    s_lo = np.maximum(np.take_along_axis(lo, i_lo[:, None, :], 1)[:, 0], 0.0)
-    feasible = (s_lo <= s_hi) & ~np.any(par, axis=1)
-    extent = np.where(feasible, s_hi, -np.inf)
-    P, K = s_hi.shape
-    pidx = np.arange(P)[:, None]
-    exit_n = np.where(np.isfinite(s_hi)[..., None], a[pidx, i_up], 0.0)
-    entry_n = np.where((~feasible)[..., None], a[pidx, i_lo], 0.0)
-    return StanceFacets(extent, exit_n, entry_n, feasible, bool(np.any(rank_def)))
+    f, rank_def = search_geometry(gen)  # (P, m, 6)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = exit_facets(direction_axis(f), prob.wrenches[:, None], prob.directions, default_tol(f, xp=np)[:, None], xp=np)  # (P, K)
+    a = np.concatenate([f.normals, -f.normals], axis=1)  # the 2m oriented facets, as ``exit_facets``
+    pidx = np.arange(a.shape[0])[:, None]
+    exit_n = np.where(r.exit_finite[..., None], a[pidx, r.exit], 0.0)
+    entry_n = np.where((~r.feasible)[..., None], a[pidx, r.entry], 0.0)
+    return StanceFacets(r.extent, exit_n, entry_n, r.feasible, bool(np.any(rank_def)))
 
 
 def exact_metric(prob: StanceProblem, pairs: np.ndarray) -> float:

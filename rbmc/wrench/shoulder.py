@@ -29,7 +29,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from rbmc.wrench import Facets
+from rbmc.wrench.spd import cholesky_solve
+from rbmc.wrench.zonotope import Facets
 
 
 class ShoulderMargin(NamedTuple):
@@ -42,32 +43,12 @@ class ShoulderMargin(NamedTuple):
     tau: jnp.ndarray
 
 
-def _chol_solve4(h, b):
-    """Solve h x = b for a symmetric positive definite (k, k) h (k small, unrolled Cholesky)."""
-    k = h.shape[0]
-    L = [[None] * k for _ in range(k)]
-    for i in range(k):
-        for j in range(i + 1):
-            acc = h[i, j] - sum(L[i][p] * L[j][p] for p in range(j))
-            if i == j:
-                L[i][i] = jnp.sqrt(jnp.maximum(acc, jnp.finfo(h.dtype).tiny))
-            else:
-                L[i][j] = acc / L[j][j]
-    y = [None] * k
-    for i in range(k):
-        y[i] = (b[i] - sum(L[i][p] * y[p] for p in range(i))) / L[i][i]
-    x = [None] * k
-    for i in reversed(range(k)):
-        x[i] = (y[i] - sum(L[p][i] * x[p] for p in range(i + 1, k))) / L[i][i]
-    return jnp.stack(x)
-
-
 def shoulder_margin(f: Facets, w, shoulder, weights=None, *, n_outer: int | None = None, n_inner: int = 6,
                     shrink: float = 0.2) -> ShoulderMargin:
     """Certified bounds on max_{|tau| <= shoulder} min_j omega_j slack_j(w - (0, tau)), one point.
 
     Args:
-      f: facets of the zonotope Z (``rbmc.wrench.facets`` or ``fast_facets``).
+      f: facets of the zonotope Z (``rbmc.wrench.facets``).
       w: wrench (6,), N / Nm.
       shoulder: torque-ball radius s >= 0, Nm, () (s = 0 gives the cable margin).
       weights: omega per facet (n_facets,) > 0, applied to both sides of a facet; default 1
@@ -113,7 +94,7 @@ def shoulder_margin(f: Facets, w, shoulder, weights=None, *, n_outer: int | None
         hess = (v * (inv * inv)[:, None]).T @ v
         hess = hess.at[:3, :3].add(2.0 * jnp.eye(3, dtype=dtype) / b + 4.0 * jnp.outer(u, u) / (b * b))
         hess = hess + 1e-14 * jnp.trace(hess) * jnp.eye(4, dtype=dtype)
-        dx = _chol_solve4(hess, -grad)
+        dx = cholesky_solve(hess, -grad[:, None], 0.0)[:, 0]  # pivot floor: tiny only
         du, dt = dx[:3], dx[3]
         ds = Q @ du - dt
         a_lin = jnp.min(jnp.where(mask & (ds < 0), -sl / jnp.where(ds < 0, ds, -1.0), jnp.inf))
