@@ -3,7 +3,10 @@
 Plans every (cave, family, task, planner) stance of ``configs/paper/fig7.toml`` (the cable model,
 as the sweep does; booms reuse the stance) in a child process per source tree, without the stance
 cache, and compares: assignments and statuses identical, metric / gap / bound equal to 1e-12
-relative. Timings are not compared.
+relative. Timings are not compared. Also the JAX geometry the Monte-Carlo evaluator runs
+(``facets``, ``signed_distance``, ``contains``, cable and boom tension planning, ``stance_metric``,
+the workspace's ``shoulder_margin``) in float32 and float64: its jaxprs and its outputs on fixed
+random inputs must be identical (bitwise) before and after.
 
     python experiments/check_geometry_identical.py --before /work/main/.before [--caves 4]
     python experiments/check_geometry_identical.py --dump out.json [--caves 4]   # one tree (child)
@@ -21,6 +24,62 @@ import sys
 HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(HERE, "configs", "paper", "fig7.toml")
 RTOL = 1e-12
+#: Kernels whose jaxpr is expected to change, and why; their outputs are still compared (a
+#: difference there is reported, and is a failure only outside this list).
+CHANGED = {
+    "stance_metric_complete": "the SVD singular values are padded by concatenate instead of .at[].set",
+    "shoulder_margin": "the workspace's boom margin now uses the tension planner's Cholesky (workspace only)",
+}
+
+
+def _kernels() -> dict:
+    """jaxpr text and output bytes (hex digests) of the evaluator's geometry on fixed inputs."""
+    import hashlib
+
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    jax.config.update("jax_enable_x64", True)
+    from rbmc.plan.tension import solve_tensions, wrench_feasible
+    from rbmc.wrench import contains, facets, signed_distance, stance_metric
+    try:
+        from rbmc.wrench import shoulder_margin
+    except ImportError:  # the previous tree kept it in the workspace
+        from rbmc.workspace import shoulder_margin
+
+    rng = np.random.default_rng(0)
+    out = {}
+    for dt in ("float32", "float64"):
+        gen = rng.normal(size=(64, 3, 6, 8)).astype(dt) * 20
+        w = (gen @ rng.uniform(0, 1, (64, 3, 8, 1)).astype(dt))[..., 0]
+        upper = np.full((64, 3, 8), 30.0, dt)
+        mu, sigma = np.full((64, 3, 8), 25.0, dt), np.full((64, 3, 8), 5.0, dt)
+        unit = gen / np.linalg.norm(gen, axis=-2, keepdims=True)
+        att = rng.normal(size=(8, 3)).astype(dt)
+        sites = rng.normal(size=(16, 8, 3)).astype(dt) * 8
+        pos = rng.normal(size=(3, 3)).astype(dt)
+        quat = rng.normal(size=(3, 4)).astype(dt)
+        quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
+        dirs = (np.concatenate([np.eye(6), -np.eye(6)]) * 0.5).astype(dt)
+        fns = {
+            "membership": (lambda g, x: (lambda f: (f, signed_distance(f, x), contains(f, x)))(facets(g)), (gen, w)),
+            "tensions_cable": (lambda *a: solve_tensions(*a), (unit, w, upper, mu, sigma)),
+            "tensions_boom": (lambda *a: solve_tensions(*a, np.full((64, 3), 4.0, dt)), (unit, w, upper, mu, sigma)),
+            "phase1_boom": (lambda g, x, u: wrench_feasible(g, x, u, np.full((64, 3), 4.0, dt)), (unit, w, upper)),
+            "stance_metric": (lambda s: stance_metric(att, s, upper[0, 0], pos, quat, w[0], dirs), (sites,)),
+            "stance_metric_complete": (lambda s: stance_metric(att, s, upper[0, 0], pos, quat, w[0], dirs, complete=True),
+                                       (sites,)),
+            "shoulder_margin": (lambda g, x: jax.vmap(lambda g, x: shoulder_margin(facets(g), x, 4.0))(g, x),
+                                (gen[:, 0], w[:, 0])),
+        }
+        for name, (fn, args) in fns.items():
+            args = tuple(jnp.asarray(a) for a in args)
+            jaxpr = str(jax.make_jaxpr(fn)(*args))
+            res = jax.tree_util.tree_leaves(jax.jit(fn)(*args))
+            out[f"{name}/{dt}"] = {"jaxpr": hashlib.sha256(jaxpr.encode()).hexdigest(),
+                                   "out": hashlib.sha256(b"".join(np.asarray(r).tobytes() for r in res)).hexdigest()}
+    return out
 
 
 def dump(path: str, caves: int) -> None:
@@ -30,8 +89,13 @@ def dump(path: str, caves: int) -> None:
     from rbmc.mc.planning import plan_cave
     from rbmc.mc.scenario import build_caves
 
-    cfg = load_config(CONFIG, [f"caves.count={caves}"])
     out = {"rbmc": os.path.dirname(rbmc.__file__), "plans": {}}
+    if caves == 0:  # the JAX kernels only
+        out["kernels"] = _kernels()
+        with open(path, "w") as fh:
+            json.dump(out, fh, indent=1, sort_keys=True)
+        return
+    cfg = load_config(CONFIG, [f"caves.count={caves}"])
     for ci, cave in enumerate(build_caves(cfg)):
         _, plans = plan_cave(cfg, cave, ci, None)
         for key, plan in plans.items():
@@ -76,31 +140,44 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--before", help="source tree of the previous rbmc (e.g. /work/main/.before)")
     ap.add_argument("--after", default=HERE, help="source tree of the new rbmc (default: this tree)")
-    ap.add_argument("--caves", type=int, default=10, help="caves of fig7 to plan (1..10, default 10)")
+    ap.add_argument("--caves", type=int, default=10, help="caves of fig7 to plan (0..10, default 10; 0: kernels only)")
     ap.add_argument("--dump", help="plan with the rbmc on sys.path and write the plans here (child mode)")
     ap.add_argument("--reuse", action="store_true", help="reuse existing before/after dumps in --workdir")
     ap.add_argument("--workdir", default=os.path.join(HERE, "runs", "check_geometry"), help="where dumps go")
     args = ap.parse_args()
-    if not 1 <= args.caves <= 10:
-        sys.exit(f"--caves: {args.caves}; allowed 1..10")
+    if not 0 <= args.caves <= 10:
+        sys.exit(f"--caves: {args.caves}; allowed 0..10 (0: the JAX kernels only)")
     if args.dump:
         dump(args.dump, args.caves)
         return
     if not args.before:
         sys.exit("--before: required (the previous source tree)")
     os.makedirs(args.workdir, exist_ok=True)
-    paths = {}
+    loaded = {}
     for name, tree in (("before", args.before), ("after", args.after)):
-        paths[name] = os.path.join(args.workdir, f"{name}-{args.caves}.json")
-        if not (args.reuse and os.path.exists(paths[name])):
-            _child(tree, paths[name], args.caves)
-    with open(paths["before"]) as fh:
-        before = json.load(fh)
-    with open(paths["after"]) as fh:
-        after = json.load(fh)
+        loaded[name] = {}
+        for caves in sorted({0, args.caves}):
+            path = os.path.join(args.workdir, f"{name}-{caves}.json")
+            if not (args.reuse and os.path.exists(path)):
+                _child(tree, path, caves)
+            with open(path) as fh:
+                part = json.load(fh)
+            loaded[name].update({k: v for k, v in part.items() if v or k not in loaded[name]})
+    before, after = loaded["before"], loaded["after"]
     assert before["rbmc"] != after["rbmc"], f"both dumps came from {before['rbmc']}"
     diffs = compare(before["plans"], after["plans"])
-    print(f"{len(before['plans'])} stances ({args.caves} caves): before {before['rbmc']}, after {after['rbmc']}")
+    notes = []
+    for key in sorted(before["kernels"]):
+        b, a = before["kernels"][key], after["kernels"][key]
+        name = key.split("/")[0]
+        for part in ("jaxpr", "out"):
+            if b[part] != a[part]:
+                msg = f"kernel {key}: {part} differs"
+                (notes if name in CHANGED else diffs).append(msg + (f" (expected: {CHANGED[name]})" if name in CHANGED else ""))
+    print(f"{len(before['plans'])} stances ({args.caves} caves), {len(before['kernels'])} kernels")
+    print(f"stances: before {before['rbmc']}, after {after['rbmc']}")
+    for d in notes:
+        print("NOTE", d)
     for d in diffs:
         print("DIFF", d)
     print("identical" if not diffs else f"{len(diffs)} differences")
