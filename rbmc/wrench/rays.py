@@ -17,17 +17,21 @@ from rbmc.wrench.zonotope import Facets, default_tol
 __all__ = ["ray_extent", "polytope_metric", "ExitFacets", "exit_facets"]
 
 
-def _intervals(f: Facets, c, b, slack, xp):
-    """Per-facet ends (up, dn) of the s-interval allowed by each facet widened by ``slack``,
-    (..., m): s <= up and s >= dn (+-inf for facets parallel to the ray)."""
+def _intervals(f: Facets, c, b, xp):
+    """The function slack -> per-facet ends (up, dn) of the s-interval allowed by each facet
+    widened by ``slack``, (..., m): s <= up and s >= dn (+-inf for facets parallel to the ray)."""
     nonzero = b != 0
     safe_b = xp.where(nonzero, b, 1.0)
-    up = xp.where(b > 0, (f.hi + slack - c) / safe_b, (f.lo - slack - c) / safe_b)
-    dn = xp.where(b > 0, (f.lo - slack - c) / safe_b, (f.hi + slack - c) / safe_b)
-    inside_slab = (c <= f.hi + slack) & (c >= f.lo - slack)
-    up = xp.where(nonzero, up, xp.where(inside_slab, xp.inf, -xp.inf))
-    dn = xp.where(nonzero, dn, xp.where(inside_slab, -xp.inf, xp.inf))
-    return up, dn
+
+    def ends(slack):
+        up = xp.where(b > 0, (f.hi + slack - c) / safe_b, (f.lo - slack - c) / safe_b)
+        dn = xp.where(b > 0, (f.lo - slack - c) / safe_b, (f.hi + slack - c) / safe_b)
+        inside_slab = (c <= f.hi + slack) & (c >= f.lo - slack)
+        up = xp.where(nonzero, up, xp.where(inside_slab, xp.inf, -xp.inf))
+        dn = xp.where(nonzero, dn, xp.where(inside_slab, -xp.inf, xp.inf))
+        return up, dn
+
+    return ends
 
 
 def _reduce(f: Facets, up, dn, xp):
@@ -46,8 +50,9 @@ def ray_extent(f: Facets, w, direction, tol=None, *, widen_exit: bool = False, x
     c = xp.einsum("...mk,...k->...m", f.normals, w)
     b = xp.einsum("...mk,...k->...m", f.normals, direction)
     tol = xp.asarray(tol)[..., None]
-    s_hi_tol, s_lo_tol = _reduce(f, *_intervals(f, c, b, tol, xp), xp)
-    s_hi = s_hi_tol if widen_exit else _reduce(f, *_intervals(f, c, b, 0.0, xp), xp)[0]
+    ends = _intervals(f, c, b, xp)
+    s_hi_tol, s_lo_tol = _reduce(f, *ends(tol), xp)
+    s_hi = s_hi_tol if widen_exit else _reduce(f, *ends(0.0), xp)[0]
     feasible = xp.maximum(s_lo_tol, 0.0) <= s_hi_tol
     return xp.where(feasible, xp.maximum(s_hi, 0.0), -xp.inf)
 
@@ -84,7 +89,7 @@ def exit_facets(f: Facets, w, direction, tol=None, *, xp=jnp) -> ExitFacets:
     tol = default_tol(f, xp=xp) if tol is None else tol
     c = xp.einsum("...mk,...k->...m", f.normals, w)
     b = xp.einsum("...mk,...k->...m", f.normals, direction)
-    up, dn = _intervals(f, c, b, xp.asarray(tol)[..., None], xp)
+    up, dn = _intervals(f, c, b, xp)(xp.asarray(tol)[..., None])
     s_hi, s_lo = _reduce(f, up, dn, xp)
     pos, neg = f.valid & (b > 0), f.valid & (b < 0)
     ups = xp.concatenate([xp.where(pos, up, xp.inf), xp.where(neg, up, xp.inf)], axis=-1)
