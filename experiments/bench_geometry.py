@@ -100,12 +100,14 @@ def main() -> None:
     args = ap.parse_args()
     if "float64" in args.dtypes:
         jax.config.update("jax_enable_x64", True)
-    rng = np.random.default_rng(0)
     rows = []
     for name in args.dtypes:
+        rng = np.random.default_rng(0)  # the same stances for every dtype
         for b in args.sizes:
             gen, w = inputs(rng, b, name)
             jg, jw = jnp.asarray(gen), jnp.asarray(w)
+            # accuracy reference: the float64 Laplace distances of the same (rounded) inputs
+            ref = np.asarray(signed_distance(facets(gen.astype(np.float64), xp=np), w.astype(np.float64), xp=np))
             res = {}
             for method, fn in (("laplace", laplace_check), ("svd", svd_check)):
                 t0 = time.perf_counter()
@@ -114,7 +116,9 @@ def main() -> None:
                 run_s, out = _time(compiled, (jg, jw), args.repeats)
                 res[method] = np.asarray(out, np.float64)
                 row = {"method": method, "dtype": name, "batch": b, "compile_s": compile_s, "run_s": run_s,
-                       "checks_per_s": b / run_s}
+                       "checks_per_s": b / run_s,
+                       "max_rel_err_vs_float64": float(np.max(np.abs(np.asarray(out, np.float64) - ref)
+                                                              / np.maximum(np.abs(ref), 1.0)))}
                 rows.append(row)
                 print(f"{method:13s} {name} batch {b}: {b / run_s:.3g} checks/s (compile {compile_s:.1f} s)", flush=True)
             if name == "float64":

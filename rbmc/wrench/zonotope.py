@@ -25,11 +25,18 @@ and must not pay JAX compile times). Both run the same operations in the same or
 (``tests/wrench/test_geometry_xp.py`` holds them equal to 1e-12).
 
 Why Laplace minors and not an SVD: the cofactors come from all k x k minors built level by level
-(``rbmc.wrench.minors``: constant-index gathers and multiply-adds, no LAPACK call). The SVD
+(``rbmc.wrench.minors``: constant-index gathers and multiply-adds, no LAPACK call). The
 alternative (one SVD per pose; the normal of S from the null space of G restricted to the other
-n - 5 generators) was measured by ``experiments/bench_geometry.py`` (results/bench/geometry-cpu.json):
-on 2 CPU cores, 8 generators, float32 and float64, the minors are faster in every batch size
-measured, and they need no per-instance LAPACK call on a GPU either. Both give the same facets.
+n - 5 generators; what the workspace used before) was measured by ``experiments/bench_geometry.py``
+(results/bench/geometry-cpu.json; 8 generators, membership with signed distance). On the shared
+2-core CPU (load ~10) the SVD was 1.3-2.9x faster in three of four float32/float64 cases and 0.9x
+in one; the minors were more accurate in float32 (max relative error of the distance against
+float64: 2e-6-1e-5 vs 1.3e-5; the SVD divides by the singular values, so its error grows as the
+stance nears degeneracy). The minors are kept because (a) the Monte-Carlo evaluator's decisions and
+records are defined by them and must not change, (b) they are the one construction that runs
+unchanged under numpy for the stance search (~1.5x faster there than its former LU-based normals),
+and (c) they need no per-instance LAPACK call on a GPU (the GPU measurement is
+results/bench/geometry-<device>.json). Both constructions give the same facets.
 
 Every function takes leading batch axes itself (see ``rbmc.wrench.minors.cross5_all`` for why this
 kernel is not written for one stance and vmapped). Wrenches are (force; torque), N and Nm mixed as
