@@ -32,11 +32,12 @@ n - 5 generators; what the workspace used before) was measured by ``experiments/
 2-core CPU (load ~10) the SVD was 1.5-2.7x faster (batches of 1024 and 16384, float32 and float64);
 the minors were as accurate or more (max relative error of the distance against float64: float32
 2e-6-1.2e-5 vs 1.3e-5-1.4e-5, float64 9e-15-1.8e-14 vs 2e-14-1e-13; the SVD divides by the singular
-values, so its error grows as the stance nears degeneracy). The minors are kept because (a) the Monte-Carlo evaluator's decisions and
-records are defined by them and must not change, (b) they are the one construction that runs
-unchanged under numpy for the stance search (~1.5x faster there than its former LU-based normals),
-and (c) they need no per-instance LAPACK call on a GPU (the GPU measurement is
-results/bench/geometry-<device>.json). Both constructions give the same facets.
+values, so its error grows as the stance nears degeneracy). The minors are kept, at that CPU cost
+to the workspace grids, because (a) the Monte-Carlo evaluator's decisions and records are defined
+by them and must not change, (b) they are the one construction that runs unchanged under numpy for
+the stance search (~1.5x faster there than its former LU-based normals), and (c) they need no
+per-instance LAPACK call on a GPU (the GPU measurement: results/bench/geometry-<device>.json).
+Both constructions give the same facets.
 
 Every function takes leading batch axes itself (see ``rbmc.wrench.minors.cross5_all`` for why this
 kernel is not written for one stance and vmapped). Wrenches are (force; torque), N and Nm mixed as
