@@ -1,19 +1,20 @@
 #!/usr/bin/env bash
 # Every GPU measurement of issue 9 (one or two device calls). Usage, on the GPU host:
-#   STEPS="wrench tension mc grid agree physics workspace sim tests" bash experiments/gpu_host/run_all.sh OUT_DIR [STANCE_CACHE]
+#   STEPS="geometry wrench tension mc grid agree physics workspace sim tests" bash experiments/gpu_host/run_all.sh OUT_DIR [STANCE_CACHE]
 # "mc" runs the 1e6-trial Fig. 7 cold and warm (and an earlier revision's tree in .before/, if
 # carried, cold); "grid" the 100-cell sweep of configs/bench/grid.toml (stances in
 # runs/grid/stance-cache); "tests" runs the numerical cross-checks of the test suite on the GPU.
 # Each step is time-boxed and writes its JSON into OUT_DIR even if a later step fails.
 set -u
 out="${1:?OUT_DIR}"; cache="${2:-runs/fig7/stance-cache}"
-steps=" ${STEPS:-wrench tension mc grid agree physics workspace sim tests} "
+steps=" ${STEPS:-geometry wrench tension mc grid agree physics workspace sim tests} "
 before=(); [ -d .before/rbmc ] && before=(--before .before)
 source experiments/gpu_host/install_wheels.sh .whl
 export RBMC_JAX_CACHE=/tmp/rbmc-jax-cache XLA_PYTHON_CLIENT_PREALLOCATE=false
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$out/gpu.txt"
 step() { local t="$1"; shift; echo "== $* ($(date +%T))"; timeout "$t" "$@" 2>&1 | tail -25; }
 want() { [[ "$steps" == *" $1 "* ]]; }
+want geometry && step 150 python3 experiments/bench_geometry.py --out "$out/geometry-gpu.json"
 if want wrench; then
   step 90 python3 experiments/bench_wrench.py --sizes 1e5 3e5 1e6 --dtypes float32 float64
   cp results/bench/wrench-*.json "$out/" 2>/dev/null
