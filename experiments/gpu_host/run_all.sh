@@ -14,7 +14,7 @@ export RBMC_JAX_CACHE=/tmp/rbmc-jax-cache XLA_PYTHON_CLIENT_PREALLOCATE=false
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$out/gpu.txt"
 step() { local t="$1"; shift; echo "== $* ($(date +%T))"; timeout "$t" "$@" 2>&1 | tail -25; }
 want() { [[ "$steps" == *" $1 "* ]]; }
-want geometry && step 150 python3 experiments/bench_geometry.py --out "$out/geometry-gpu.json"
+want geometry && step 150 python3 experiments/bench_geometry.py ${GEOMETRY_ARGS:-} --out "$out/geometry-gpu.json"
 if want wrench; then
   step 90 python3 experiments/bench_wrench.py --sizes 1e5 3e5 1e6 --dtypes float32 float64
   cp results/bench/wrench-*.json "$out/" 2>/dev/null
