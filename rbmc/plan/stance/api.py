@@ -15,6 +15,7 @@ from rbmc.models import Cave, Robot, Task
 from rbmc.plan.stance import cache as _cache
 from rbmc.plan.stance.deadline import Deadline
 from rbmc.plan.stance.evaluate import reported_metric
+from rbmc.plan.stance.margins import Margins, check_margins, restrict
 from rbmc.plan.stance.problem import StanceProblem, build_problem
 from rbmc.plan.stance.quality import check_quality, site_qualities
 from rbmc.plan.stance.solve import check_solver, solve_milp
@@ -65,6 +66,11 @@ class StancePlan:
       quality_model: "unit" or "limit-surface".
       details: solver-specific numbers (nodes, heuristic metric, evaluations, ...).
       cached: True when read from the plan cache.
+      candidates: the top-K list (``plan_stance(top_k=..., top_gap=...)``), best first, each
+        {"assignment": site per boom, "metric": its stance metric (as ``metric``), "upper": its
+        tension bounds per boom, N}; the first is the plan's own stance. Proven (the K best
+        distinct assignments, within the search's relative tolerance MIP_REL_GAP / 2) when the
+        status is "optimal". Empty (the default) when no top-K list was asked for.
     """
 
     assignment: np.ndarray
@@ -82,6 +88,7 @@ class StancePlan:
     quality_model: str = "unit"
     details: dict = dataclasses.field(default_factory=dict)
     cached: bool = False
+    candidates: tuple = ()
 
     @property
     def proven_optimal(self) -> bool:
@@ -97,7 +104,9 @@ class StancePlan:
             "method": self.method, "formulation": self.formulation, "solver": self.solver,
             "incumbent_source": self.incumbent_source, "quality": [float(q) for q in self.quality],
             "upper": [float(u) for u in self.upper], "quality_model": self.quality_model, "details": self.details,
-        }
+        } | ({"candidates": [{"assignment": [int(a) for a in c["assignment"]], "metric": f(c["metric"]),
+                              "upper": [float(u) for u in c["upper"]]} for c in self.candidates]}
+             if self.candidates else {})
 
     @classmethod
     def from_dict(cls, d: dict, *, cached: bool = False) -> "StancePlan":
@@ -110,6 +119,8 @@ class StancePlan:
             solver=d["solver"], incumbent_source=d["incumbent_source"], quality=_ro(d["quality"], float),
             upper=_ro(d["upper"], float), quality_model=d.get("quality_model", "unit"),
             details=dict(d.get("details", {})), cached=cached,
+            candidates=tuple({"assignment": [int(a) for a in c["assignment"]], "metric": f(c["metric"], -math.inf),
+                              "upper": [float(u) for u in c["upper"]]} for c in d.get("candidates", ())),
         )
 
 
@@ -133,7 +144,9 @@ def _none_plan(prob, method, formulation, solver, status, t0, quality_model, det
 
 def plan_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *, formulation: str = "fast",
                 quality: str = "unit", confidence: float = 0.95, solver: str = "highs", time_limit: float = 300.0,
-                cache_dir=None, seed: int = 0, n_starts: int = 6, clock=None) -> StancePlan:
+                cache_dir=None, seed: int = 0, n_starts: int = 6, clock=None, top_k: int = 1,
+                top_gap: float | None = None, chance_epsilon: float | None = None, cone_margin: float = 0.0,
+                max_reach: float | None = None) -> StancePlan:
     """Plan a stance.
 
     Main arguments:
@@ -153,6 +166,17 @@ def plan_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *
         inject a deterministic one).
       cache_dir: folder of the on-disk plan cache (None: no caching).
       seed, n_starts: the local search's random starts.
+    Top-K (method "optimal", formulation "fast" only; ``StancePlan.candidates``):
+      top_k: how many best distinct assignments to return, integer in [1, MAX_TOP_K]; 1 (default)
+        returns no list and plans exactly as without it.
+      top_gap: relative gap in [0, 1e3], or None: keep only candidates with metric >=
+        best - top_gap |best| (with a large top_k: every assignment within the gap).
+    Constraints (every method; ``rbmc.plan.stance.margins``; all off by default):
+      chance_epsilon: in (0, 1) or None: cap each pair's tension at the (1 - epsilon) lower bound of
+        the site's strength along the nominal pull direction (pairs with cap <= 0 are forbidden).
+      cone_margin: rad, in [0, robot.cone_half_angle): booms at least this far inside their cones
+        at every nominal pose.
+      max_reach: m, in (0, 1e6], or None: the longest boom at any nominal pose.
     Returns:
       StancePlan.
     Raises:
@@ -169,11 +193,14 @@ def plan_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *
     confidence = number("confidence", confidence, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
     seed = integer("seed", seed, lo=0)
     n_starts = integer("n_starts", n_starts, lo=1)
+    top = check_top(top_k, top_gap, method, formulation)
+    margins = check_margins(robot, chance_epsilon, cone_margin, max_reach)
     if method != "optimal":
         formulation = "-"
     key = rejected = None
     if cache_dir is not None:
-        key = _plan_key(robot, cave, task, method, formulation, quality, confidence, solver, time_limit, seed, n_starts)
+        key = _plan_key(robot, cave, task, method, formulation, quality, confidence, solver, time_limit, seed, n_starts,
+                        top, margins)
         try:
             hit = _cache.load(cache_dir, key)
             if hit is not None:
@@ -182,7 +209,7 @@ def plan_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *
             rejected = str(e)
             _log.warning("stance cache: %s; re-planned and overwritten", rejected)
     plan = _plan(robot, cave, task, method, formulation, quality, confidence, solver, Deadline(time_limit, clock),
-                 seed, n_starts)
+                 seed, n_starts, top, margins)
     if key is not None and plan.status != "error":  # a failed solve is retried, never cached
         _cache.store(cache_dir, key, plan.to_dict())
     elif rejected is not None:
@@ -192,9 +219,32 @@ def plan_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *
     return plan
 
 
-def _plan_key(robot, cave, task, method, formulation, quality, confidence, solver, time_limit, seed, n_starts) -> str:
-    """The stance cache's content key: everything a plan depends on."""
-    return _cache.content_key(
+#: Largest top_k accepted.
+MAX_TOP_K = 100_000
+
+
+def check_top(top_k, top_gap, method: str = "optimal", formulation: str = "fast") -> tuple[int, float | None]:
+    """Validated (top_k, top_gap); InputError naming the option and its allowed range."""
+    top_k = integer("top_k", top_k, lo=1, hi=MAX_TOP_K)
+    if top_gap is not None:
+        top_gap = number("top_gap", top_gap, lo=0.0, hi=1e3)
+    if (top_k > 1 or top_gap is not None) and (method != "optimal" or formulation != "fast"):
+        name = "top_k" if top_k > 1 else "top_gap"
+        raise InputError(f"{name}: a top-K list needs method 'optimal' with formulation 'fast' "
+                         f"(got {method!r}/{formulation!r}); use top_k = 1 and top_gap = None otherwise")
+    return top_k, top_gap
+
+
+def _plan_key(robot, cave, task, method, formulation, quality, confidence, solver, time_limit, seed, n_starts,
+              top=(1, None), margins=Margins()) -> str:
+    """The stance cache's content key: everything a plan depends on. The top-K and constraint
+    options enter it only when set, so default keys are those of the plans without them."""
+    extra = {}
+    if top != (1, None):
+        extra["top"] = {"k": top[0], "gap": top[1]}
+    if margins.active:
+        extra["margins"] = margins.key()
+    return _cache.content_key(**extra,
         robot={"attachments": robot.attachments, "cone_axes": robot.cone_axes, "cone": robot.cone_half_angle,
                "t_max": robot.t_max, "morphology": robot.morphology.value},
         sites=cave.positions, normals=cave.normals,
@@ -206,15 +256,20 @@ def _plan_key(robot, cave, task, method, formulation, quality, confidence, solve
 
 def cached_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *, formulation: str = "fast",
                   quality: str = "unit", confidence: float = 0.95, solver: str = "highs", time_limit: float = 300.0,
-                  cache_dir, seed: int = 0, n_starts: int = 6) -> StancePlan | None:
+                  cache_dir, seed: int = 0, n_starts: int = 6, top_k: int = 1, top_gap: float | None = None,
+                  chance_epsilon: float | None = None, cone_margin: float = 0.0,
+                  max_reach: float | None = None) -> StancePlan | None:
     """The plan ``plan_stance`` with these arguments would read from the cache in ``cache_dir``,
     or None when there is no valid entry (nothing is planned; a bad entry is left for
     ``plan_stance`` to re-plan and report). Arguments as ``plan_stance``; not validated here
     beyond what the key needs (a caller passes what it would pass to ``plan_stance``)."""
+    top = (top_k, None if top_gap is None else float(top_gap))
+    margins = Margins(None if chance_epsilon is None else float(chance_epsilon), float(cone_margin or 0.0),
+                      None if max_reach is None else float(max_reach))
     if method != "optimal":
         formulation = "-"
     key = _plan_key(robot, cave, task, method, formulation, quality, confidence, solver, float(time_limit), seed,
-                    n_starts)
+                    n_starts, top, margins)
     try:
         hit = _cache.load(cache_dir, key)
         if hit is not None:
@@ -264,24 +319,30 @@ def _valid_cached(d: dict, robot: Robot, cave: Cave, method: str, formulation: s
     if not (np.all(np.isfinite(up)) and np.all(up >= 0) and np.all(up <= robot.t_max * (1 + 1e-12))
             and np.allclose(q * robot.t_max, up, rtol=1e-12, atol=0)):
         raise bad(f"tension bounds {up.tolist()} are not t_max * quality in [0, {robot.t_max}]")
+    for c in plan.candidates:
+        ca, cu = np.asarray(c["assignment"]), np.asarray(c["upper"], float)
+        if (ca.shape != (nb,) or cu.shape != (nb,) or np.any(ca < 0) or np.any(ca >= ns) or np.unique(ca).size != nb
+                or not (np.all(np.isfinite(cu)) and np.all(cu >= 0) and np.all(cu <= robot.t_max * (1 + 1e-12)))):
+            raise bad(f"top-K candidate {c['assignment']} is not a stance of {nb} booms on distinct sites")
     return plan
 
 
-def _plan(robot, cave, task, method, formulation, quality, confidence, solver, deadline, seed, n_starts):
+def _plan(robot, cave, task, method, formulation, quality, confidence, solver, deadline, seed, n_starts,
+          top=(1, None), margins=Margins()):
     from rbmc.plan.stance import fast, heuristic
     from rbmc.plan.stance.naive import naive_problem
     from rbmc.plan.stance.paper import paper_problem
 
     t0 = time.perf_counter()
     q = site_qualities(robot, cave, task, quality, confidence=confidence)
-    prob = build_problem(robot, cave, task, q)
+    prob = restrict(build_problem(robot, cave, task, q), robot, cave, task, margins)
     if heuristic._assign(prob, np.zeros((prob.n_booms, prob.n_sites))) is None:
         # No assignment respects the cones and one-boom-per-site (e.g. fewer allowed sites than booms).
         return _none_plan(prob, method, formulation, solver, "infeasible", t0, quality,
                           {"reason": "no assignment of every boom to a distinct allowed site"})
     details: dict = {"n_pairs": prob.n_pairs, "deadline": deadline.report()}
     plan = _plan_method(robot, cave, task, prob, method, formulation, quality, solver, deadline, seed, n_starts,
-                        t0, details)
+                        t0, details, top)
     plan.details["deadline"] = deadline.report()
     return plan
 
@@ -296,7 +357,8 @@ def _milp(problem, solver, deadline, phase):
     return solve_milp(problem, solver, left)
 
 
-def _plan_method(robot, cave, task, prob, method, formulation, quality, solver, deadline, seed, n_starts, t0, details):
+def _plan_method(robot, cave, task, prob, method, formulation, quality, solver, deadline, seed, n_starts, t0, details,
+                 top=(1, None)):
     from rbmc.plan.stance import fast, heuristic
     from rbmc.plan.stance.naive import naive_problem
     from rbmc.plan.stance.paper import paper_problem
@@ -325,7 +387,7 @@ def _plan_method(robot, cave, task, prob, method, formulation, quality, solver, 
         assignment = _assignment_from_x(prob, x.value)
         status, bound, gap = out.status, out.bound, out.gap
     else:
-        res = fast.solve(prob, seed=seed, n_starts=n_starts, deadline=deadline)
+        res = fast.solve(prob, seed=seed, n_starts=n_starts, deadline=deadline, top_k=top[0], top_gap=top[1])
         solver = "bnb"  # the fast formulation needs no LP/MILP solver
         details.update(res.details)
         if res.pairs is None:
@@ -339,9 +401,27 @@ def _plan_method(robot, cave, task, prob, method, formulation, quality, solver, 
     details["score_time_s"] = time.perf_counter() - t1  # the JAX stance_metric (compiles once per shape)
     if method == "optimal" and math.isfinite(bound) and math.isfinite(metric):
         gap = max(0.0, (bound - metric) / max(abs(metric), 1e-12)) if status != "optimal" else gap
+    candidates = ()
+    if top != (1, None) and formulation == "fast":
+        candidates = _candidates(robot, cave, task, prob, res.top, assignment, metric)
     return StancePlan(
         assignment=_ro(assignment, np.int64), metric=metric, status=status, gap=gap, bound=bound,
         solve_time_s=plan_time, method=method, formulation=formulation, solver=solver,
         incumbent_source=source, quality=_ro(upper / robot.t_max, float), upper=_ro(upper, float),
-        quality_model=quality, details=details,
+        quality_model=quality, details=details, candidates=candidates,
     )
+
+
+def _candidates(robot, cave, task, prob, top, assignment, metric) -> tuple:
+    """The search's top-K list as ``StancePlan.candidates``, each scored by ``reported_metric``
+    (the plan's own stance first, with the plan's metric), without the stances of negative metric
+    after the first (they cannot hold the nominal task, and the search does not rank them)."""
+    out = []
+    for i, (pairs, m_search) in enumerate(top):
+        if i and m_search < 0:  # the list is complete for stances that hold the nominal task only
+            continue
+        a = prob.site_of[np.asarray(pairs)]
+        up = prob.upper[np.asarray(pairs)]
+        m = metric if np.array_equal(a, assignment) else reported_metric(robot, cave, task, a, up)
+        out.append({"assignment": [int(v) for v in a], "metric": float(m), "upper": [float(u) for u in up]})
+    return tuple(out)

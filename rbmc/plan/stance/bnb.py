@@ -28,6 +28,13 @@ stances), best bound first; a leaf scoring below its bound adds its exit facets 
 the bounds tighten where the search is. The search stops only when no item can beat the
 incumbent by more than ``eps`` (relative); on the time limit the bound reported is the best bound
 of the items still on the stack.
+
+Top-K (``top_k`` > 1 or ``top_gap``): the search keeps the ``top_k`` best distinct assignments
+found and prunes against the K-th best of them (or against best - top_gap |best| when that is
+higher), not against the best, so on completion every assignment missing from the list has a
+metric <= that threshold (1 + eps): the list is the K best (within gap), proven. The list is
+complete for metrics > -1e-9 (stances that hold the nominal task); below that, entries are best
+effort. ``top_k`` = 1 without a gap is the plain search, unchanged.
 """
 
 from __future__ import annotations
@@ -134,12 +141,16 @@ class BnbResult:
     found_by: str
     time_s: float
     tuples: int = 0
+    #: top-K list: (pairs (n_booms,) pair index per boom, metric) sorted by metric, best first
+    #: (the best alone for top_k = 1); empty when nothing was found.
+    top: tuple = ()
 
 
 def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | None = None,
                      deadline: Deadline | None = None, eps: float = MIP_REL_GAP / 2,
                      stops=(2, 4, 6), warm_stops=(6,), h1: int = 12, hot_size: int = 96, warm: int = 256,
-                     hot_every: int = 16, chunk: int = 64, max_elems: int = 1 << 22, pin: bool = True) -> BnbResult:
+                     hot_every: int = 16, chunk: int = 64, max_elems: int = 1 << 22, pin: bool = True,
+                     top_k: int = 1, top_gap: float | None = None) -> BnbResult:
     """Exact search (module docstring). ``incumbents``: (pairs, metric) from the local search.
 
     stops: depths at which items are pushed on the stack; warm_stops: those of them where they are
@@ -150,7 +161,9 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
     re-selections; chunk: items extended together; max_elems: cap on one filter array.
     deadline (or time_limit s from now): consulted (phase "bnb") before every expansion, every
     level of an expansion and every filter block and leaf batch; on expiry the items in hand go
-    back to the open set, so the reported bound stays valid."""
+    back to the open set, so the reported bound stays valid.
+    top_k (>= 1), top_gap (relative, >= 0, or None): the top-K list (module docstring); the
+    bound and gap reported stay those of the best assignment."""
     t0 = time.perf_counter()
     if deadline is None:
         deadline = Deadline(math.inf if time_limit is None else time_limit)
@@ -163,11 +176,42 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
         for k in range(prob.directions.shape[0]):
             pool.add(p, prob.directions[k].copy())
     best, lb, found_by = None, -_INF, "heuristic"
+    plain = top_k == 1 and top_gap is None
+    top: dict = {}  # the top-K list: key (pair per boom) -> (metric, pairs)
+    thr = -_INF  # the pruning threshold: lb (plain), else the K-th best (or best - gap |best|)
+
+    def admit(pairs, metric):
+        """Put a scored assignment on the top-K list (if it beats the list's threshold)."""
+        nonlocal thr
+        key = tuple(int(v) for v in pairs)
+        if key in top:
+            return
+        if plain:
+            if metric > lb:
+                top.clear()
+                top[key] = (metric, pairs)
+            thr = lb
+            return
+        if len(top) >= top_k and not metric > thr:
+            return
+        top[key] = (metric, pairs)
+        ranked = sorted(top.items(), key=lambda kv: -kv[1][0])
+        best_m = ranked[0][1][0]
+        floor = best_m - top_gap * max(abs(best_m), 1e-12) if top_gap is not None and math.isfinite(best_m) else -_INF
+        ranked = [kv for kv in ranked[:top_k] if kv[1][0] >= floor]
+        top.clear()
+        top.update(ranked)
+        kth = ranked[-1][1][0] if len(ranked) >= top_k else -_INF
+        thr = max(kth, floor)
+
     for pairs, metric in incumbents:
         pairs = np.asarray(pairs, np.int64)
         pool.add_stance(stance_facets(prob, pairs))
+        metric = float(metric)
+        admit(pairs, metric)
         if metric > lb:
-            best, lb = pairs, float(metric)
+            best, lb = pairs, metric
+    thr = lb if plain else thr
     pool.flush()
     # Assign first the booms whose relaxation is loosest: largest mean slack max_j C_q[b j] - C_q[b e]
     # over their candidates e and the starting cuts (fixing them tightens the bounds most).
@@ -180,6 +224,9 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
     hot = {"H": None, "hits": np.zeros(0), "q": -1}
 
     def target():
+        return thr + eps * max(abs(thr), 1e-9) if math.isfinite(thr) else -1e-9
+
+    def best_target():
         return lb + eps * max(abs(lb), 1e-9) if math.isfinite(lb) else -1e-9
 
     def top2(C):
@@ -355,7 +402,7 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
         return ids[o], v[o]
 
     def score_leaf(ids, ceiling):
-        nonlocal best, lb, found_by
+        nonlocal best, lb, found_by, thr
         st["leaves"] += 1
         pairs = np.empty(nb, np.int64)
         pairs[order] = ids
@@ -363,8 +410,11 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
         metric = float(np.min(f.extent))
         if f.degenerate:
             metric = exact_metric(prob, pairs)
+        admit(pairs, metric)
         if metric > lb:
             best, lb, found_by = pairs, metric, "search"
+            if plain:
+                thr = lb
         pool.add_stance(f, ceiling=ceiling)
 
     refresh_hot()
@@ -417,8 +467,9 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
         open_b = max([float(np.max(b)) for _, b, _ in stack if b.size] + [lb])
         ub, status = open_b, "time_limit"
     else:
-        ub = target()
+        ub = best_target()  # = target() for the plain search
         status = "optimal" if math.isfinite(lb) else "infeasible"
     gap = (ub - lb) / max(abs(lb), 1e-12) if math.isfinite(lb) and math.isfinite(ub) else math.inf
+    ranked = tuple((p, m) for m, p in sorted(top.values(), key=lambda mp: -mp[0]))
     return BnbResult(best, lb, status, ub, max(gap, 0.0), st["nodes"], st["leaves"], pool.size, found_by,
-                     time.perf_counter() - t0, st["tuples"])
+                     time.perf_counter() - t0, st["tuples"], ranked)
