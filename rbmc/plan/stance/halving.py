@@ -1,0 +1,168 @@
+"""Successive halving for best-arm identification on paired Bernoulli trials (pure numpy).
+
+Candidates (arms) are scored on trials 0, 1, 2, ... of one trial stream, in rounds of growing
+length: round r scores every surviving candidate on the trials [n_{r-1}, n_r) with
+n_r = min(ceil(first * growth^r), max_trials), the SAME trial indices for every survivor (paired:
+e.g. the same sampled tasks and strengths), through the callback
+
+    score(candidate_indices (m,) int, trial_indices (t,) int) -> successes (m, t) bool.
+
+After each round every survivor i has k_i successes in n_r trials and a Wilson interval
+[lo_i, hi_i] (``rbmc.stats.wilson``) at the per-interval level 1 - alpha / (R n), where
+alpha = 1 - confidence, n the number of candidates and R the number of rounds the schedule can
+have. By the union (Bonferroni) bound over the R n intervals (each arm, each round), with
+probability >= confidence every interval ever computed contains its arm's true success
+probability. A survivor is dropped when hi_i < max_j lo_j (the leader: the survivor with the
+highest lower bound). On that event the true best arm is never dropped (its hi >= p_best >=
+p_leader >= lo_leader), so when one candidate remains it is the best one with probability >=
+confidence. The search stops when one candidate remains, when the schedule reaches
+``max_trials``, or when the next round would exceed ``budget`` candidate-trials in all; it then
+returns the survivor with the most successes (fewest index on ties; all survivors have the same
+trial count), which is the best arm only if the arms were separated ("resolved" is False then).
+
+The chosen arm's estimate k / n is biased upwards (it won a selection on these very trials):
+evaluate it on a disjoint trial stream. Its ``ci`` is the plain Wilson interval at ``confidence``
+(no selection correction).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from rbmc._validate import integer, number
+from rbmc.errors import InputError
+from rbmc.stats import wilson, z_two_sided
+
+
+@dataclasses.dataclass(frozen=True)
+class HalvingResult:
+    """Outcome of ``successive_halving``.
+
+    Attributes:
+      chosen: index of the chosen candidate.
+      estimate: its success rate k / n on the selection trials.
+      ci: its Wilson interval at ``confidence`` (lo, hi).
+      successes, trials: successes and trials spent per candidate (n_candidates,) int.
+      survivors: candidates alive after each round, one index array per round.
+      resolved: True when one candidate remained (the certified case), False at the budget.
+      total_trials: candidate-trials spent in all (sum of ``trials``).
+      spearman: Spearman rank correlation between ``metric`` and the success estimates
+        successes / trials over all candidates (nan without a metric, with fewer than 2
+        candidates, or when either ranking is constant).
+      z: the per-interval normal quantile used for the drops (after the Bonferroni correction).
+    """
+
+    chosen: int
+    estimate: float
+    ci: tuple
+    successes: np.ndarray
+    trials: np.ndarray
+    survivors: tuple
+    resolved: bool
+    total_trials: int
+    spearman: float
+    z: float
+
+
+def schedule(first: int, growth: float, max_trials: int) -> list[int]:
+    """Cumulative trial counts n_0 < n_1 < ... <= max_trials of the rounds (the last is max_trials)."""
+    out, r = [], 0
+    while not out or out[-1] < max_trials:
+        n = min(int(math.ceil(first * growth ** r)), max_trials)
+        if not out or n > out[-1]:
+            out.append(n)
+        r += 1
+    return out
+
+
+def _ranks(x: np.ndarray) -> np.ndarray:
+    """Ranks 1..n with ties given their average rank."""
+    order = np.argsort(x, kind="stable")
+    ranks = np.empty(x.size)
+    xs = x[order]
+    i = 0
+    while i < x.size:
+        j = i
+        while j + 1 < x.size and xs[j + 1] == xs[i]:
+            j += 1
+        ranks[order[i:j + 1]] = 0.5 * (i + j) + 1.0
+        i = j + 1
+    return ranks
+
+
+def spearman(a, b) -> float:
+    """Spearman rank correlation of two vectors (n,) (average ranks for ties); nan when n < 2 or a
+    ranking is constant."""
+    a, b = np.asarray(a, float).ravel(), np.asarray(b, float).ravel()
+    if a.size != b.size:
+        raise InputError(f"metric: {a.size} values for {b.size} candidates")
+    if a.size < 2:
+        return math.nan
+    ra, rb = _ranks(a) - 0.5 * (a.size + 1), _ranks(b) - 0.5 * (b.size + 1)
+    den = math.sqrt(float(ra @ ra) * float(rb @ rb))
+    return float(ra @ rb) / den if den > 0 else math.nan
+
+
+def successive_halving(score, n_candidates: int, *, max_trials: int, confidence: float = 0.95, first: int = 64,
+                       growth: float = 2.0, budget: int | None = None, metric=None) -> HalvingResult:
+    """Best-arm identification by successive halving (module docstring).
+
+    Args:
+      score: callback (candidate_indices (m,) int64, trial_indices (t,) int64) -> (m, t) bool.
+      n_candidates: number of arms, >= 1.
+      max_trials: longest trial stream per candidate, integer >= 1.
+      confidence: probability that the best arm is never dropped, in (0, 1).
+      first: trials of the first round, integer in [1, max_trials]; growth: factor between rounds'
+        cumulative counts, in (1, 1e3].
+      budget: most candidate-trials in all (None: no limit), integer >= n_candidates * first.
+      metric: the planner's metric per candidate (n_candidates,), for the rank correlation.
+    Returns:
+      HalvingResult.
+    """
+    n = integer("n_candidates", n_candidates, lo=1)
+    max_trials = integer("max_trials", max_trials, lo=1)
+    confidence = number("confidence", confidence, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
+    first = integer("first", first, lo=1, hi=max_trials)
+    growth = number("growth", growth, lo=1.0, hi=1e3, lo_open=True)
+    if budget is not None:
+        budget = integer("budget", budget, lo=n * first)
+    if metric is not None:
+        metric = np.asarray(metric, float).ravel()
+        if metric.size != n:
+            raise InputError(f"metric: {metric.size} values for {n} candidates")
+    sched = schedule(first, growth, max_trials)
+    z = z_two_sided(1.0 - (1.0 - confidence) / (len(sched) * n))
+    k = np.zeros(n, np.int64)
+    t = np.zeros(n, np.int64)
+    alive = np.arange(n)
+    survivors, done, spent = [], 0, 0
+    for n_r in sched:
+        if alive.size == 1 and done:  # a single candidate still gets the first round (its estimate)
+            break
+        cost = alive.size * (n_r - done)
+        if budget is not None and spent + cost > budget:
+            break
+        trials = np.arange(done, n_r, dtype=np.int64)
+        out = np.asarray(score(alive.copy(), trials.copy()))
+        if out.shape != (alive.size, trials.size) or out.dtype != np.bool_:
+            raise InputError(f"score: returned {out.dtype} {out.shape}, expected bool "
+                             f"({alive.size}, {trials.size}) (one row per candidate, one column per trial)")
+        k[alive] += out.sum(axis=1)
+        t[alive] = n_r
+        spent += cost
+        done = n_r
+        ci = np.array([wilson(int(k[i]), int(n_r), z) for i in alive])
+        keep = ci[:, 1] >= np.max(ci[:, 0])
+        alive = alive[keep]
+        survivors.append(alive.copy())
+    resolved = alive.size == 1
+    chosen = int(alive[np.argmax(k[alive])])  # argmax: the lowest index on ties
+    nc = int(t[chosen])
+    est = k[chosen] / nc if nc else math.nan
+    rate = np.where(t > 0, k / np.maximum(t, 1), np.nan)
+    rho = spearman(metric, rate) if metric is not None and np.all(t > 0) else math.nan
+    return HalvingResult(chosen, float(est), wilson(int(k[chosen]), nc, z_two_sided(confidence)), k, t,
+                         tuple(survivors), resolved, int(spent), rho, float(z))

@@ -1,0 +1,133 @@
+"""Successive halving on synthetic Bernoulli arms with known success probabilities."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from rbmc.errors import InputError
+from rbmc.plan.stance.halving import schedule, spearman, successive_halving
+from rbmc.stats import wilson, z_two_sided
+
+
+def bernoulli_arms(p, max_trials, seed, common=False):
+    """A paired score callback: trial t of arm c succeeds when U[t, c] < p[c] (common: one U[t]
+    for every arm, i.e. common random numbers), and a log of every call."""
+    rng = np.random.default_rng(seed)
+    p = np.asarray(p)
+    U = rng.random((max_trials, 1 if common else p.size))
+    calls = []
+
+    def score(cands, trials):
+        calls.append((cands.copy(), trials.copy()))
+        u = U[trials, 0][None, :] if common else U[trials][:, cands].T  # (1 or m, t)
+        return np.broadcast_to(u, (cands.size, trials.size)) < p[cands][:, None]
+    return score, calls
+
+
+P = [0.62, 0.80, 0.70, 0.74, 0.50, 0.77]  # best arm: 1 (0.03 ahead of the runner-up)
+
+
+@pytest.mark.parametrize("common", [False, True])
+def test_picks_the_best_arm_at_the_stated_confidence(common):
+    confidence, reps = 0.9, 200
+    fails, resolved = 0, 0
+    for seed in range(reps):
+        score, _ = bernoulli_arms(P, 16384, seed, common)
+        res = successive_halving(score, len(P), max_trials=16384, confidence=confidence, first=32)
+        fails += res.chosen != 1
+        resolved += res.resolved
+    # failures ~ at most Binomial(reps, 1 - confidence): allow its 0.999 quantile
+    bound = stats.binom.ppf(0.999, reps, 1 - confidence)
+    assert fails <= bound, (fails, bound)
+    assert resolved > reps // 2  # most runs end with one arm left, not at the budget
+
+
+def test_uncorrected_intervals_would_fail_the_guarantee():
+    """The same test can fail: a crude rule (pick the best of 32 trials) misses the best arm far
+    more often than 10 %."""
+    fails = 0
+    for seed in range(200):
+        score, _ = bernoulli_arms(P, 32, seed)
+        res = successive_halving(score, len(P), max_trials=32, confidence=0.9, first=32)
+        assert not res.resolved or res.chosen == 1
+        fails += res.chosen != 1
+    assert fails > 40
+
+
+def test_trials_are_paired_and_counted():
+    score, calls = bernoulli_arms(P, 2000, 7)
+    metric = np.array([1.0, 6.0, 3.0, 4.0, 0.5, 5.0])  # ranks like P: rho = 1 if every estimate ranks alike
+    res = successive_halving(score, len(P), max_trials=2000, confidence=0.95, first=50, growth=2.0, metric=metric)
+    sched = schedule(50, 2.0, 2000)
+    assert sched == [50, 100, 200, 400, 800, 1600, 2000]
+    done = 0
+    for (cands, trials), alive_before in zip(calls, [np.arange(len(P))] + list(res.survivors)):
+        # every surviving arm is scored on the same, next trial indices
+        np.testing.assert_array_equal(cands, alive_before)
+        np.testing.assert_array_equal(trials, np.arange(done, done + trials.size))
+        done += trials.size
+    # trials per arm: the schedule's count of its last round; successes recounted independently
+    assert res.total_trials == int(res.trials.sum()) == sum(c.size * t.size for c, t in calls)
+    for c in range(len(P)):
+        n_c = int(res.trials[c])
+        assert n_c in sched
+        rng = np.random.default_rng(7)
+        U = rng.random((2000, len(P)))
+        assert res.successes[c] == int(np.sum(U[:n_c, c] < P[c]))
+    assert res.estimate == res.successes[res.chosen] / res.trials[res.chosen]
+    assert res.ci == wilson(int(res.successes[res.chosen]), int(res.trials[res.chosen]), z_two_sided(0.95))
+    rate = res.successes / res.trials
+    assert res.spearman == pytest.approx(stats.spearmanr(metric, rate).statistic, abs=1e-12)
+    # Bonferroni over rounds and arms
+    assert res.z == pytest.approx(stats.norm.ppf(1 - 0.05 / (2 * len(sched) * len(P))), rel=1e-9)
+
+
+def test_drops_follow_the_wilson_rule():
+    score, calls = bernoulli_arms(P, 1024, 3)
+    res = successive_halving(score, len(P), max_trials=1024, confidence=0.95, first=16)
+    alive = np.arange(len(P))
+    # recompute every round's drops from scratch, from the recorded calls' trial ranges
+    rng = np.random.default_rng(3)
+    U = rng.random((1024, len(P)))
+    for (cands, trials), after in zip(calls, res.survivors):
+        n_r = trials[-1] + 1
+        ci = {c: wilson(int(np.sum(U[:n_r, c] < P[c])), int(n_r), res.z) for c in alive}
+        lead = max(lo for lo, _ in ci.values())
+        alive = np.array([c for c in alive if ci[c][1] >= lead])
+        np.testing.assert_array_equal(after, alive)
+
+
+def test_budget_stops_and_single_candidate():
+    score, calls = bernoulli_arms(P, 10_000, 1)
+    res = successive_halving(score, len(P), max_trials=10_000, first=100, budget=len(P) * 100 + 50)
+    assert len(calls) == 1 and res.total_trials == 600 and not res.resolved
+    one, calls = bernoulli_arms([0.3], 500, 2)
+    r1 = successive_halving(one, 1, max_trials=500, first=100)
+    assert r1.chosen == 0 and r1.trials.tolist() == [100] and r1.resolved and math.isnan(r1.spearman)
+
+
+def test_spearman_ties_against_scipy():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        a, b = rng.integers(0, 4, 9).astype(float), rng.random(9)
+        ref = stats.spearmanr(a, b).statistic
+        got = spearman(a, b)
+        assert (math.isnan(ref) and math.isnan(got)) or got == pytest.approx(ref, abs=1e-12)
+
+
+@pytest.mark.parametrize("kw, field", [({"n_candidates": 0}, "n_candidates"), ({"confidence": 1.0}, "confidence"),
+                                       ({"first": 0}, "first"), ({"growth": 1.0}, "growth"),
+                                       ({"budget": 10}, "budget"), ({"metric": [1.0, 2.0]}, "metric"),
+                                       ({"max_trials": 0}, "max_trials")])
+def test_options_are_validated(kw, field):
+    score, _ = bernoulli_arms(P, 100, 0)
+    args = dict(n_candidates=len(P), max_trials=100, first=10) | kw
+    with pytest.raises(InputError, match=field):
+        successive_halving(score, **args)
+
+
+def test_bad_callback_output_is_named():
+    with pytest.raises(InputError, match="score"):
+        successive_halving(lambda c, t: np.zeros((c.size, t.size)), 3, max_trials=10, first=5)
