@@ -18,7 +18,7 @@ jax.config.update("jax_enable_x64", True)
 from rbmc.errors import InputError  # noqa: E402
 from rbmc.models import Robot, hold_task, pick_and_place_task, sample_cave  # noqa: E402
 from rbmc.plan.stance import plan_stance, site_qualities  # noqa: E402
-from rbmc.plan.stance.margins import Margins, check_margins, restrict  # noqa: E402
+from rbmc.plan.stance.margins import Margins, check_margins, pose_bounds, restrict  # noqa: E402
 from rbmc.plan.stance.problem import build_problem  # noqa: E402
 from rbmc.wrench import stance_metric  # noqa: E402
 
@@ -135,8 +135,97 @@ def test_defaults_leave_the_problem_alone(tmp_path):
 @pytest.mark.parametrize("kw, field", [({"chance_epsilon": 0.0}, "chance_epsilon"), ({"chance_epsilon": 1.0}, "chance_epsilon"),
                                        ({"chance_epsilon": "0.1"}, "chance_epsilon"), ({"cone_margin": -0.1}, "cone_margin"),
                                        ({"cone_margin": math.pi / 2}, "cone_margin"), ({"max_reach": 0.0}, "max_reach"),
-                                       ({"max_reach": math.inf}, "max_reach")])
+                                       ({"max_reach": math.inf}, "max_reach"), ({"pose_confidence": 1.0}, "pose_confidence"),
+                                       ({"pose_confidence": -0.5}, "pose_confidence")])
 def test_margin_options_are_validated(kw, field):
     robot, cave, task = make("hold", "cable", 9, 0)
     with pytest.raises(InputError, match=field):
         plan_stance(robot, cave, task, **kw)
+
+
+def _uncertain(seed=0, n_sites=10, pv=0.04, od=5.0):
+    robot = Robot()
+    cave = sample_cave(n_sites, seed)
+    return robot, cave, hold_task(robot, position_var=(pv,) * 3, orientation_var=math.radians(od) ** 2)
+
+
+def _cone_cos(robot, cave, task, assignment, pos, R):
+    """d . axis of every boom of an assignment at poses (pos (N, 3), R (N, 3, 3)) -> (N, n_booms)."""
+    att = pos[:, None] + np.einsum("nij,bj->nbi", R, robot.attachments)
+    d = cave.positions[assignment][None] - att
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    return np.einsum("nbi,nbi->nb", d, np.einsum("nij,bj->nbi", R, robot.cone_axes))
+
+
+def test_pose_margin_keeps_every_allowed_pair_inside_under_the_bounded_perturbations():
+    """The geometric argument: any displacement <= rho and rotation <= phi (world frame, as the
+    sampler applies them) keeps every allowed pair inside its cone."""
+    robot, cave, task = _uncertain()
+    rho, phi = pose_bounds(task, 0.9)
+    prob = restrict(build_problem(robot, cave, task, site_qualities(robot, cave, task)), robot, cave, task,
+                    check_margins(robot, pose_confidence=0.9))
+    rng = np.random.default_rng(0)
+    N = 4000
+    dp = rng.normal(size=(N, 3))
+    dp *= rho * rng.random((N, 1)) ** 0.01 / np.linalg.norm(dp, axis=1, keepdims=True)  # mostly on the boundary
+    ax = rng.normal(size=(N, 3))
+    ax /= np.linalg.norm(ax, axis=1, keepdims=True)
+    Rn = Rotation.from_rotvec(ax * phi * np.sign(rng.normal(size=(N, 1)))).as_matrix()
+    w, x, y, z = task.quats[0]
+    R0 = Rotation.from_quat([x, y, z, w]).as_matrix()
+    for b, j in prob.pairs:
+        att = task.positions[0] + dp + np.einsum("nij,j->ni", Rn, R0 @ robot.attachments[b])
+        d = cave.positions[j] - att
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        axis = np.einsum("nij,j->ni", Rn, R0 @ robot.cone_axes[b])
+        assert np.min(np.einsum("ni,ni->n", d, axis)) >= math.cos(robot.cone_half_angle) - 1e-12
+
+
+def test_pose_confidence_bounds_the_sampled_cone_failures():
+    """Sampled as rbmc.models.task.sample_task_instances does (numpy, independent code): the
+    planned stance leaves a cone in at most 1 - confidence of the trials; the plain optimum, on
+    its cone edges, far more often."""
+    robot, cave, task = _uncertain(seed=3)
+    conf = 0.9
+    plan = plan_stance(robot, cave, task, pose_confidence=conf)
+    plain = plan_stance(robot, cave, task)
+    assert plan.status == "optimal" and plan.metric < plain.metric
+    rng = np.random.default_rng(1)
+    N = 20000
+    pos = task.positions[0] + np.sqrt(task.position_var) * rng.normal(size=(N, 3))
+    ax = rng.normal(size=(N, 3))
+    ax /= np.linalg.norm(ax, axis=1, keepdims=True)
+    ang = math.sqrt(task.orientation_var) * rng.normal(size=(N, 1))
+    w, x, y, z = task.quats[0]
+    R = (Rotation.from_rotvec(ax * ang) * Rotation.from_quat([x, y, z, w])).as_matrix()
+    lim = math.cos(robot.cone_half_angle)
+    out = np.mean(np.any(_cone_cos(robot, cave, task, plan.assignment, pos, R) < lim, axis=1))
+    out_plain = np.mean(np.any(_cone_cos(robot, cave, task, plain.assignment, pos, R) < lim, axis=1))
+    assert out <= (1 - conf) + 3 * math.sqrt(0.1 * 0.9 / N)
+    assert out_plain > 0.2
+
+
+def test_pose_confidence_optimum_matches_enumeration():
+    robot, cave, task = _uncertain(seed=2, n_sites=10, pv=0.01, od=2.0)
+    q = site_qualities(robot, cave, task)
+    base = build_problem(robot, cave, task, q)
+    rho, phi = pose_bounds(task, 0.9)
+    allowed = np.zeros((robot.n_booms, cave.n_sites), bool)
+    allowed[base.boom_of, base.site_of] = True
+    w, x, y, z = task.quats[0]
+    R0 = Rotation.from_quat([x, y, z, w]).as_matrix()
+    for i in range(robot.n_booms):  # the margin by loops: phi + asin((rho + 2 sin(phi/2) |r|) / L)
+        att = task.positions[0] + R0 @ robot.attachments[i]
+        for j in range(cave.n_sites):
+            v = cave.positions[j] - att
+            L = np.linalg.norm(v)
+            m = phi + math.asin(min(1.0, (rho + 2 * math.sin(phi / 2) * np.linalg.norm(robot.attachments[i])) / L))
+            if (v / L) @ (R0 @ robot.cone_axes[i]) < math.cos(robot.cone_half_angle - m) - 1e-12:
+                allowed[i, j] = False
+    upper = robot.t_max * q
+    ref = brute_force(robot, cave, task, allowed, upper)
+    plan = plan_stance(robot, cave, task, pose_confidence=0.9)
+    plain = plan_stance(robot, cave, task)
+    assert plan.status == "optimal" and plan.metric < plain.metric * (1 - 1e-3)
+    np.testing.assert_allclose(plan.metric, ref, rtol=RTOL)
+    assert np.all(allowed[np.arange(robot.n_booms), plan.assignment])

@@ -146,7 +146,7 @@ def plan_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *
                 quality: str = "unit", confidence: float = 0.95, solver: str = "highs", time_limit: float = 300.0,
                 cache_dir=None, seed: int = 0, n_starts: int = 6, clock=None, top_k: int = 1,
                 top_gap: float | None = None, chance_epsilon: float | None = None, cone_margin: float = 0.0,
-                max_reach: float | None = None) -> StancePlan:
+                max_reach: float | None = None, pose_confidence: float | None = None) -> StancePlan:
     """Plan a stance.
 
     Main arguments:
@@ -177,6 +177,8 @@ def plan_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *
       cone_margin: rad, in [0, robot.cone_half_angle): booms at least this far inside their cones
         at every nominal pose.
       max_reach: m, in (0, 1e6], or None: the longest boom at any nominal pose.
+      pose_confidence: in (0, 1) or None: a per-pair cone margin from the task's pose uncertainty,
+        so that with this probability every boom stays in its cone at a trial's sampled poses.
     Returns:
       StancePlan.
     Raises:
@@ -194,7 +196,7 @@ def plan_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *
     seed = integer("seed", seed, lo=0)
     n_starts = integer("n_starts", n_starts, lo=1)
     top = check_top(top_k, top_gap, method, formulation)
-    margins = check_margins(robot, chance_epsilon, cone_margin, max_reach)
+    margins = check_margins(robot, chance_epsilon, cone_margin, max_reach, pose_confidence)
     if method != "optimal":
         formulation = "-"
     key = rejected = None
@@ -258,14 +260,15 @@ def cached_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal",
                   quality: str = "unit", confidence: float = 0.95, solver: str = "highs", time_limit: float = 300.0,
                   cache_dir, seed: int = 0, n_starts: int = 6, top_k: int = 1, top_gap: float | None = None,
                   chance_epsilon: float | None = None, cone_margin: float = 0.0,
-                  max_reach: float | None = None) -> StancePlan | None:
+                  max_reach: float | None = None, pose_confidence: float | None = None) -> StancePlan | None:
     """The plan ``plan_stance`` with these arguments would read from the cache in ``cache_dir``,
     or None when there is no valid entry (nothing is planned; a bad entry is left for
     ``plan_stance`` to re-plan and report). Arguments as ``plan_stance``; not validated here
     beyond what the key needs (a caller passes what it would pass to ``plan_stance``)."""
     top = (top_k, None if top_gap is None else float(top_gap))
     margins = Margins(None if chance_epsilon is None else float(chance_epsilon), float(cone_margin or 0.0),
-                      None if max_reach is None else float(max_reach))
+                      None if max_reach is None else float(max_reach),
+                      None if pose_confidence is None else float(pose_confidence))
     if method != "optimal":
         formulation = "-"
     key = _plan_key(robot, cave, task, method, formulation, quality, confidence, solver, float(time_limit), seed,

@@ -20,6 +20,12 @@ unchanged (the same object), so default plans are bit-identical to plans without
   half-angle shrunk by the margin, same round-off slack).
 - ``max_reach`` (m, in (0, 1e6]): a pair is allowed only if the boom length |site - attachment|
   is <= max_reach at every nominal pose (the original code's 20 m reach).
+- ``pose_confidence`` (in (0, 1)): a cone margin per pair and pose derived from the task's pose
+  uncertainty (``pose_margins``), used where it exceeds ``cone_margin``: with probability >=
+  pose_confidence over a trial's sampled poses (``rbmc.models.task.sample_task_instances``:
+  position + N(0, position_var), rotation by N(0, orientation_var) about a random axis, each pose
+  independently), every boom of any stance built from the allowed pairs stays inside its cone at
+  every sampled pose.
 """
 
 from __future__ import annotations
@@ -42,17 +48,21 @@ class Margins:
     chance_epsilon: float | None = None
     cone_margin: float = 0.0
     max_reach: float | None = None
+    pose_confidence: float | None = None
 
     @property
     def active(self) -> bool:
-        return self.chance_epsilon is not None or self.cone_margin > 0 or self.max_reach is not None
+        return (self.chance_epsilon is not None or self.cone_margin > 0 or self.max_reach is not None
+                or self.pose_confidence is not None)
 
     def key(self) -> dict:
         """What the stance cache's key needs (only called when ``active``)."""
-        return {"chance_epsilon": self.chance_epsilon, "cone_margin": self.cone_margin, "max_reach": self.max_reach}
+        return {"chance_epsilon": self.chance_epsilon, "cone_margin": self.cone_margin, "max_reach": self.max_reach,
+                "pose_confidence": self.pose_confidence}
 
 
-def check_margins(robot: Robot, chance_epsilon=None, cone_margin=0.0, max_reach=None) -> Margins:
+def check_margins(robot: Robot, chance_epsilon=None, cone_margin=0.0, max_reach=None,
+                  pose_confidence=None) -> Margins:
     """Validated ``Margins``; InputError naming the option and its allowed range."""
     if chance_epsilon is not None:
         chance_epsilon = number("chance_epsilon", chance_epsilon, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
@@ -62,7 +72,46 @@ def check_margins(robot: Robot, chance_epsilon=None, cone_margin=0.0, max_reach=
                          unit="rad")
     if max_reach is not None:
         max_reach = number("max_reach", max_reach, lo=0.0, hi=LIMITS["length"][1], lo_open=True, unit="m")
-    return Margins(chance_epsilon, cone_margin, max_reach)
+    if pose_confidence is not None:
+        pose_confidence = number("pose_confidence", pose_confidence, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
+    return Margins(chance_epsilon, cone_margin, max_reach, pose_confidence)
+
+
+def pose_bounds(task: Task, confidence: float) -> tuple[float, float]:
+    """(rho m, phi rad): with probability >= confidence, every pose of one sampled trial is
+    displaced by |dp| <= rho and rotated by an angle <= phi. Union bound over the n_poses poses
+    and, per pose, half the risk to the angle (two-sided normal quantile) and half to the position
+    (a two-sided quantile per axis, 3 axes): rho = z_p sqrt(sum position_var),
+    phi = min(pi, z_a sqrt(orientation_var))."""
+    from rbmc.stats import z_two_sided
+
+    alpha = (1.0 - confidence) / task.n_poses
+    z_a = z_two_sided(1.0 - alpha / 2)
+    z_p = z_two_sided(1.0 - alpha / 6)
+    rho = z_p * math.sqrt(float(np.sum(task.position_var)))
+    phi = min(math.pi, z_a * math.sqrt(float(task.orientation_var)))
+    return rho, phi
+
+
+def pose_margins(robot: Robot, cave: Cave, task: Task, confidence: float) -> np.ndarray:
+    """Cone margin of every pair at every nominal pose, rad (n_poses, n_booms, n_sites).
+
+    A sampled pose moves the attachment point by dp + (R - I) R0 r (|.| <= rho + 2 sin(phi / 2) |r|,
+    ``pose_bounds``) and rotates the cone axis by R (angle <= phi). By the triangle inequality on
+    the sphere, the angle between the sampled boom direction and the sampled axis exceeds the
+    nominal one by at most phi + asin(min(1, (rho + 2 sin(phi / 2) |r|) / L)), L the nominal boom
+    length: a boom that far inside its cone at the nominal pose stays inside (pi when L <= the
+    displacement: no margin is enough)."""
+    rho, phi = pose_bounds(task, confidence)
+    r = np.linalg.norm(robot.attachments, axis=-1)  # (nb,)
+    shift = rho + 2.0 * math.sin(phi / 2.0) * r  # (nb,)
+    out = np.empty((task.n_poses, robot.n_booms, cave.n_sites))
+    for p in range(task.n_poses):
+        att = task.positions[p] + robot.attachments @ _rotation(task.quats[p]).T
+        L = np.linalg.norm(cave.positions[None] - att[:, None], axis=-1)  # (nb, ns)
+        ratio = shift[:, None] / np.maximum(L, 1e-300)
+        out[p] = np.where(ratio < 1.0, phi + np.arcsin(np.minimum(ratio, 1.0)), math.pi)
+    return out
 
 
 def chance_caps(robot: Robot, cave: Cave, task: Task, epsilon: float) -> np.ndarray:
@@ -97,7 +146,13 @@ def pair_limits(robot: Robot, cave: Cave, task: Task, margins: Margins):
     pairs the options allow (before the plain cone test) and the chance caps."""
     allowed = np.ones((robot.n_booms, cave.n_sites), bool)
     cap = None
-    if margins.cone_margin > 0:
+    if margins.pose_confidence is not None:
+        _, _, cos = pair_geometry(robot, cave, task)
+        m = np.maximum(pose_margins(robot, cave, task, margins.pose_confidence), margins.cone_margin)
+        inside = robot.cone_half_angle - m  # the shrunk half-angle per (pose, boom, site)
+        lim = np.where(inside >= 0, np.cos(np.maximum(inside, 0.0)) - CONE_TOL, np.inf)
+        allowed &= np.all(cos >= lim, axis=0)
+    elif margins.cone_margin > 0:
         _, _, cos = pair_geometry(robot, cave, task)
         lim = math.cos(robot.cone_half_angle - margins.cone_margin) - CONE_TOL
         allowed &= np.all(cos >= lim, axis=0)
