@@ -206,8 +206,11 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
 
     for pairs, metric in incumbents:
         pairs = np.asarray(pairs, np.int64)
-        pool.add_stance(stance_facets(prob, pairs))
+        f = stance_facets(prob, pairs)
+        pool.add_stance(f)
         metric = float(metric)
+        if not plain:  # the list's threshold prunes: score the starts exactly, as the leaves
+            metric = exact_metric(prob, pairs) if f.degenerate else float(np.min(f.extent))
         admit(pairs, metric)
         if metric > lb:
             best, lb = pairs, metric
