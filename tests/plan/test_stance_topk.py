@@ -137,3 +137,19 @@ def test_top_k_options_are_validated(kw, field):
     robot, cave, task = make("hold", "cable", 9, 0)
     with pytest.raises(InputError, match=field):
         plan_stance(robot, cave, task, **kw)
+
+
+def test_cached_candidates_are_validated(tmp_path):
+    from rbmc.plan.stance import api, cache
+
+    robot, cave, task = make("hold", "cable", 9, 0)
+    p = plan_stance(robot, cave, task, top_k=3, cache_dir=tmp_path)
+    key = api._plan_key(robot, cave, task, "optimal", "fast", "unit", 0.95, "highs", 300.0, 0, 6, (3, None),
+                        api.Margins())
+    d = p.to_dict()
+    bad = d["candidates"][1]["assignment"]
+    d["candidates"][1]["assignment"] = [bad[0]] * len(bad)  # one site for every boom
+    cache.store(tmp_path, key, d)
+    q = plan_stance(robot, cave, task, top_k=3, cache_dir=tmp_path)
+    assert not q.cached and "top-K candidate" in q.details["cache_rejected"]
+    assert q.candidates == p.candidates
