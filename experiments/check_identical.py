@@ -6,9 +6,10 @@ three model variants), made by this tree and by an earlier one, byte for byte.
 ``--before`` is the source tree of the earlier revision (e.g. ``git archive <rev> rbmc experiments
 configs pyproject.toml | tar -x -C .before``). Each tree runs in its own processes, from an empty
 stance cache and an empty compilation cache, so planning is compared too. Every run directory's
-summary.json and every cell's summary.json must be equal as bytes, and every cell's stances.json
-equal once the solve times are left out; the script exits 1 and lists the files that differ
-otherwise. The JSON records both revisions.
+summary.json and every cell's summary.json must be equal as bytes; every cell's stances.json must
+have the same stances (assignments, statuses exactly; metrics, bounds, gaps, tension bounds to
+1e-12 relative; the search statistics and solve times are not compared). The script exits 1 and
+lists the files that differ otherwise. The JSON records both revisions.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ import subprocess
 import sys
 import tempfile
 import time
+
+import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -53,20 +56,33 @@ def _files(folder: str) -> list[str]:
 
 
 def _same(a: str, b: str) -> bool:
-    """summary.json: equal bytes. stances.json: equal values once the solve times (keys ending in
-    ``_time_s``, which vary run to run) are left out."""
+    """summary.json: equal bytes. stances.json: every stance the same (``_same_stance``)."""
     if os.path.basename(a) == "summary.json":
         return filecmp.cmp(a, b, shallow=False)
     with open(a) as fa, open(b) as fb:
-        return _untimed(json.load(fa)) == _untimed(json.load(fb))
+        sa, sb = json.load(fa), json.load(fb)
+    return len(sa) == len(sb) and all(_same_stance(x, y) for x, y in zip(sa, sb))
 
 
-def _untimed(x):
-    if isinstance(x, dict):
-        return {k: _untimed(v) for k, v in x.items() if not k.endswith("_time_s")}
-    if isinstance(x, list):
-        return [_untimed(v) for v in x]
-    return x
+#: Stance fields that must be equal exactly, and those equal to RTOL relative (the search's
+#: arithmetic may round differently in the last bits; the search statistics in ``details`` and
+#: the solve times may differ and are not compared).
+EXACT = ("cave", "family", "task", "planner", "assignment", "status", "method", "formulation", "solver",
+         "incumbent_source", "quality_model")
+CLOSE = ("metric", "gap", "bound", "quality", "upper")
+RTOL = 1e-12
+
+
+def _same_stance(x: dict, y: dict) -> bool:
+    if any(x.get(k) != y.get(k) for k in EXACT):
+        return False
+    for k in CLOSE:
+        u, v = x.get(k), y.get(k)
+        if (u is None) != (v is None):
+            return False
+        if u is not None and not np.allclose(u, v, rtol=RTOL, atol=0.0, equal_nan=True):
+            return False
+    return True
 
 
 def compare(before: str, after: str) -> dict:
