@@ -123,6 +123,7 @@ def span(values, fmt=sig, unit: str = "") -> str:
 # --- stance -----------------------------------------------------------------------------------
 
 STANCE_ALONE = "results/bench/stance-fast-alone.json"
+GEOMETRY = ("results/bench/geometry-cpu.json", "results/bench/geometry-h100.json", "results/bench/geometry-h200.json")
 STANCE_BOTH = "results/bench/stance.json"
 BOLD = {("hold", 30), ("pick_and_place", 20), ("pick_and_place", 50)}  # the targets' rows
 TASK_NAME = {"hold": "hold", "pick_and_place": "pick-and-place"}
@@ -576,6 +577,37 @@ SUITE = "results/bench/suite.json"
 COMPILE = "results/bench/compile.json"
 
 
+def geometry_table(r: Results) -> str:
+    """bench_geometry.py: zonotope facets by Laplace minors (the one construction rbmc uses) vs
+    per-subset SVD null spaces, per device, dtype and batch."""
+    lines = ["| device | dtype | batch | Laplace checks/s | SVD checks/s | Laplace numpy (stance search) | "
+             "max rel. error float32 vs float64: Laplace / SVD |", "|---|---|---|---|---|---|---|"]
+    found = False
+    for rel in GEOMETRY:
+        if not os.path.exists(os.path.join(r.root, rel)):
+            continue
+        found = True
+        d, m = r(rel), r.mark(rel)
+        rows = {(x["method"], x["dtype"], x["batch"]): x for x in d["rows"]}
+        dev = d["device"] if d["device"] != "cpu" else f"2-core CPU, load {d['machine']['load_avg'][0]:.0f}"
+        for (method, dtype, batch), x in sorted(rows.items(), key=lambda kv: (kv[0][1], kv[0][2])):
+            if method != "laplace":
+                continue
+            svd = rows.get(("svd", dtype, batch), {})
+            npy = rows.get(("laplace-numpy", dtype, batch))
+            err = (f"{x['max_rel_err_vs_float64']:.1e} / {svd.get('max_rel_err_vs_float64', float('nan')):.1e}"
+                   if dtype == "float32" else "")
+            lines.append(f"| {dev}{m} | {dtype} | {batch:,} | {x['checks_per_s']:.3g} | "
+                         f"{svd.get('checks_per_s', float('nan')):.3g} | "
+                         f"{npy['checks_per_s']:.3g} |" if npy else
+                         f"| {dev}{m} | {dtype} | {batch:,} | {x['checks_per_s']:.3g} | "
+                         f"{svd.get('checks_per_s', float('nan')):.3g} | |")
+            lines[-1] += f" {err} |"
+    if not found:
+        return "Not measured yet.\n"
+    return "\n".join(lines) + "\n"
+
+
 def compile_table(r: Results) -> str:
     """bench_compile.py: trace + lower and XLA compile seconds and size of every stage program."""
     d = r.get(COMPILE, "runs", "current")
@@ -639,6 +671,7 @@ TABLES: dict[str, Callable[[Results], str]] = {
     "sweep": sweep_table,
     "grid": grid_table,
     "compile": compile_table,
+    "geometry": geometry_table,
     "reliability": reliability_table,
     "physics": physics_table,
 }
