@@ -48,6 +48,10 @@ LAYERS = [
 RANK = {unit: i for i, layer in enumerate(LAYERS) for unit in layer}
 FORBIDDEN = {("dash", "mc"): "the dashboard reads the run directory (rbmc.results), never the evaluator"}
 """Edges the order allows but the design does not."""
+PENDING = {("rbmc/config/loader.py", "rbmc.sim.options")}
+"""Known back-edges owned by other work in flight (config -> sim: the config branch of issue 20
+removes it). Allowed until then; an entry that no longer exists fails test_pending_edges_exist, so
+the list cannot go stale."""
 NAMES = ["base", "models", "config", "scenario", "wrench", "plan", "workspace", "sim", "results", "mc", "dash",
          "commands"]
 
@@ -101,9 +105,11 @@ def edges(root: pathlib.Path = ROOT) -> list[tuple[str, int, str, str, str]]:
     return out
 
 
-def back_edges(all_edges) -> list[str]:
+def back_edges(all_edges, pending=frozenset()) -> list[str]:
     bad = []
     for file, line, mod, src, dst in all_edges:
+        if (file, mod) in pending:
+            continue
         if src not in RANK or dst not in RANK:
             bad.append(f"{file}:{line} imports {mod}: unit {src if src not in RANK else dst!r} has no layer")
         elif RANK[dst] > RANK[src]:
@@ -155,8 +161,13 @@ def test_every_unit_has_a_layer():
 
 
 def test_no_back_edges():
-    bad = back_edges(edges())
+    bad = back_edges(edges(), PENDING)
     assert not bad, "imports of a later layer:\n" + "\n".join(bad)
+
+
+def test_pending_edges_exist():
+    stale = PENDING - {(f, m) for f, _, m, _, _ in edges()}
+    assert not stale, f"these edges are gone: remove them from PENDING: {sorted(stale)}"
 
 
 def test_no_cycles_between_subpackages():

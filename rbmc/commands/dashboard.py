@@ -44,6 +44,9 @@ def run(args) -> int:
         print(INSTALL_HINT, file=sys.stderr)
         return 1
     from rbmc.dash import build_dashboard
+    from rbmc.mc.programs import enable_compilation_cache
+
+    enable_compilation_cache()  # process-wide JAX state, set here: replayed rollouts compile MJX programs
 
     dirs = args.run_dir[0] if len(args.run_dir) == 1 else list(args.run_dir)
     names = None if args.names is None else [n.strip() for n in args.names.split(",")]

@@ -82,8 +82,8 @@ def run(args) -> int:
 
 def _run_config(args, print_table) -> int:
     from rbmc.config import expand_sweep, load_config
-    from rbmc.mc.evaluator import plan_stances
-    from rbmc.mc.scenario import build_caves
+    from rbmc.mc.planning import plan_stances
+    from rbmc.scenario import build_caves
 
     cfg = load_config(args.config, args.overrides)
     out = os.path.abspath(cfg.output)

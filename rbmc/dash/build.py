@@ -35,6 +35,7 @@ import numpy as np
 from rbmc.dash import data as dd
 from rbmc.dash import rollouts as ro
 from rbmc.errors import InputError
+from rbmc.vocab import PHYSICS_OUTCOMES, RATED_OUTCOMES, STATIC_OUTCOMES
 
 OUTCOME_COLORS = {"success": (46, 160, 67), "geometric_failure": (214, 39, 40), "stochastic_failure": (255, 127, 14),
                   "held": (31, 119, 180), "recovered": (148, 103, 189), "unsettled": (188, 189, 34),
@@ -44,11 +45,10 @@ SHORT = {"success": "ok", "geometric_failure": "geo", "stochastic_failure": "sto
          "recovered": "rec", "unsettled": "unset", "lost": "lost"}
 BAR = 6.0  # width of one bar of the failure chart, in chart units (height: 1 unit per %)
 FAMILY_SHORT = {"single_pose": "hold", "pick_and_place": "pick&place"}
-OUTCOME_CODES = ("success", "geometric_failure", "stochastic_failure", "not_evaluated")
 
 
 def group_outcomes(cell: dd.Cell) -> list[str]:
-    return list(dd.OUTCOMES) + (list(dd.PHYSICS_OUTCOMES) if cell.has_physics else [])
+    return list(RATED_OUTCOMES) + (list(PHYSICS_OUTCOMES) if cell.has_physics else [])
 
 
 def quality_colors(q: np.ndarray) -> np.ndarray:
@@ -219,7 +219,7 @@ def _log_distributions(rec, rr, cell: dd.Cell) -> None:
     s = cell.sample
     if s["margin"].size:
         ok = np.isfinite(s["margin"]) & np.isfinite(s["p_success"])
-        names = OUTCOME_CODES
+        names = STATIC_OUTCOMES
         col = np.array([OUTCOME_COLORS[names[min(int(o), 3)]] for o in s["outcome"][ok]], np.uint8).reshape(-1, 3)
         rec.log(f"samples/{cell.name}", rr.Points2D(np.stack([s["margin"][ok], -100 * s["p_success"][ok]], 1),
                                                     colors=col, radii=0.15), static=True)
@@ -292,7 +292,7 @@ def _log_rollouts(rec, rr, cell: dd.Cell, max_frames: int, replay: bool = False)
         key = f"{labels['planner'][pl]}/{labels['morphology'][mo]}/{labels['family'][fa]}"
         base = f"rollouts/{cell.name}/{key}/{rank}"
         paths.append(base)
-        out_name = dd.PHYSICS_OUTCOMES[int(r["outcome"][i])]
+        out_name = PHYSICS_OUTCOMES[int(r["outcome"][i])]
         rec.log(base, rr.AnyValues(rollout=i, replayed=replayed, cave=int(r["cave"][i]), task=int(r["task"][i]),
                                    trial=int(r["trial"][i]), outcome=out_name,
                                    peak_position_error=float(r["peak_position_error"][i])), static=True)

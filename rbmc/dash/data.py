@@ -17,12 +17,9 @@ import numpy as np
 from rbmc.errors import InputError
 from rbmc.results.io import verify_cell_files
 from rbmc.results.summary import wilson
+from rbmc.vocab import LABELS, PHYSICS_OUTCOMES, RATED_OUTCOMES, StaticOutcome
 
-OUTCOMES = ("success", "geometric_failure", "stochastic_failure")
-"""Static outcome keys of a summary group, in the order the dashboard logs them."""
-PHYSICS_OUTCOMES = ("held", "recovered", "unsettled", "lost")
-"""Physics outcome names by code (rbmc.sim.outcomes.Outcome: HELD 0, RECOVERED 1, UNSETTLED 2,
-LOST 3); a negative physics_outcome means the trial was not simulated."""
+
 COLUMNS = ("outcome", "planner", "morphology", "family", "cave", "task", "failed_boom", "margin", "p_success",
            "tension", "physics_outcome")
 
@@ -192,8 +189,8 @@ def load_cell(path: str, summ: dict | None = None, *, bins: int = 40, max_sample
     stances_path = os.path.join(path, "stances.json")
     stances = _read_json(stances_path) if os.path.exists(stances_path) else []
     rec, labels = read_records(os.path.join(path, "records.parquet"))
-    if labels is None:
-        from rbmc.mc.evaluator import LABELS as labels  # noqa: N811  (older files without metadata)
+    if labels is None:  # older files without metadata
+        labels = LABELS
     n = int(rec["outcome"].size)
     lp, lm, lf = (len(labels[k]) for k in ("planner", "morphology", "family"))
     code = (rec["planner"].astype(np.int64) * lm + rec["morphology"]) * lf + rec["family"]
@@ -211,9 +208,9 @@ def load_cell(path: str, summ: dict | None = None, *, bins: int = 40, max_sample
             from rbmc.results.summary import rates as outcome_rates
 
             g = {"planner": pl, "morphology": mo, "family": fa, **outcome_rates(rec["outcome"][code == c])}
-        rates = {o: g[o]["rate"] for o in OUTCOMES}
-        ci95 = {o: tuple(g[o]["ci95"]) for o in OUTCOMES}
-        counts = {o: int(g[o]["count"]) for o in OUTCOMES}
+        rates = {o: g[o]["rate"] for o in RATED_OUTCOMES}
+        ci95 = {o: tuple(g[o]["ci95"]) for o in RATED_OUTCOMES}
+        counts = {o: int(g[o]["count"]) for o in RATED_OUTCOMES}
         groups.append(Group(pl, mo, fa, int(g["n_trials"]), int(g["n_evaluated"]), rates, ci95, counts, summary=g))
     if has_physics:
         k = np.bincount(gidx * 4 + np.clip(phys, 0, 3), weights=(phys >= 0), minlength=len(present) * 4)
@@ -227,8 +224,8 @@ def load_cell(path: str, summ: dict | None = None, *, bins: int = 40, max_sample
                 grp.counts[name] = int(k[gi, j])
 
     ng = len(present)
-    evaluated = rec["outcome"] != 3
-    geo_ok = (rec["outcome"] == 0) | (rec["outcome"] == 2)
+    evaluated = rec["outcome"] != StaticOutcome.NOT_EVALUATED
+    geo_ok = (rec["outcome"] == StaticOutcome.SUCCESS) | (rec["outcome"] == StaticOutcome.STOCHASTIC_FAILURE)
     hist = {g.key: {} for g in groups}
     for name, keep in (("margin", evaluated), ("p_success", geo_ok)):
         x = np.asarray(rec[name], float)

@@ -3,8 +3,8 @@ trials of each group's stance in MJX with the trajectory recorded (rbmc.sim.roll
 
 The physics stage of ``rbmc run`` keeps only per-trial summaries (records.parquet's physics_*
 columns), not trajectories. For the animation, ``replay_rollouts(cell)`` rebuilds the cell's
-models from its config.json exactly as the evaluator does (rbmc.mc.scenario), takes the stance of
-cave 0, task 0 of every (planner, morphology, family) group from stances.json, draws
+models from its config.json exactly as the evaluator does (rbmc.scenario), in the dtype its
+summary.json records, takes the stance of cave 0, task 0 of every (planner, morphology, family) group from stances.json, draws
 ``per_group`` fresh trials with rbmc.sim.make_trials (key from the config's seed; they are new
 draws of the same stance and task model, not the records' trials) and rolls them out with the
 config's [physics] options. The result has the format of rbmc.dash.rollouts (``trial`` = replay
@@ -79,16 +79,13 @@ def _replay(cell, per_group: int, max_groups: int) -> dict[str, np.ndarray] | No
     import jax.numpy as jnp
 
     from rbmc.config.schema import Config
-    from rbmc.mc.scenario import build_caves, build_robot, build_tasks
+    from rbmc.scenario import build_caves, build_robot, build_tasks
     from rbmc.sim import PhysicsOptions, make_sim_model, make_trials
     from rbmc.sim.controller import default_planner
 
-    from rbmc.mc.evaluator import enable_compilation_cache, resolve_dtype
-
     cfg = Config.model_validate(cell.config)
-    if resolve_dtype(cfg) == "float64":
-        jax.config.update("jax_enable_x64", True)  # as the evaluator does: the run's own dtype
-    enable_compilation_cache()
+    if cell.summary.get("dtype") == "float64":
+        jax.config.update("jax_enable_x64", True)  # the dtype the run evaluated in (its summary.json)
     options = PhysicsOptions.from_table(cfg.physics)
     caves = build_caves(cfg)
     labels = cell.labels

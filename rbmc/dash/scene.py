@@ -1,13 +1,12 @@
 """3D scene data of a cell's caves (numpy): wall wireframe, sites and their quality, task poses and
 the planned stances' boom lines. Rebuilt from the cell's resolved config, exactly as the evaluator
-built them (rbmc.mc.scenario), for at most ``max_caves`` caves."""
+built them (rbmc.scenario), for at most ``max_caves`` caves."""
 
 from __future__ import annotations
 
 import dataclasses
 
 import numpy as np
-
 
 
 @dataclasses.dataclass
@@ -47,47 +46,40 @@ def wall_wireframe(radius: float, length: float, center, axis, rings: int = 9, l
     return out
 
 
-def quat_matrix(q) -> np.ndarray:
-    """Rotation matrices of WXYZ quaternions (..., 4) -> (..., 3, 3) (numpy; normalises q)."""
-    q = np.asarray(q, float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    r = [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-         2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-         2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]
-    return np.stack(r, axis=-1).reshape(q.shape[:-1] + (3, 3))
-
-
 def body_points(attachments: np.ndarray, position, quat) -> np.ndarray:
     """Attachment points in the world, (..., n, 3) m, for body poses (position (..., 3), quat
-    WXYZ (..., 4))."""
-    R = quat_matrix(quat)
+    WXYZ (..., 4)); the rotation is rbmc.rotations.quat_to_matrix, evaluated in float64."""
+    import jax
+
+    from rbmc.rotations import quat_to_matrix
+
+    with jax.enable_x64(True):
+        R = np.asarray(quat_to_matrix(np.asarray(quat, np.float64)), np.float64)
     return np.asarray(position, float)[..., None, :] + np.einsum("...ij,nj->...ni", R, np.asarray(attachments, float))
 
 
 def pair_quality(attachments, position, quat, cave, t_max: float, confidence: float) -> np.ndarray:
     """Limit-surface site quality of every (boom, site) pair at one body pose, (n_booms, n_sites)
-    in [0, 1]: clip((mu(theta) - z sigma(theta)) / t_max, 0, 1), theta the angle between the pull
-    direction (site -> attachment) and the site normal; mu = 0 past 90 degrees (numpy transcription
-    of rbmc.models.limit_surface, checked against rbmc.plan.stance.quality in the tests)."""
-    from statistics import NormalDist
+    in [0, 1]: rbmc.models.limit_surface.site_quality of the pull direction site -> attachment
+    (float64; the planner's own measure, checked against rbmc.plan.stance.quality in the tests)."""
+    import jax
+
+    from rbmc.models import limit_surface as ls
 
     corners = body_points(attachments, position, quat)  # (n, 3)
     pull = corners[:, None, :] - cave.positions[None]  # site -> attachment
     pull /= np.linalg.norm(pull, axis=-1, keepdims=True)
-    theta = np.arccos(np.clip(np.sum(pull * cave.normals[None], -1), -1.0, 1.0))
-    fn, ft = cave.normal_force[None], cave.transverse_force[None]
-    mu = fn * ft / np.sqrt(ft**2 * np.cos(theta) ** 2 + fn**2 * np.sin(theta) ** 2)
-    sigma = cave.normal_stdev[None] + theta / (np.pi / 2) * (cave.transverse_stdev - cave.normal_stdev)[None]
-    past = theta > np.pi / 2
-    mu, sigma = np.where(past, 0.0, mu), np.where(past, 1.0, sigma)
-    return np.clip((mu - NormalDist().inv_cdf(confidence) * sigma) / t_max, 0.0, 1.0)
+    with jax.enable_x64(True):
+        theta = ls.pull_angle(pull, np.asarray(cave.normals, np.float64)[None])
+        mu, sigma = ls.strength(theta, cave.normal_force[None], cave.transverse_force[None],
+                                cave.normal_stdev[None], cave.transverse_stdev[None])
+        return np.asarray(ls.site_quality(mu, sigma, t_max, confidence), np.float64)
 
 
 def cave_scenes(config: dict, stances: list, max_caves: int = 4, max_tasks: int = 3) -> list[CaveScene]:
     """Scenes of the first ``max_caves`` caves of a cell (resolved cell config dict)."""
     from rbmc.config.schema import Config
-    from rbmc.mc.scenario import build_caves, build_robot, build_tasks
+    from rbmc.scenario import build_caves, build_robot, build_tasks
 
     cfg = Config.model_validate(config)
     k = min(cfg.caves.count, max_caves)

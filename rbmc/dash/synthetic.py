@@ -10,8 +10,7 @@ import os
 import numpy as np
 
 from rbmc.results import RESULTS_FORMAT, seal_cell, summarise, write_json, write_parquet
-
-LABELS = {"planner": ["naive", "optimal"], "morphology": ["cable", "boom"], "family": ["single_pose", "pick_and_place"]}
+from rbmc.vocab import LABELS
 
 
 def _cell_config(sites: int, caves: int, trials: int, seed: int) -> dict:

@@ -25,16 +25,13 @@ import numpy as np
 from rbmc.config import Config
 from rbmc.mc import kernels
 from rbmc.mc.devices import Placement
-from rbmc.mc.outcomes import Outcome
+from rbmc.vocab import StaticOutcome as Outcome
 from rbmc.mc.planning import PlannedCell, plan_cell, plan_stances
 from rbmc.mc.programs import PROGRAMS, ProgramCache, enable_compilation_cache
 from rbmc.mc.progress import NullProgress, Progress, as_progress
-from rbmc.mc.scenario import FAMILY_INDEX, build_robot
+from rbmc.scenario import build_robot
+from rbmc.vocab import FAMILY_INDEX, LABELS, MORPHOLOGIES, PLANNERS
 
-FAMILIES = list(FAMILY_INDEX)
-PLANNERS = ["naive", "optimal"]
-MORPHOLOGIES = ["cable", "boom"]
-LABELS = {"planner": PLANNERS, "morphology": MORPHOLOGIES, "family": FAMILIES}
 EVALUABLE = ("optimal", "time_limit", "gap_limit", "feasible")  # plan statuses that carry a stance
 STAGE_TIMES = ("compile", "sampling", "geometry", "tensions", "transfer", "refine")
 

@@ -24,7 +24,7 @@ from rbmc.models.task import sample_task_instances, standard_normal
 from rbmc.plan.tension import TensionStatus, solve_tensions
 from rbmc.plan.tension.log_phi import log_ndtr
 from rbmc.wrench import cone_cosines, contains, facets, signed_distance, unit_wrenches
-from rbmc.mc.outcomes import Outcome
+from rbmc.vocab import StaticOutcome as Outcome
 
 
 class Tasks(NamedTuple):

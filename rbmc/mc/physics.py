@@ -10,10 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rbmc.mc.outcomes import Outcome
-
-NOT_SIMULATED = -1
-PHYSICS_NAMES = ["held", "recovered", "unsettled", "lost"]
+from rbmc.vocab import NOT_SIMULATED, StaticOutcome
 PHYSICS_COLUMNS = ("physics_outcome", "physics_peak_position_error", "physics_peak_orientation_error",
                    "physics_n_detached", "physics_first_detach_time", "physics_infeasible_replans")
 
@@ -28,7 +25,7 @@ def empty_columns(n: int) -> dict[str, np.ndarray]:
 def select(outcome: np.ndarray, group: np.ndarray, max_trials: int) -> np.ndarray:
     """Indices of the first ``max_trials`` statically successful trials of every group."""
     chosen = []
-    ok = np.flatnonzero(outcome == Outcome.SUCCESS)
+    ok = np.flatnonzero(outcome == StaticOutcome.SUCCESS)
     for g in np.unique(group[ok]):
         chosen.append(ok[group[ok] == g][:max_trials])
     return np.concatenate(chosen) if chosen else np.zeros(0, np.int64)
@@ -70,20 +67,3 @@ def rollouts(cfg, robot, cave, groups, tasks, group_index, trial_index, samples,
             "physics_first_detach_time": out["first_detach_time"].astype(np.float64),
             "physics_infeasible_replans": out["infeasible_replans"].astype(np.int32)}
 
-
-def physics_summary(rec: dict[str, np.ndarray]) -> dict:
-    """Dynamic outcomes of the simulated trials of one slice (all statically successful)."""
-    from rbmc.results.summary import wilson
-
-    code = rec["physics_outcome"]
-    sim = code != NOT_SIMULATED
-    n = int(sim.sum())
-    out = {"n_simulated": n}
-    for k, name in enumerate(PHYSICS_NAMES):
-        c = int((code == k).sum())
-        out[name] = {"count": c, "rate": c / n if n else None, "ci95": list(wilson(c, n))}
-    det = rec["physics_n_detached"][sim]
-    out["mean_detachments"] = float(det.mean()) if n else None
-    pe = rec["physics_peak_position_error"][sim]
-    out["median_peak_position_error_m"] = float(np.median(pe)) if n else None
-    return out

@@ -28,7 +28,7 @@ import numpy as np
 
 from rbmc.config import Config
 from rbmc.mc.progress import NullProgress, Progress
-from rbmc.mc.scenario import build_caves, build_robot, build_tasks
+from rbmc.scenario import build_caves, build_robot, build_tasks
 from rbmc.plan.stance import StancePlan, cached_stance, plan_stance
 
 

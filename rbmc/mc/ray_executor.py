@@ -199,7 +199,7 @@ def _plan_cave(cfg: Config, cave_index: int, out: str, token: str, x64: bool, id
     _rendezvous(barrier, "plan")
 
     from rbmc.mc.evaluator import enable_compilation_cache
-    from rbmc.mc.scenario import build_caves, build_robot, build_tasks
+    from rbmc.scenario import build_caves, build_robot, build_tasks
     from rbmc.plan.stance import plan_stance
 
     jax.config.update("jax_enable_x64", x64)  # as evaluate_cell has it while it plans

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import enum
 import itertools
 import math
 
@@ -11,28 +10,7 @@ import numpy as np
 
 from rbmc._validate import bounded, directions, number, quantity
 from rbmc.errors import InputError
-
-
-class Morphology(str, enum.Enum):
-    """``cable``: pure tension members. ``boom``: tension plus a bounded net shoulder moment."""
-
-    CABLE = "cable"
-    BOOM = "boom"
-
-    @classmethod
-    def _missing_(cls, value):
-        if isinstance(value, str):
-            for m in cls:
-                if m.value == value.strip().lower():
-                    return m
-        return None
-
-    @classmethod
-    def parse(cls, value) -> "Morphology":
-        try:
-            return cls(value)
-        except ValueError:
-            raise InputError(f"morphology: {value!r} is not one of {[m.value for m in cls]}") from None
+from rbmc.vocab import Morphology as Morphology
 
 
 def cube_corners(size: float = 1.0) -> np.ndarray:

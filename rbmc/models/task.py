@@ -8,7 +8,6 @@ the wrench the booms must apply to the body at that pose (gravity compensation i
 from __future__ import annotations
 
 import dataclasses
-import enum
 import math
 
 import jax
@@ -19,12 +18,7 @@ from rbmc._validate import bounded, directions, number, quantity
 from rbmc.errors import InputError
 from rbmc.models.robot import Robot
 from rbmc.rotations import axis_angle_to_quat, quat_multiply
-
-
-class TaskFamily(str, enum.Enum):
-    SINGLE_POSE = "single_pose"
-    PICK_AND_PLACE = "pick_and_place"
-    CUSTOM = "custom"
+from rbmc.vocab import TaskFamily as TaskFamily
 
 
 def default_basis() -> np.ndarray:

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from rbmc.mc.outcomes import Outcome
+from rbmc.vocab import NOT_SIMULATED, PHYSICS_OUTCOMES, RATED_OUTCOMES, StaticOutcome, TensionStatus
 
 Z95 = 1.959963984540054
 
@@ -24,12 +24,11 @@ def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
 
 def rates(outcome: np.ndarray) -> dict:
     """Counts, rates and Wilson intervals of an outcome array (NOT_EVALUATED excluded from n)."""
-    evaluated = outcome != Outcome.NOT_EVALUATED
+    evaluated = outcome != StaticOutcome.NOT_EVALUATED
     n = int(evaluated.sum())
     out = {"n_trials": int(outcome.size), "n_evaluated": n}
-    for o in (Outcome.SUCCESS, Outcome.GEOMETRIC_FAILURE, Outcome.STOCHASTIC_FAILURE):
-        k = int((outcome == o).sum())
-        name = o.name.lower()
+    for name in RATED_OUTCOMES:
+        k = int((outcome == StaticOutcome[name.upper()]).sum())
         out[name] = {"count": k, "rate": (k / n) if n else None, "ci95": list(wilson(k, n))}
     return out
 
@@ -37,31 +36,45 @@ def rates(outcome: np.ndarray) -> dict:
 def group_summary(rec: dict[str, np.ndarray]) -> dict:
     """Summary of one (planner, morphology, family) slice of the records."""
     out = rates(rec["outcome"])
-    geo_ok = (rec["outcome"] == Outcome.SUCCESS) | (rec["outcome"] == Outcome.STOCHASTIC_FAILURE)
+    geo_ok = (rec["outcome"] == StaticOutcome.SUCCESS) | (rec["outcome"] == StaticOutcome.STOCHASTIC_FAILURE)
     n_ok = int(geo_ok.sum())
-    k_st = int((rec["outcome"] == Outcome.STOCHASTIC_FAILURE).sum())
+    k_st = int((rec["outcome"] == StaticOutcome.STOCHASTIC_FAILURE).sum())
     out["stochastic_given_geometric_ok"] = {
         "count": k_st, "n": n_ok, "rate": (k_st / n_ok) if n_ok else None, "ci95": list(wilson(k_st, n_ok)),
         "predicted_rate": _sig(1.0 - rec["p_success"][geo_ok].mean()) if n_ok else None,
     }
-    ev = rec["outcome"] != Outcome.NOT_EVALUATED
-    # Honesty counters: trials whose tension solve stopped on its iteration budget (status 3:
-    # feasible but not proven optimal; 4: feasibility undecided, counted as geometric failure;
-    # 5: rank-deficient attached geometry, solved over a subspace only).
+    ev = rec["outcome"] != StaticOutcome.NOT_EVALUATED
+    # Honesty counters: trials whose tension solve stopped on its iteration budget (MAX_ITERATIONS:
+    # feasible but not proven optimal; UNDECIDED: feasibility undecided, counted as geometric
+    # failure; DEGENERATE: rank-deficient attached geometry, solved over a subspace only).
     if "cone_violation" in rec:
         out["geometric_failure"]["cone_violations"] = int(
-            (rec["cone_violation"] & (rec["outcome"] == Outcome.GEOMETRIC_FAILURE)).sum())
-    out["tension_not_converged"] = int((rec["tension_status"] == 3).sum())
-    out["tension_undecided"] = int((rec["tension_status"] == 4).sum())
-    out["tension_degenerate"] = int((rec["tension_status"] == 5).sum())
+            (rec["cone_violation"] & (rec["outcome"] == StaticOutcome.GEOMETRIC_FAILURE)).sum())
+    out["tension_not_converged"] = int((rec["tension_status"] == TensionStatus.MAX_ITERATIONS).sum())
+    out["tension_undecided"] = int((rec["tension_status"] == TensionStatus.UNDECIDED).sum())
+    out["tension_degenerate"] = int((rec["tension_status"] == TensionStatus.DEGENERATE).sum())
     if "refined" in rec:  # float32 runs: trials near a decision boundary, re-checked in float64
         out["refined_float64"] = int(rec["refined"].sum())
     out["margin"] = _stats(rec["margin"][ev])
     out["p_success"] = _stats(rec["p_success"][geo_ok])
     if "physics_outcome" in rec:
-        from rbmc.mc.physics import physics_summary
-
         out["physics"] = physics_summary(rec)
+    return out
+
+
+def physics_summary(rec: dict[str, np.ndarray]) -> dict:
+    """Dynamic outcomes of the simulated trials of one slice (all statically successful)."""
+    code = rec["physics_outcome"]
+    sim = code != NOT_SIMULATED
+    n = int(sim.sum())
+    out = {"n_simulated": n}
+    for k, name in enumerate(PHYSICS_OUTCOMES):
+        c = int((code == k).sum())
+        out[name] = {"count": c, "rate": c / n if n else None, "ci95": list(wilson(c, n))}
+    det = rec["physics_n_detached"][sim]
+    out["mean_detachments"] = float(det.mean()) if n else None
+    pe = rec["physics_peak_position_error"][sim]
+    out["median_peak_position_error_m"] = float(np.median(pe)) if n else None
     return out
 
 

@@ -6,7 +6,8 @@ planner (rbmc.plan.tension) is imported when a rollout first needs it.
 
 from rbmc.sim.model import SimModel as SimModel, build_mjcf as build_mjcf, make_sim_model as make_sim_model
 from rbmc.sim.options import PhysicsOptions as PhysicsOptions
-from rbmc.sim.outcomes import Outcome as Outcome, SimOutcome as SimOutcome
+from rbmc.sim.outcomes import SimOutcome as SimOutcome
+from rbmc.vocab import PhysicsOutcome as PhysicsOutcome
 from rbmc.sim.rollout import (
     TrialInputs as TrialInputs,
     concat_trials as concat_trials,
@@ -16,6 +17,6 @@ from rbmc.sim.rollout import (
 )
 
 __all__ = [
-    "Outcome", "PhysicsOptions", "SimModel", "SimOutcome", "TrialInputs", "build_mjcf", "concat_trials",
+    "PhysicsOptions", "PhysicsOutcome", "SimModel", "SimOutcome", "TrialInputs", "build_mjcf", "concat_trials",
     "make_sim_model", "make_trials", "rollout_batch", "rollout_one",
 ]

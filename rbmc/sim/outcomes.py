@@ -1,29 +1,13 @@
-"""Per-trial rollout outcomes."""
+"""Per-trial rollout outcomes (codes: rbmc.vocab.PhysicsOutcome)."""
 
 from __future__ import annotations
 
 import dataclasses
-import enum
 
 import jax
 import numpy as np
 
-
-class Outcome(enum.IntEnum):
-    """Per-trial outcome code (``SimOutcome.outcome``).
-
-    HELD: pose errors within tolerance for the whole rollout, body never lost.
-    RECOVERED: the errors left the tolerance at some time and stayed inside it for the final
-      settle_time seconds.
-    UNSETTLED: left the tolerance and was still outside it (or re-left it) in the final
-      settle_time seconds, without reaching the wall (e.g. swinging on the remaining booms).
-    LOST: a body corner crossed the cave wall (cylinder) at some time.
-    """
-
-    HELD = 0
-    RECOVERED = 1
-    UNSETTLED = 2
-    LOST = 3
+from rbmc.vocab import PhysicsOutcome
 
 
 @jax.tree_util.register_dataclass
@@ -35,7 +19,7 @@ class SimOutcome:
     accumulating when the body is lost.
 
     Attributes:
-      outcome: ``Outcome`` code, int32 (n_trials,).
+      outcome: ``PhysicsOutcome`` code, int32 (n_trials,).
       lost: a corner crossed the cave wall, bool (n_trials,). lost_time: s (n_trials,).
       peak_position_error: max |p - p_ref|, m (n_trials,).
       peak_orientation_error: max angle(q, q_ref), rad (n_trials,).
@@ -76,7 +60,7 @@ class SimOutcome:
         code = np.asarray(self.outcome)
         n = int(code.size)
         out = {"n_trials": n}
-        for o in Outcome:
+        for o in PhysicsOutcome:
             out[o.name.lower()] = float(np.mean(code == o)) if n else float("nan")
         out["any_detachment"] = float(np.mean(np.asarray(self.n_detached) > 0)) if n else float("nan")
         out["any_infeasible_replan"] = float(np.mean(np.asarray(self.infeasible_replans) > 0)) if n else float("nan")

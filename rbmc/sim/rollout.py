@@ -39,8 +39,9 @@ from rbmc.sim._mjx import mjx
 from rbmc.sim.controller import BodyState, default_planner, desired_wrench, plan_tensions, site_strength
 from rbmc.sim.model import SimModel
 from rbmc.sim.options import PhysicsOptions
-from rbmc.sim.outcomes import Outcome, SimOutcome
+from rbmc.sim.outcomes import SimOutcome
 from rbmc.sim.trajectory import reference
+from rbmc.vocab import PhysicsOutcome
 from rbmc.wrench.geometry import unit_wrenches
 
 BODY_ID = 1  # the only non-world body of the MJCF
@@ -266,8 +267,8 @@ def rollout_one(model: SimModel, options: PhysicsOptions, planner, trial: TrialI
     duration = jnp.asarray(options.n_steps * dt, dtype)
     exceeded = jnp.isfinite(st["first_exceed"])
     settled = st["last_exceed"] < duration - options.settle_time
-    outcome = jnp.where(st["lost"], Outcome.LOST,
-                        jnp.where(~exceeded, Outcome.HELD, jnp.where(settled, Outcome.RECOVERED, Outcome.UNSETTLED)))
+    outcome = jnp.where(st["lost"], PhysicsOutcome.LOST,
+                        jnp.where(~exceeded, PhysicsOutcome.HELD, jnp.where(settled, PhysicsOutcome.RECOVERED, PhysicsOutcome.UNSETTLED)))
     out = SimOutcome(
         outcome=outcome.astype(jnp.int32), lost=st["lost"], lost_time=st["lost_time"],
         peak_position_error=st["peak_p"], peak_orientation_error=st["peak_r"],

@@ -83,8 +83,3 @@ def reference(t, positions, quats, wrench_seqs, dwell: float, move: float) -> Re
     q = quat_multiply(quat_from_rotation_vector(s * phi), q0)
     ws = tuple(w[k] + s * (w[k + 1] - w[k]) for w in wrench_seqs)
     return Reference(p0 + s * dp, q, ds * dp, ds * phi, dds * dp, dds * phi, ws)
-
-
-def nominal_length(n_poses: int, dwell: float, move: float) -> float:
-    """Time at which the reference reaches the last pose, s."""
-    return 0.0 if n_poses == 1 else (n_poses - 1) * (dwell + move) + dwell

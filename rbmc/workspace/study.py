@@ -19,10 +19,9 @@ import numpy as np
 from rbmc._validate import LIMITS, bounded, integer, number, quantity
 from rbmc.errors import InputError
 from rbmc.models import Robot, hold_task, sample_cave
+from rbmc.vocab import MORPHOLOGIES, PLANNERS
 from rbmc.workspace.core import WorkspaceOptions, workspace
 
-PLANNERS = ("naive", "optimal")
-MORPHOLOGIES = ("cable", "boom")
 _KEYS = {
     "caves": {"count", "seed", "sites"},
     "robot": {"t_max", "cone_half_angle_deg", "shoulder_moment", "mass"},

@@ -2,8 +2,7 @@
 
 import numpy as np
 
-from rbmc.mc.evaluator import LABELS
-from rbmc.mc.outcomes import Outcome
+from rbmc.vocab import LABELS, StaticOutcome
 from rbmc.results import summarise
 
 # (planner, morphology, family) -> (trials, evaluated, successes, geometric failures); the rest of
@@ -25,10 +24,10 @@ def records() -> dict[str, np.ndarray]:
     cols = {k: [] for k in ("outcome", "planner", "morphology", "family", "margin", "p_success", "tension_status",
                             "cone_violation")}
     for (pl, mo, fa), (n, ev, ok, geo) in COUNTS.items():
-        out = np.full(n, Outcome.STOCHASTIC_FAILURE, np.int8)
-        out[:ok] = Outcome.SUCCESS
-        out[ok:ok + geo] = Outcome.GEOMETRIC_FAILURE
-        out[ev:] = Outcome.NOT_EVALUATED
+        out = np.full(n, StaticOutcome.STOCHASTIC_FAILURE, np.int8)
+        out[:ok] = StaticOutcome.SUCCESS
+        out[ok:ok + geo] = StaticOutcome.GEOMETRIC_FAILURE
+        out[ev:] = StaticOutcome.NOT_EVALUATED
         cols["outcome"].append(out)
         for k, v in (("planner", pl), ("morphology", mo), ("family", fa)):
             cols[k].append(np.full(n, LABELS[k].index(v), np.int32))

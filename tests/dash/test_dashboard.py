@@ -171,7 +171,7 @@ def test_site_failures_brute_force(sweep_run):
 
 def test_cave_scene_matches_evaluator_models(sweep_run):
     from rbmc.config.schema import Config
-    from rbmc.mc.scenario import build_caves, build_robot, build_tasks
+    from rbmc.scenario import build_caves, build_robot, build_tasks
     from rbmc.plan.stance.quality import site_qualities
 
     path, _, ents = sweep_run
@@ -338,7 +338,7 @@ def test_replayed_rollouts_follow_the_task(physics_run):
     # A replayed rollout starts at its trial's sampled first pose: within 6 sigma of the nominal
     # task position (tasks.position_std = 0.05 m per axis), booms at the stance's sites.
     from rbmc.config.schema import Config
-    from rbmc.mc.scenario import build_caves, build_robot, build_tasks
+    from rbmc.scenario import build_caves, build_robot, build_tasks
 
     path, rrd = physics_run
     cdir = os.path.join(path, "cells", "cell-0000")

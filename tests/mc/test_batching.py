@@ -25,7 +25,7 @@ import pytest
 
 from rbmc.config import load_config
 from rbmc.mc import run as run_module
-from rbmc.mc.outcomes import Outcome
+from rbmc.vocab import StaticOutcome
 from rbmc.mc.planning import StancePlanner
 from rbmc.results import read_parquet
 
@@ -104,7 +104,7 @@ def test_a_batched_sweep_writes_the_cell_by_cell_bytes(tmp_path, monkeypatch, ax
         a = read_parquet(str(batched / "cells" / c / "records.parquet"))
         b = read_parquet(str(alone / "cells" / c / "records.parquet"))
         assert_records_match(a, b, f"{axis} {c}")
-        assert np.any(a["outcome"] != Outcome.NOT_EVALUATED), c  # real trials compared
+        assert np.any(a["outcome"] != StaticOutcome.NOT_EVALUATED), c  # real trials compared
         records[c] = a
     assert (batched / "summary.json").read_bytes() == (alone / "summary.json").read_bytes()
     # the swept parameter is live: every cell's results differ from every other cell's

@@ -175,7 +175,7 @@ def _quality_reference(cfg, family: str, assignment) -> np.ndarray:
     point at the first task pose) over t_max, clipped to [0, 1]."""
     from scipy.stats import norm
 
-    from rbmc.mc.scenario import build_caves, build_robot, build_tasks
+    from rbmc.scenario import build_caves, build_robot, build_tasks
     from rbmc.rotations import quat_to_matrix
 
     robot = build_robot(cfg, "cable")

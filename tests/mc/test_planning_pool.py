@@ -13,7 +13,7 @@ import numpy as np
 from rbmc.config import expand_sweep, load_config
 from rbmc.mc import planning
 from rbmc.mc import run as run_module
-from rbmc.mc.outcomes import Outcome
+from rbmc.vocab import StaticOutcome
 from rbmc.mc.planning import StancePlanner, _pool_job as REAL_JOB
 from rbmc.mc.run import run
 from rbmc.models import sample_cave
@@ -128,5 +128,5 @@ def test_a_cave_that_cannot_be_built_fails_only_its_cell(tmp_path, monkeypatch):
     assert "sites-1.json" in top["cells"][1]["error"] and "JSON" in top["cells"][1]["error"], top["cells"][1]
     for cell in ("cell-0000", "cell-0002"):
         rec = read_parquet(str(tmp_path / "r/cells" / cell / "records.parquet"))
-        assert rec["outcome"].size == 2 * 20 and np.any(rec["outcome"] != Outcome.NOT_EVALUATED)
+        assert rec["outcome"].size == 2 * 20 and np.any(rec["outcome"] != StaticOutcome.NOT_EVALUATED)
     assert not (tmp_path / "r/cells/cell-0001/checksums.json").exists()  # unsealed: a re-run redoes it

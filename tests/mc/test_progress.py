@@ -5,7 +5,7 @@ import pytest
 
 from rbmc.config import load_config
 from rbmc.mc.evaluator import evaluate_cell
-from rbmc.mc.outcomes import Outcome
+from rbmc.vocab import StaticOutcome
 from rbmc.mc.progress import Progress, StageLog, as_progress
 
 TINY = ["caves.count=2", "caves.sites=10", "tasks.trials=50", "evaluation.progress=false", "evaluation.chunk_size=64",
@@ -54,7 +54,7 @@ def test_stage_sequence_and_counts_add_up(tmp_path):
     if skipped:
         not_evaluable = [e for e in ev if e[0] == "evaluating" and "not evaluable" in e[2]]
         assert [e[3] for e in not_evaluable] == [skipped * 50] * 2
-        assert np.count_nonzero(result.records["outcome"] == Outcome.NOT_EVALUATED) == 2 * skipped * 50
+        assert np.count_nonzero(result.records["outcome"] == StaticOutcome.NOT_EVALUATED) == 2 * skipped * 50
     assert all(e[3] == 0 for e in ev if e[0] == "compiling")
     assert {e[1] for e in ev if e[0] == "evaluating"} == {n_trials}
     assert sum(e[3] for e in ev if e[0] == "evaluating") == n_trials

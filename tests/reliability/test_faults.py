@@ -12,7 +12,7 @@ import pytest
 import rbmc.mc.evaluator as evaluator
 import rbmc.mc.planning as planning
 from rbmc.config import load_config
-from rbmc.mc.outcomes import Outcome
+from rbmc.vocab import StaticOutcome
 from rbmc.mc.run import run
 from rbmc.plan.stance import StancePlan
 from rbmc.results import read_json, read_parquet
@@ -84,8 +84,8 @@ def test_failed_stance_solve_is_not_evaluated(tmp_path, monkeypatch, fault):
     rec = _records(tmp_path / "r")
     bad, good = rec["task"] == 0, rec["task"] == 1
     assert bad.sum() == good.sum() == 20
-    assert np.all(rec["outcome"][bad] == Outcome.NOT_EVALUATED)
-    assert np.all(rec["outcome"][good] != Outcome.NOT_EVALUATED)
+    assert np.all(rec["outcome"][bad] == StaticOutcome.NOT_EVALUATED)
+    assert np.all(rec["outcome"][good] != StaticOutcome.NOT_EVALUATED)
     assert np.all(np.isnan(rec["margin"][bad])) and np.all(rec["p_success"][bad] == 0)
     (g,) = cell["groups"]
     # The not-evaluated trials are excluded from every rate (n = the evaluated trials only).
@@ -101,7 +101,7 @@ def test_time_limit_with_incumbent_is_evaluated_and_labelled(tmp_path, monkeypat
     top = run(_cfg(), str(tmp_path / "r"), log=_quiet)
     (cell,) = top["cells"]
     assert cell["stances"] == {"optimal:time_limit": 1}
-    assert np.all(_records(tmp_path / "r")["outcome"] != Outcome.NOT_EVALUATED)
+    assert np.all(_records(tmp_path / "r")["outcome"] != StaticOutcome.NOT_EVALUATED)
 
 
 def test_every_stance_failing_gives_no_rates(tmp_path, monkeypatch):
@@ -194,7 +194,7 @@ def test_a_cell_with_a_crashed_stance_solve_is_redone_by_the_rerun(tmp_path, mon
     assert len(log) == 1 and "evaluating (redone:" in log[0], log
     assert "stance solves failed earlier (optimal:error)" in log[0], log
     assert top["cells"][0]["stances"] == {"optimal:optimal": 1} and top["complete"]
-    assert np.all(_records(out)["outcome"] != Outcome.NOT_EVALUATED)
+    assert np.all(_records(out)["outcome"] != StaticOutcome.NOT_EVALUATED)
 
 
 def _real_plan_stance():

@@ -22,7 +22,7 @@ import rbmc.mc.run as mc_run
 from rbmc.cli import main
 from rbmc.config import Config, ConfigError, load_config
 from rbmc.config.loader import validate
-from rbmc.mc.outcomes import Outcome
+from rbmc.vocab import StaticOutcome
 from rbmc.results import read_parquet
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -390,11 +390,11 @@ def test_valid_extreme_configs_run_to_valid_results(tmp_path, name):
     assert cell["status"] == "done", cell.get("error")
     rec = read_parquet(str(tmp_path / "r/cells/cell-0000/records.parquet"))
     o = rec["outcome"]
-    ev = o != Outcome.NOT_EVALUATED
+    ev = o != StaticOutcome.NOT_EVALUATED
     assert o.size == cfg.tasks.trials and set(np.unique(o)) <= {0, 1, 2, 3}
     assert np.all(np.isfinite(rec["margin"][ev])) and np.all((rec["p_success"] >= 0) & (rec["p_success"] <= 1))
     assert not np.any(np.isnan(rec["log_p"])) and np.all(rec["log_p"] <= 1e-12)
-    geo_ok = (o == Outcome.SUCCESS) | (o == Outcome.STOCHASTIC_FAILURE)
+    geo_ok = (o == StaticOutcome.SUCCESS) | (o == StaticOutcome.STOCHASTIC_FAILURE)
     assert np.all(np.isfinite(rec["tension"][geo_ok])) and np.all(rec["tension"][geo_ok] >= -1e-9)
     (g,) = cell["groups"]
     assert g["n_evaluated"] == int(ev.sum())
@@ -406,9 +406,9 @@ def test_valid_extreme_configs_run_to_valid_results(tmp_path, name):
     if name in ("more booms than sites", "cone 1e-6 deg"):
         assert not ev.any() and cell["stances"] == {"optimal:infeasible": 1}
     if name == "tiny t_max":  # 1e-6 N cannot hold 37 N
-        assert np.all(o[ev] == Outcome.GEOMETRIC_FAILURE)
+        assert np.all(o[ev] == StaticOutcome.GEOMETRIC_FAILURE)
     if name == "huge wrench noise" and ev.any():
-        assert np.mean(o[ev] == Outcome.GEOMETRIC_FAILURE) >= 0.95
+        assert np.mean(o[ev] == StaticOutcome.GEOMETRIC_FAILURE) >= 0.95
 
 
 # ---------------------------------------------------------------------------------------------

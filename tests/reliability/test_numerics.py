@@ -221,7 +221,7 @@ def test_short_rollout_batch_with_detached_booms_and_broken_grasps_stays_finite(
     import os
 
     from rbmc.models import Cave, Robot, hold_task
-    from rbmc.sim import Outcome, PhysicsOptions, make_sim_model, make_trials, rollout_batch
+    from rbmc.sim import PhysicsOutcome, PhysicsOptions, make_sim_model, make_trials, rollout_batch
 
     cave = Cave.load(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data",
                                   "original-seed0-20-sites.json"))
@@ -238,10 +238,10 @@ def test_short_rollout_batch_with_detached_booms_and_broken_grasps_stays_finite(
     out = rollout_batch(model, opts, trials).to_numpy()
     for k, v in out.items():
         assert not np.any(np.isnan(v)), k
-    assert set(out["outcome"].tolist()) <= {int(o) for o in Outcome}
-    assert out["outcome"][0] == Outcome.HELD and out["n_detached"][0] == 0 and out["infeasible_replans"][0] == 0
+    assert set(out["outcome"].tolist()) <= {int(o) for o in PhysicsOutcome}
+    assert out["outcome"][0] == PhysicsOutcome.HELD and out["n_detached"][0] == 0 and out["infeasible_replans"][0] == 0
     assert np.all(out["detached"][1, [0, 3, 5]])
     assert out["n_detached"][2] >= 1 and np.isfinite(out["first_detach_time"][2])
-    assert out["outcome"][2] != Outcome.HELD
+    assert out["outcome"][2] != PhysicsOutcome.HELD
     assert np.all(np.isfinite(out["peak_tension"])) and np.all(out["peak_tension"] <= robot.t_max * (1 + 1e-6))
     assert math.isfinite(float(out["peak_position_error"].max()))

@@ -370,7 +370,7 @@ def test_summary_of_a_malformed_summary_is_one_line(tmp_path, fake, capsys, dama
 @pytest.fixture(scope="module")
 def planned(tmp_path_factory):
     """The problem of TINY's one stance, its plan, and the cache entry (name, bytes) it wrote."""
-    from rbmc.mc.scenario import build_caves, build_robot, build_tasks
+    from rbmc.scenario import build_caves, build_robot, build_tasks
     from rbmc.plan.stance import plan_stance
 
     cfg = load_config(None, TINY)

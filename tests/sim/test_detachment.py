@@ -10,7 +10,7 @@ jax.config.update("jax_enable_x64", True)
 
 from rbmc.models import Cave, Robot, hold_task  # noqa: E402
 from rbmc.models.robot import cube_corners  # noqa: E402
-from rbmc.sim import Outcome, PhysicsOptions, make_sim_model, make_trials, rollout_batch  # noqa: E402
+from rbmc.sim import PhysicsOutcome, PhysicsOptions, make_sim_model, make_trials, rollout_batch  # noqa: E402
 
 F64 = jnp.float64
 
@@ -51,10 +51,10 @@ def test_losing_the_load_bearing_boom_loses_the_body():
     trials = make_trials(model, opts, cave, np.arange(9), task, 2, jax.random.PRNGKey(0), sample_task=False,
                          strength_z=jnp.asarray(z), upper=upper)
     out = rollout_batch(model, opts, trials)
-    assert int(out.outcome[0]) == Outcome.HELD and int(out.n_detached[0]) == 0
+    assert int(out.outcome[0]) == PhysicsOutcome.HELD and int(out.n_detached[0]) == 0
     assert float(out.peak_tension[0]) > robot.mass * robot.gravity  # boom 0 carries the weight
     assert int(out.infeasible_replans[0]) == 0
-    assert int(out.outcome[1]) == Outcome.LOST
+    assert int(out.outcome[1]) == PhysicsOutcome.LOST
     assert bool(out.detached[1, 0]) and float(out.first_detach_time[1]) == 0.0
     assert int(out.infeasible_replans[1]) > 0
     g_net = (robot.mass * robot.gravity - 8 * 2.0) / robot.mass

@@ -13,7 +13,7 @@ import pytest
 jax.config.update("jax_enable_x64", True)
 
 from rbmc.models import Cave, Robot, hold_task  # noqa: E402
-from rbmc.sim import Outcome, PhysicsOptions, build_mjcf, make_sim_model, make_trials, rollout_one  # noqa: E402
+from rbmc.sim import PhysicsOutcome, PhysicsOptions, build_mjcf, make_sim_model, make_trials, rollout_one  # noqa: E402
 from rbmc.sim._mjx import mujoco  # noqa: E402
 
 CAVE_FILE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data",
@@ -98,5 +98,5 @@ def test_free_fall_all_detached():
     assert np.all(np.abs(z[before] + 0.5 * g * t[before] ** 2) <= 0.5 * g * dt * t[before] + 1e-9)
     np.testing.assert_allclose(np.asarray(trace.position[before, :2]), 0.0, atol=1e-12)
     assert np.all(np.asarray(trace.tensions) == 0.0)  # a detached boom never pulls
-    assert bool(out.lost) and int(out.outcome) == Outcome.LOST
+    assert bool(out.lost) and int(out.outcome) == PhysicsOutcome.LOST
     assert abs(float(out.lost_time) - t_wall) <= 2 * dt

@@ -14,7 +14,7 @@ import pytest
 jax.config.update("jax_enable_x64", True)
 
 from rbmc.models import Cave, Robot, hold_task  # noqa: E402
-from rbmc.sim import Outcome, PhysicsOptions, make_sim_model, make_trials, rollout_batch  # noqa: E402
+from rbmc.sim import PhysicsOutcome, PhysicsOptions, make_sim_model, make_trials, rollout_batch  # noqa: E402
 
 CAVE_FILE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data",
                          "original-seed0-20-sites.json")
@@ -64,11 +64,11 @@ def test_equilibrium_stays_put_and_impulses_are_rejected():
     imp[np.arange(1, 4), 0, np.arange(3)] = 2.0
     trials = dataclasses.replace(trials, impulse_times=jnp.ones((4, 1), F64), impulses=jnp.asarray(imp))
     out = rollout_batch(model, opts, trials)
-    assert int(out.outcome[0]) == Outcome.HELD
+    assert int(out.outcome[0]) == PhysicsOutcome.HELD
     assert float(out.peak_position_error[0]) < 1e-3
     assert float(out.peak_orientation_error[0]) < math.radians(0.01)
     assert 15.0 < float(out.peak_tension[0]) < 30.0  # the booms really carry the 37.1 N weight
-    np.testing.assert_array_equal(np.asarray(out.outcome[1:]), Outcome.RECOVERED)
+    np.testing.assert_array_equal(np.asarray(out.outcome[1:]), PhysicsOutcome.RECOVERED)
     np.testing.assert_allclose(np.asarray(out.peak_position_error[1:]), 0.023, rtol=0.3)
     assert np.all(np.asarray(out.final_position_error[1:]) < 1e-3)
     first = np.asarray(out.first_exceed_time[1:])

@@ -23,7 +23,6 @@ from rbmc.plan.stance.api import (
 )
 from rbmc.plan.stance.quality import QUALITIES as QUALITIES, site_qualities as site_qualities
 from rbmc.plan.stance.solve import SOLVERS as SOLVERS
-from rbmc.plan.stance.table import plan_table as plan_table
 
-__all__ = ["FORMULATIONS", "METHODS", "QUALITIES", "SOLVERS", "StancePlan", "cached_stance", "plan_stance", "plan_table",
+__all__ = ["FORMULATIONS", "METHODS", "QUALITIES", "SOLVERS", "StancePlan", "cached_stance", "plan_stance",
            "site_qualities"]

@@ -1,24 +1,8 @@
-"""Stance tables: plan several caves with several methods and print / serialise the results."""
+"""Stance tables: print rows of StancePlan.to_dict() (``rbmc plan``)."""
 
 from __future__ import annotations
 
 import math
-
-from rbmc.plan.stance.api import StancePlan, plan_stance
-
-
-def plan_table(caves, robot, task, methods=("optimal", "naive"), **kwargs) -> list[dict]:
-    """Plan every (cave, method); ``caves`` is a list of Cave or a dict name -> Cave.
-
-    Returns one row per plan: {"cave": name, "method": ..., **StancePlan.to_dict()}; extra keyword
-    arguments go to ``plan_stance`` (formulation, quality, solver, time_limit, cache_dir, ...)."""
-    items = caves.items() if isinstance(caves, dict) else ((str(i), c) for i, c in enumerate(caves))
-    rows = []
-    for name, cave in items:
-        for method in methods:
-            plan = plan_stance(robot, cave, task, method, **kwargs)
-            rows.append({"cave": name, **plan.to_dict()})
-    return rows
 
 
 def _fmt(x, spec):
@@ -26,7 +10,7 @@ def _fmt(x, spec):
 
 
 def print_table(rows: list[dict], *, title: str = "Stance plans", file=None) -> None:
-    """Print rows from ``plan_table`` (or single-plan dicts) as a table (rich if available)."""
+    """Print rows (StancePlan.to_dict() plus a "cave" name) as a table (rich if available)."""
     head = ["cave", "method", "assignment", "metric", "status", "gap", "time (s)", "source"]
     body = [[str(r.get("cave", "-")), r["method"] + ("" if r["formulation"] in ("-", "fast") else f"/{r['formulation']}"),
              " ".join(str(a) for a in r["assignment"]), _fmt(r["metric"], ".4f"), r["status"],
@@ -49,4 +33,4 @@ def print_table(rows: list[dict], *, title: str = "Stance plans", file=None) -> 
     Console(file=file, width=140).print(table)
 
 
-__all__ = ["StancePlan", "plan_table", "print_table"]
+__all__ = ["print_table"]

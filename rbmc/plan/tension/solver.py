@@ -23,7 +23,6 @@ for ONE instance; `solve_tensions` vmaps it (on the CPU, chunk by chunk: see `ch
 from __future__ import annotations
 
 import dataclasses
-import enum
 
 import jax
 import jax.numpy as jnp
@@ -32,30 +31,7 @@ import numpy as np
 from rbmc.errors import InputError
 from rbmc.plan.tension import ipm
 from rbmc.plan.tension.log_phi import log_ndtr
-
-
-class TensionStatus(enum.IntEnum):
-    """Per-instance outcome of the tension planner (stored as int32 in `TensionPlan.status`)."""
-
-    OPTIMAL = 0
-    """Feasible; KKT conditions met to tolerance: `t` is the optimum of eq. 10-12."""
-    INFEASIBLE = 1
-    """No tensions within the bounds produce w (phase-1 margin <= 0). `t` is the
-    least-violation point (see `TensionPlan.t`)."""
-    OUT_OF_SPAN = 2
-    """The attached booms cannot produce the equality part of w at all (e.g. fewer than 6
-    attached cables or 3 attached booms, or a degenerate geometry)."""
-    MAX_ITERATIONS = 3
-    """Feasible (strictly interior point found), but phase 2 did not reach the optimality
-    tolerance within its budget: `t` is feasible, possibly suboptimal."""
-    UNDECIDED = 4
-    """Phase 1 ran out of iterations with margin <= 0: flagged infeasible."""
-    DEGENERATE = 5
-    """The equality rows of the attached booms are rank-deficient (fewer than 6 attached cables
-    or 3 booms, or collinear geometry) and w lies in their span: the planner searched only a
-    subspace of the solutions of the equality. `feasible` is True only if a strictly feasible
-    point was found there (then it is one); `t` is then the best tension vector in that subspace,
-    possibly not the optimum."""
+from rbmc.vocab import TensionStatus as TensionStatus
 
 
 @dataclasses.dataclass(frozen=True)

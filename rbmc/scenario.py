@@ -1,4 +1,7 @@
-"""From a validated config to the host-side models of one sweep cell: robots, caves, tasks."""
+"""From a validated config to the host-side models of one sweep cell: robots, caves, tasks.
+
+The evaluator (rbmc.mc), ``rbmc plan`` and the dashboard (rebuilding a finished cell's caves and
+tasks from its config.json) all build them here, so all three see the same models."""
 
 from __future__ import annotations
 
@@ -8,12 +11,11 @@ import numpy as np
 
 from rbmc.config import Config
 from rbmc.models import Cave, Robot, StrengthPriors, Task, cube_corners, hold_task, pick_and_place_task, sample_cave
-from rbmc.models.task import TaskFamily
-
-FAMILY_INDEX = {"single_pose": 0, "pick_and_place": 1}
+from rbmc.vocab import FAMILY_INDEX, TaskFamily
 
 
 def build_robot(cfg: Config, morphology: str) -> Robot:
+    """The robot of a config's [robot] table with the given morphology."""
     r = cfg.robot
     corners = cube_corners(r.body_size)[: r.n_booms]
     return Robot(morphology=morphology, attachments=corners, cone_half_angle=math.radians(r.cone_half_angle_deg),
@@ -22,6 +24,7 @@ def build_robot(cfg: Config, morphology: str) -> Robot:
 
 
 def build_caves(cfg: Config) -> list[Cave]:
+    """The cell's caves: its sites file, or ``caves.count`` sampled caves (cave i seeded by seed + i)."""
     c = cfg.caves
     if c.sites_file is not None:
         return [Cave.load(c.sites_file, radius=c.radius, length=c.length)]
