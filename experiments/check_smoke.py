@@ -23,8 +23,7 @@ import os
 import sys
 
 from rbmc.results.summary import wilson
-
-OUTCOMES = ("success", "geometric_failure", "stochastic_failure")
+from rbmc.vocab import RATED_OUTCOMES as OUTCOMES
 
 
 def _group_problems(name: str, g: dict, n_expected: int) -> list[str]:

@@ -34,7 +34,7 @@ import numpy as np
 from rbmc.models import Cave, Robot, hold_task, sample_cave
 from rbmc.results.provenance import provenance
 from rbmc.models.limit_surface import pull_angle, strength
-from rbmc.sim import Outcome, PhysicsOptions, concat_trials, make_sim_model, make_trials, rollout_batch
+from rbmc.sim import PhysicsOptions, PhysicsOutcome, concat_trials, make_sim_model, make_trials, rollout_batch
 from rbmc.sim.controller import default_planner
 from rbmc.wrench.geometry import unit_wrenches
 
@@ -64,7 +64,7 @@ def static_check(model, trials, planner):
 
 
 def outcome_counts(codes: np.ndarray) -> dict:
-    return {o.name.lower(): int(np.sum(codes == o)) for o in Outcome}
+    return {o.name.lower(): int(np.sum(codes == o)) for o in PhysicsOutcome}
 
 
 def pooled(groups: list[dict]) -> list[dict]:
@@ -175,8 +175,8 @@ def main(argv=None) -> int:
                 "stance_metric": metric, "stance_status": status, "trials": args.trials,
                 "static_success": n_ok, "static_success_rate": n_ok / args.trials,
                 "dynamic": outcome_counts(c), "dynamic_given_static_success": outcome_counts(c[ok]),
-                "lost_rate_given_static_success": float(np.mean(c[ok] == Outcome.LOST)) if n_ok else None,
-                "not_held_rate_given_static_success": float(np.mean(c[ok] != Outcome.HELD)) if n_ok else None,
+                "lost_rate_given_static_success": float(np.mean(c[ok] == PhysicsOutcome.LOST)) if n_ok else None,
+                "not_held_rate_given_static_success": float(np.mean(c[ok] != PhysicsOutcome.HELD)) if n_ok else None,
                 "any_detachment": int(np.sum(np.asarray(out.n_detached)[sl] > 0)),
                 "median_peak_position_error_m": float(np.median(np.asarray(out.peak_position_error)[sl])),
             }
