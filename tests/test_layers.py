@@ -48,6 +48,9 @@ LAYERS = [
 RANK = {unit: i for i, layer in enumerate(LAYERS) for unit in layer}
 FORBIDDEN = {("dash", "mc"): "the dashboard reads the run directory (rbmc.results), never the evaluator"}
 """Edges the order allows but the design does not."""
+INTERNAL = {"rbmc.mc.evaluator": "mc"}
+"""Modules private to their unit: the evaluator's pieces are not an API (``rbmc plan`` plans
+through rbmc.mc.planning, runs go through rbmc.mc.run)."""
 PENDING = {("rbmc/config/loader.py", "rbmc.sim.options")}
 """Known back-edges owned by other work in flight (config -> sim: the config branch of issue 20
 removes it). Allowed until then; an entry that no longer exists fails test_pending_edges_exist, so
@@ -117,6 +120,8 @@ def back_edges(all_edges, pending=frozenset()) -> list[str]:
                        f"{NAMES[RANK[dst]]} ({dst})")
         elif (src, dst) in FORBIDDEN:
             bad.append(f"{file}:{line} imports {mod}: {FORBIDDEN[src, dst]}")
+        elif INTERNAL.get(mod, src) != src:
+            bad.append(f"{file}:{line} imports {mod}: private to {INTERNAL[mod]}")
     return bad
 
 
@@ -197,13 +202,16 @@ def test_checker_finds_local_relative_and_from_package_imports(tmp_path):
         "mc/run.py": "import rbmc.results.io\nfrom . import kernels\n",
         "models/cave.py": "if True:\n    from rbmc.dash.build import x\n",
         "dash/data.py": "from rbmc.mc.evaluator import LABELS\n",
+        "commands/plan.py": "def run():\n    from rbmc.mc.evaluator import plan_stances\n",
     })
     found = {(f, m) for f, _, m, _, _ in e}
     assert found == {("rbmc/results/summary.py", "rbmc.mc"), ("rbmc/mc/__init__.py", "rbmc.results"),
                      ("rbmc/mc/run.py", "rbmc.results.io"), ("rbmc/models/cave.py", "rbmc.dash.build"),
-                     ("rbmc/dash/data.py", "rbmc.mc.evaluator")}
+                     ("rbmc/dash/data.py", "rbmc.mc.evaluator"), ("rbmc/commands/plan.py", "rbmc.mc.evaluator")}
     bad = back_edges(e)
-    assert len(bad) == 3, bad
+    assert len(bad) == 4, bad
+    assert bad[0] == "rbmc/commands/plan.py:2 imports rbmc.mc.evaluator: private to mc"
+    bad = bad[1:]
     assert bad[0].startswith("rbmc/dash/data.py:1 imports rbmc.mc.evaluator: the dashboard reads")
     assert bad[1].startswith("rbmc/models/cave.py:2 imports rbmc.dash.build: models (models) -> later layer dash")
     assert bad[2] == "rbmc/results/summary.py:2 imports rbmc.mc: results (results) -> later layer mc (mc)"

@@ -12,7 +12,7 @@ Format (numpy ``.npz``; R rollouts, T time samples, n booms). The physics stage 
     detach_time          (R, n)      float   s when the boom's grasp failed; +inf if it held
     planner, morphology, family, cave, task, trial
                          (R,)        int     codes as in records.parquet (labels: rbmc.labels)
-    outcome              (R,)        int     rbmc.sim.outcomes.Outcome (held 0, recovered 1,
+    outcome              (R,)        int     rbmc.vocab.PhysicsOutcome (held 0, recovered 1,
                                              unsettled 2, lost 3)
     peak_position_error  (R,)        float   m; ranks the rollouts of a group (best = smallest)
 
