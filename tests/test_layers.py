@@ -7,7 +7,7 @@ layer is a back-edge. Independently of the order, the graph between layers must 
 
 Layers, earliest first (rbmc/__init__.py only holds the version and lazy names: base):
 
-  base      rbmc (root), rbmc.errors, rbmc._validate, rbmc.rotations, rbmc.vocab
+  base      rbmc (root), rbmc.errors, rbmc._validate, rbmc.rotations, rbmc.stats, rbmc.vocab
   models    rbmc.models
   config    rbmc.config: at the side, reads only base and models (its schema's types)
   scenario  rbmc.scenario: validated config -> caves, robots, tasks (used by mc, dash, commands)
@@ -32,7 +32,7 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1] / "rbmc"
 
 LAYERS = [
-    {"rbmc", "errors", "_validate", "rotations", "vocab"},
+    {"rbmc", "errors", "_validate", "rotations", "stats", "vocab"},
     {"models"},
     {"config"},
     {"scenario"},
@@ -51,10 +51,10 @@ FORBIDDEN = {("dash", "mc"): "the dashboard reads the run directory (rbmc.result
 INTERNAL = {"rbmc.mc.evaluator": "mc"}
 """Modules private to their unit: the evaluator's pieces are not an API (``rbmc plan`` plans
 through rbmc.mc.planning, runs go through rbmc.mc.run)."""
-PENDING = {("rbmc/config/loader.py", "rbmc.sim.options")}
-"""Known back-edges owned by other work in flight (config -> sim: the config branch of issue 20
-removes it). Allowed until then; an entry that no longer exists fails test_pending_edges_exist, so
-the list cannot go stale."""
+PENDING: set[tuple[str, str]] = set()
+"""(file, module) back-edges owned by work in flight, allowed until it lands (config -> sim was
+one until rbmc.models.physics took PhysicsOptions); an entry that no longer exists fails
+test_pending_edges_exist, so the list cannot go stale."""
 NAMES = ["base", "models", "config", "scenario", "wrench", "plan", "workspace", "sim", "results", "mc", "dash",
          "commands"]
 

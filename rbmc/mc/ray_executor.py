@@ -50,7 +50,7 @@ import uuid
 
 import rbmc
 from rbmc.config import Config
-from rbmc.errors import InputError
+from rbmc._validate import integer, number
 from rbmc.mc.planning import plan_inputs_digests
 from rbmc.mc.run import CellJob, finished, opened, run_cell, write_top
 from rbmc.results import RESULTS_FORMAT, SEAL, write_json
@@ -198,11 +198,11 @@ def _plan_cave(cfg: Config, cave_index: int, out: str, token: str, x64: bool, id
     _check_identity(identity)
     _rendezvous(barrier, "plan")
 
-    from rbmc.mc.evaluator import enable_compilation_cache
+    from rbmc.mc.programs import enable_compilation_cache
     from rbmc.scenario import build_caves, build_robot, build_tasks
     from rbmc.plan.stance import plan_stance
 
-    jax.config.update("jax_enable_x64", x64)  # as evaluate_cell has it while it plans
+    jax.config.update("jax_enable_x64", x64)  # a Ray task is its worker's entry point: as the driver plans
     enable_compilation_cache()
     shared = _visible(out, token)
     cache_dir = os.path.join(out, "stance-cache") if shared else tempfile.mkdtemp(prefix="rbmc-stance-")
@@ -238,9 +238,12 @@ def _evaluate(job: CellJob, out: str, token: str, cache_files: dict[str, bytes],
     """Ray task: run one cell. Returns (summary, files or None, new cache files or None, worker):
     the files come back only when the run directory is not visible here; worker says who ran it
     (host, pid, the rbmc folder it imported)."""
+    from rbmc.mc.programs import enable_compilation_cache
+
     _check_identity(identity)
     _crash_once(fault_dir, job.name)
     _rendezvous(barrier, "cell")
+    enable_compilation_cache()  # a Ray task is an entry point of its worker process
     if _visible(out, token):
         done = finished(job)  # a retried task whose first attempt finished the cell
         if done is not None:
@@ -309,10 +312,9 @@ def run_ray(cfg: Config, output: str | None = None, *, address: str | None = Non
       _driver_identity: testing only: the identity the tasks compare theirs with, in place of
         ``code_identity()`` (as if the driver ran other code).
     """
-    if not isinstance(max_retries, int) or max_retries < 0:
-        raise InputError(f"max_retries: {max_retries!r} must be an integer >= 0")
-    if gpus_per_cell is not None and not (0 <= gpus_per_cell <= 64):
-        raise InputError(f"gpus_per_cell: {gpus_per_cell!r} must be in [0, 64]")
+    max_retries = integer("max_retries", max_retries, lo=0)  # True is not 1 (rbmc._validate's rules)
+    if gpus_per_cell is not None:
+        gpus_per_cell = number("gpus_per_cell", gpus_per_cell, lo=0, hi=64)
     ray = _import_ray()
     with opened(cfg, output, overwrite=overwrite) as (out, jobs, done, _):
         return _drive(ray, cfg, out, jobs, done, address, log, max_retries, gpus_per_cell, _fault_dir, _unshared,
