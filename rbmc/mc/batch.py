@@ -17,14 +17,13 @@ import numpy as np
 
 from rbmc.mc import kernels
 from rbmc.mc.devices import Placement
-from rbmc.mc.outcomes import Outcome
 from rbmc.mc.planning import PlannedCell
 from rbmc.mc.programs import ProgramCache, ProgramEvent
 from rbmc.mc.progress import Progress
-from rbmc.mc.scenario import FAMILY_INDEX, build_robot
+from rbmc.scenario import build_robot
+from rbmc.vocab import FAMILY_INDEX, MORPHOLOGIES, PLANNERS, StaticOutcome as Outcome
 
-PLANNERS = ["naive", "optimal"]
-MORPHOLOGIES = ["cable", "boom"]
+
 EVALUABLE = ("optimal", "time_limit", "gap_limit", "feasible")  # plan statuses that carry a stance
 STAGE_TIMES = ("compile", "sampling", "geometry", "tensions", "transfer", "refine")
 REFINE_CHUNK = 1024  # trials re-checked together in float64: one shape, whatever the count

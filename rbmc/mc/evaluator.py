@@ -27,16 +27,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from rbmc.config import Config
-from rbmc.mc.batch import (EVALUABLE, MORPHOLOGIES, PLANNERS, REFINE_CHUNK, Batch, Block, Data, _concat,
-                           capacity_of)
+from rbmc.mc.batch import EVALUABLE, REFINE_CHUNK, Batch, Block, Data, _concat, capacity_of
 from rbmc.mc.devices import Placement
 from rbmc.mc.planning import PlannedCell, plan_cell, plan_stances
 from rbmc.mc.programs import PROGRAMS, ProgramCache, enable_compilation_cache
 from rbmc.mc.progress import NullProgress, Progress, as_progress
-from rbmc.mc.scenario import FAMILY_INDEX, build_robot
-
-FAMILIES = list(FAMILY_INDEX)
-LABELS = {"planner": PLANNERS, "morphology": MORPHOLOGIES, "family": FAMILIES}
+from rbmc.scenario import build_robot
+from rbmc.vocab import FAMILY_INDEX, LABELS, MORPHOLOGIES, PLANNERS
 
 __all__ = ["CellResult", "evaluate_cell", "evaluate_planned", "batch_signature", "resolve_dtype", "plan_stances",
            "enable_compilation_cache", "capacity_of", "LABELS", "EVALUABLE"]

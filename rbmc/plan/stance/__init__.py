@@ -31,7 +31,6 @@ from rbmc.plan.stance.halving import HalvingResult as HalvingResult, successive_
 from rbmc.plan.stance.margins import Margins as Margins
 from rbmc.plan.stance.quality import QUALITIES as QUALITIES, site_qualities as site_qualities
 from rbmc.plan.stance.solve import SOLVERS as SOLVERS
-from rbmc.plan.stance.table import plan_table as plan_table
 
 __all__ = ["FORMULATIONS", "HalvingResult", "METHODS", "Margins", "QUALITIES", "SOLVERS", "StancePlan", "cached_stance",
-           "plan_stance", "plan_table", "site_qualities", "successive_halving"]
+           "plan_stance", "site_qualities", "successive_halving"]
