@@ -21,7 +21,7 @@ from rbmc.mc.planning import PlannedCell
 from rbmc.mc.programs import ProgramCache, ProgramEvent
 from rbmc.mc.progress import Progress
 from rbmc.scenario import build_robot
-from rbmc.vocab import FAMILY_INDEX, MORPHOLOGIES, PLANNERS, StaticOutcome as Outcome
+from rbmc.vocab import FAMILY_INDEX, MORPHOLOGIES, PLANNERS, StaticOutcome
 
 
 EVALUABLE = ("optimal", "time_limit", "gap_limit", "feasible")  # plan statuses that carry a stance
@@ -325,7 +325,7 @@ def _not_evaluated(label, trials: int, n_booms: int, with_physics: bool) -> dict
 
     ci, ti, pl, mo, fa = label
     full = lambda v, dt: np.full(trials, v, dt)  # noqa: E731
-    return dict(outcome=full(Outcome.NOT_EVALUATED, np.int8), failed_step=full(-1, np.int8),
+    return dict(outcome=full(StaticOutcome.NOT_EVALUATED, np.int8), failed_step=full(-1, np.int8),
                 failed_boom=full(-1, np.int8), margin=full(np.nan, np.float64), log_p=full(-np.inf, np.float64),
                 p_success=full(0.0, np.float64), tension=np.full((trials, n_booms), np.nan),
                 tension_status=full(-1, np.int8), cone_violation=full(False, bool),

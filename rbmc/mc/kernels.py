@@ -24,7 +24,7 @@ from rbmc.models.task import sample_task_instances, standard_normal
 from rbmc.plan.tension import TensionStatus, solve_tensions
 from rbmc.plan.tension.log_phi import log_ndtr
 from rbmc.wrench import cone_cosines, contains, facets, signed_distance, unit_wrenches
-from rbmc.vocab import StaticOutcome as Outcome
+from rbmc.vocab import StaticOutcome
 
 
 class Tasks(NamedTuple):
@@ -180,8 +180,8 @@ def tensions_and_outcomes(morphology: str, groups: Groups, group_index, g: Geome
     # P(no grasp fails over all steps) with one strength draw per site: prod_i min_p Phi_ip.
     log_phi = log_ndtr((g.mu - plan.t) / g.sigma)
     log_p = jnp.sum(jnp.min(jnp.where(upper > 0, log_phi, 0.0), axis=1), axis=-1)
-    outcome = jnp.where(~geometric_ok, Outcome.GEOMETRIC_FAILURE,
-                        jnp.where(stochastic_fail, Outcome.STOCHASTIC_FAILURE, Outcome.SUCCESS)).astype(jnp.int8)
+    outcome = jnp.where(~geometric_ok, StaticOutcome.GEOMETRIC_FAILURE,
+                        jnp.where(stochastic_fail, StaticOutcome.STOCHASTIC_FAILURE, StaticOutcome.SUCCESS)).astype(jnp.int8)
     first = lambda mask: jnp.where(jnp.any(mask, -1), jnp.argmax(mask, -1), -1)  # noqa: E731
     failed_step = jnp.where(~geometric_ok, first(~step_ok), jnp.where(stochastic_fail, first(exceeded), -1))
     worst_boom = jnp.argmax(jnp.max(excess, axis=1), axis=-1)

@@ -37,11 +37,12 @@ import numpy as np
 
 import rbmc
 from rbmc.config import Config, expand_sweep
-from rbmc.mc.evaluator import LABELS, CellResult, batch_signature, evaluate_planned
+from rbmc.mc.evaluator import CellResult, batch_signature, evaluate_planned
 from rbmc.mc.planning import StancePlanner, n_stances, n_tasks, plan_cell
 from rbmc.mc.progress import StageLog, as_progress
 from rbmc.mc.rundir import claim, remove_derived
 from rbmc.results import RESULTS_FORMAT, SEAL, provenance, read_json, seal_cell, seal_problem, summarise, write_json, write_parquet
+from rbmc.vocab import LABELS
 
 
 #: Keys that only say where and how the trials are executed; the results do not depend on them
