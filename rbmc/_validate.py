@@ -119,6 +119,15 @@ def bounded(name: str, value: Any, shape, quantity: str, *, unit: str = "", lo_o
     return finite_array(name, value, shape, lo=lo, hi=hi, unit=unit, lo_open=lo_open)
 
 
+def positions(name: str, value: Any, what: str) -> np.ndarray:
+    """``bounded`` positions (n, 3), m, with at least one row; ``what`` ends the error message
+    when there is none (e.g. "a task needs at least 1 pose")."""
+    pos = bounded(name, value, (None, 3), "length", unit="m")
+    if pos.shape[0] < 1:
+        raise InputError(f"{name}: {what}")
+    return pos
+
+
 def directions(name: str, value: Any, shape: tuple[int | None, ...]) -> np.ndarray:
     """Finite non-zero vectors along the last axis, normalised without overflow or underflow
     (each row is scaled by its largest entry first); read-only float64."""

@@ -10,7 +10,7 @@ import os
 import numpy as np
 from scipy.stats import qmc
 
-from rbmc._validate import bounded, directions, integer, number, quantity
+from rbmc._validate import bounded, directions, integer, number, positions, quantity
 from rbmc.errors import InputError
 
 SITE_FIELDS = ("position", "normal", "normal_force", "transverse_force", "normal_stdev", "transverse_stdev")
@@ -64,11 +64,9 @@ class Cave:
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        pos = bounded("cave.positions", self.positions, (None, 3), "length", unit="m")
-        n = pos.shape[0]
-        if n < 1:
-            raise InputError("cave.positions: a cave needs at least 1 grasp site, got 0")
+        pos = positions("cave.positions", self.positions, "a cave needs at least 1 grasp site, got 0")
         set_("positions", pos)
+        n = pos.shape[0]
         set_("normals", directions("cave.normals", self.normals, (n, 3)))
         for name in ("normal_force", "transverse_force", "normal_stdev", "transverse_stdev"):
             set_(name, bounded(f"cave.{name}", getattr(self, name), (n,), "force", unit="N"))

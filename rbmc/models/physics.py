@@ -40,18 +40,22 @@ class PhysicsOptions:
       chunk_size: trials simulated at once (vmap width); larger batches are mapped over chunks.
     """
 
+    # timing
     duration: float = 10.0
     physics_dt: float = 1.0 / 240.0
     control_rate: float = 60.0
+    # controller gains and tolerances
     kp_position: float = 100.0
     kd_position: float = 63.0
     kp_orientation: float = 16.0
     kd_orientation: float = 10.5
     position_tolerance: float = 0.05
     orientation_tolerance: float = math.radians(5.0)
+    # trajectory
     settle_time: float = 2.0
     dwell_time: float = 1.0
     move_time: float = 4.0
+    # disturbances
     impulse_count: int = 0
     impulse_force: float = 0.0
     impulse_torque: float = 0.0

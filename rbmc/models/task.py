@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rbmc._validate import bounded, directions, flag, number, quantity
+from rbmc._validate import bounded, directions, flag, number, positions, quantity
 from rbmc.errors import InputError
 from rbmc.models.robot import Robot
 from rbmc.rotations import axis_angle_to_quat, quat_multiply
@@ -60,10 +60,8 @@ class Task:
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        pos = bounded("task.positions", self.positions, (None, 3), "length", unit="m")
+        pos = positions("task.positions", self.positions, "a task needs at least 1 pose")
         n = pos.shape[0]
-        if n < 1:
-            raise InputError("task.positions: a task needs at least 1 pose")
         set_("positions", pos)
         set_("quats", directions("task.quats", self.quats, (n, 4)))
         set_("wrenches", bounded("task.wrenches", self.wrenches, (n, 6), "wrench", unit="N/Nm"))
