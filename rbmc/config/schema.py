@@ -111,7 +111,8 @@ class Tasks(_Table):
 
 
 class Planning(_Table):
-    planners: Annotated[list[Literal["naive", "optimal"]], Field(min_length=1), AfterValidator(_distinct)] = ["naive", "optimal"]
+    planners: Annotated[list[Literal["naive", "optimal", "robust"]], Field(min_length=1), AfterValidator(_distinct)] = [
+        "naive", "optimal"]
     formulation: Literal["fast", "paper"] = "fast"
     quality: Literal["unit", "limit-surface"] = "unit"
     confidence: Annotated[Float, In(0.5, 1.0, lo_open=True, hi_open=True)] = 0.95
@@ -121,6 +122,40 @@ class Planning(_Table):
     # worker processes planning a run's stances in parallel ("auto": one per CPU core; 1: in the
     # evaluating process). Execution only: the plans do not depend on it.
     workers: Literal["auto"] | Annotated[Int, In(1, 1024)] = "auto"
+    # The robust planner (rbmc.mc.robust): the top_k best stances by the optimal planner's metric
+    # (fast formulation), scored on paired simulated trials by successive halving; confidence of
+    # its best-arm identification, trials of its first round, most trials per candidate.
+    top_k: Annotated[Int, In(1, 100_000)] = 64
+    robust_confidence: Annotated[Float, In(0, 1, lo_open=True, hi_open=True)] = 0.95
+    robust_first_trials: Annotated[Int, In(1, 100_000_000)] = 64
+    robust_max_trials: Annotated[Int, In(1, 100_000_000)] = 4096
+    # Constraints of the optimal planner and of the robust planner's candidates
+    # (rbmc.plan.stance.margins); None / 0: off.
+    chance_epsilon: Annotated[Float, In(0, 1, lo_open=True, hi_open=True)] | None = None
+    cone_margin: Annotated[Float, In(0, math.pi, hi_open=True)] = 0.0  # rad
+    max_reach: Annotated[Float, In(0, LIMITS["length"][1], lo_open=True)] | None = None  # m
+
+    @model_validator(mode="after")
+    def _robust_trials(self):
+        if self.robust_max_trials < self.robust_first_trials:
+            raise ValueError(f"planning.robust_max_trials: {self.robust_max_trials} is below "
+                             f"planning.robust_first_trials ({self.robust_first_trials})")
+        return self
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        # Keys at their defaults are left out of the dump, so a config without them hashes
+        # (rbmc.mc.run.cell_hash) and digests its plans as before they existed.
+        data = handler(self)
+        for name in _PLANNING_OPTIONAL:
+            if name in data and data[name] == type(self).model_fields[name].default:
+                data.pop(name)
+        return data
+
+
+#: Planning keys dumped only when set to a value other than their default (``Planning._dump``).
+_PLANNING_OPTIONAL = ("top_k", "robust_confidence", "robust_first_trials", "robust_max_trials", "chance_epsilon",
+                      "cone_margin", "max_reach")
 
 
 class Evaluation(_Table):

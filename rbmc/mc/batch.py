@@ -23,7 +23,7 @@ from rbmc.mc.programs import ProgramCache, ProgramEvent
 from rbmc.mc.progress import Progress
 from rbmc.mc.scenario import FAMILY_INDEX, build_robot
 
-PLANNERS = ["naive", "optimal"]
+PLANNERS = ["naive", "optimal", "robust"]  # label codes: append only (records store the index)
 MORPHOLOGIES = ["cable", "boom"]
 EVALUABLE = ("optimal", "time_limit", "gap_limit", "feasible")  # plan statuses that carry a stance
 STAGE_TIMES = ("compile", "sampling", "geometry", "tensions", "transfer", "refine")
@@ -166,49 +166,22 @@ class Batch:
         rows, slot = [], {}
         for k in members:
             cell = self.cells[k]
-            root = jax.random.PRNGKey(cell.cfg.seed)
             for (ci, fam), tasks in sorted(cell.tasks.items()):
                 if fam != family:
                     continue
                 for ti, t in enumerate(tasks):
-                    key = jax.random.fold_in(jax.random.fold_in(jax.random.fold_in(root, ci), FAMILY_INDEX[fam]), ti)
                     slot[k, ci, ti] = len(rows)
-                    rows.append((t, np.asarray(key)))
-        f = lambda get: np.stack([get(t) for t, _ in rows]).astype(dtype)  # noqa: E731
-        arrays = kernels.Tasks(
-            positions=f(lambda t: t.positions), quats=f(lambda t: t.quats), wrenches=f(lambda t: t.wrenches),
-            wrench_var=f(lambda t: t.wrench_var), position_var=f(lambda t: t.position_var),
-            orientation_var=f(lambda t: np.float64(t.orientation_var)),
-            keys=np.stack([k for _, k in rows]))
-        return _pad_rows(arrays, _bucket(max(len(rows), self.capacity[1]))), slot
+                    rows.append((t, task_key(cell.cfg.seed, ci, fam, ti)))
+        return _pad_rows(stack_tasks(rows, dtype), _bucket(max(len(rows), self.capacity[1]))), slot
 
     def _group_arrays(self, entries, slot, morphology, dtype, refine: bool) -> kernels.Groups:
-        cols = {k: [] for k in kernels.Groups._fields}
-        robots = {}
+        robots, rows = {}, []
         for (k, ci, ti, plan) in entries:
             cfg = self.cells[k].cfg
             if k not in robots:
                 robots[k] = build_robot(cfg, morphology)
-            robot, cave, a = robots[k], self.cells[k].caves[ci], np.asarray(plan.assignment)
-            cols["task"].append(slot[k, ci, ti])
-            cols["sites"].append(cave.positions[a])
-            cols["normals"].append(cave.normals[a])
-            cols["fn"].append(cave.normal_force[a])
-            cols["ft"].append(cave.transverse_force[a])
-            cols["sn"].append(cave.normal_stdev[a])
-            cols["st"].append(cave.transverse_stdev[a])
-            cols["upper"].append(np.asarray(plan.upper))
-            cols["attachments"].append(robot.attachments)
-            cols["cone_axes"].append(robot.cone_axes)
-            cols["t_max"].append(robot.t_max)
-            cols["shoulder"].append(robot.total_shoulder())
-            cols["cos_cone"].append(math.cos(robot.cone_half_angle))
-            cols["cone_check"].append(cfg.evaluation.cone_check)
-            cols["constant_strength"].append(cfg.evaluation.strength == "constant")
-            cols["refine_band"].append(cfg.evaluation.refine_band if refine else 0.0)
-        kinds = {"task": np.int32, "cone_check": bool, "constant_strength": bool}
-        groups = kernels.Groups(**{k: np.asarray(np.stack(v), kinds.get(k, dtype)) for k, v in cols.items()})
-        return _pad_rows(groups, _bucket(max(len(entries), self.capacity[0])))
+            rows.append((cfg, robots[k], self.cells[k].caves[ci], plan, slot[k, ci, ti]))
+        return _pad_rows(stack_groups(rows, dtype, refine), _bucket(max(len(entries), self.capacity[0])))
 
     # -- chunks and stages ----------------------------------------------------------------------------
     def chunks(self, gi: np.ndarray, tj: np.ndarray, size: int):
@@ -268,6 +241,52 @@ class Batch:
             self.events.append({"program": f"{event.name}[{where}, {np.dtype(dtype).name}, chunk {chunk.gi.shape[0]}]",
                                 "source": event.source, "seconds": round(event.seconds, 3)})
         timings["compile"] += event.seconds
+
+
+def task_key(seed: int, cave: int, family: str, task: int) -> np.ndarray:
+    """The evaluation key (2,) uint32 of nominal task ``task`` of (cave, family) of a cell with
+    this seed: fold_in(fold_in(fold_in(PRNGKey(seed), cave), family index), task); trial j's
+    draws come from fold_in(key, j) (``kernels.sample``)."""
+    root = jax.random.PRNGKey(seed)
+    return np.asarray(jax.random.fold_in(jax.random.fold_in(jax.random.fold_in(root, cave), FAMILY_INDEX[family]),
+                                         task))
+
+
+def stack_tasks(rows: list[tuple], dtype) -> kernels.Tasks:
+    """``kernels.Tasks`` of rows [(Task, key (2,) uint32)], one row each (T = len(rows)), unpadded."""
+    f = lambda get: np.stack([get(t) for t, _ in rows]).astype(dtype)  # noqa: E731
+    return kernels.Tasks(
+        positions=f(lambda t: t.positions), quats=f(lambda t: t.quats), wrenches=f(lambda t: t.wrenches),
+        wrench_var=f(lambda t: t.wrench_var), position_var=f(lambda t: t.position_var),
+        orientation_var=f(lambda t: np.float64(t.orientation_var)),
+        keys=np.stack([k for _, k in rows]))
+
+
+def stack_groups(rows: list[tuple], dtype, refine: bool) -> kernels.Groups:
+    """``kernels.Groups`` of rows [(cfg, robot, cave, plan, task row)], one stance each (G =
+    len(rows)), unpadded; ``plan`` needs ``assignment`` (n,) and ``upper`` (n,) N; ``refine``:
+    the cell's refine band (float32 runs), else 0."""
+    cols = {k: [] for k in kernels.Groups._fields}
+    for (cfg, robot, cave, plan, task_row) in rows:
+        a = np.asarray(plan.assignment)
+        cols["task"].append(task_row)
+        cols["sites"].append(cave.positions[a])
+        cols["normals"].append(cave.normals[a])
+        cols["fn"].append(cave.normal_force[a])
+        cols["ft"].append(cave.transverse_force[a])
+        cols["sn"].append(cave.normal_stdev[a])
+        cols["st"].append(cave.transverse_stdev[a])
+        cols["upper"].append(np.asarray(plan.upper))
+        cols["attachments"].append(robot.attachments)
+        cols["cone_axes"].append(robot.cone_axes)
+        cols["t_max"].append(robot.t_max)
+        cols["shoulder"].append(robot.total_shoulder())
+        cols["cos_cone"].append(math.cos(robot.cone_half_angle))
+        cols["cone_check"].append(cfg.evaluation.cone_check)
+        cols["constant_strength"].append(cfg.evaluation.strength == "constant")
+        cols["refine_band"].append(cfg.evaluation.refine_band if refine else 0.0)
+    kinds = {"task": np.int32, "cone_check": bool, "constant_strength": bool}
+    return kernels.Groups(**{k: np.asarray(np.stack(v), kinds.get(k, dtype)) for k, v in cols.items()})
 
 
 def _sample(n_booms, dtype, tasks, group_task, gi, tj):

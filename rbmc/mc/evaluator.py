@@ -38,8 +38,16 @@ from rbmc.mc.scenario import FAMILY_INDEX, build_robot
 FAMILIES = list(FAMILY_INDEX)
 LABELS = {"planner": PLANNERS, "morphology": MORPHOLOGIES, "family": FAMILIES}
 
+
+def labels_for(cfg: Config) -> dict:
+    """``LABELS`` with the planner names cut after the last one the config plans (records store
+    indices into them, so every code stays valid): a run without "robust" writes the labels it
+    wrote before the robust planner existed."""
+    n = 1 + max(PLANNERS.index(p) for p in cfg.planning.planners)
+    return {**LABELS, "planner": PLANNERS[:max(n, 2)]}
+
 __all__ = ["CellResult", "evaluate_cell", "evaluate_planned", "batch_signature", "resolve_dtype", "plan_stances",
-           "enable_compilation_cache", "capacity_of", "LABELS", "EVALUABLE"]
+           "enable_compilation_cache", "capacity_of", "LABELS", "EVALUABLE", "labels_for"]
 
 
 @dataclasses.dataclass

@@ -29,6 +29,13 @@ import numpy as np
 from rbmc.config import Config
 from rbmc.mc.progress import NullProgress, Progress
 from rbmc.mc.scenario import build_caves, build_robot, build_tasks
+
+
+def margin_args(cfg: Config) -> dict:
+    """The constraint options of ``plan_stance`` from [planning], for the optimal planner (and
+    the robust planner's candidates); all off (the defaults) gives the plans without them."""
+    p = cfg.planning
+    return dict(chance_epsilon=p.chance_epsilon, cone_margin=p.cone_margin, max_reach=p.max_reach)
 from rbmc.plan.stance import StancePlan, cached_stance, plan_stance
 
 
@@ -63,8 +70,22 @@ def plan_cave(cfg: Config, cave, cave_index: int, cache_dir: str | None,
             for planner in p.planners:
                 t0 = time.perf_counter()
                 args = dict(formulation=p.formulation, quality=p.quality, confidence=p.confidence, solver=p.solver,
-                            time_limit=p.time_limit)
-                if cache_only:
+                            time_limit=p.time_limit, **(margin_args(cfg) if planner == "optimal" else {}))
+                cache = cache_dir if p.cache else None
+                if planner == "robust":  # top-K optimal stances scored by simulation (rbmc.mc.robust)
+                    from rbmc.mc.robust import plan_robust
+
+                    try:
+                        plan = plan_robust(cfg, robot, cave, task, cave_index, family, ti, cache, cache_only)
+                    except Exception as e:
+                        if cache_only:
+                            return None
+                        plan = _error_plan(robot.n_booms, planner, p, e, t0)
+                    if plan is None:
+                        return None
+                    if not cache_only:
+                        progress.advance(1)
+                elif cache_only:
                     plan = cached_stance(robot, cave, task, planner, cache_dir=cache_dir, **args) if p.cache else None
                     if plan is None:
                         return None

@@ -37,7 +37,7 @@ import numpy as np
 
 import rbmc
 from rbmc.config import Config, expand_sweep
-from rbmc.mc.evaluator import LABELS, CellResult, batch_signature, evaluate_planned
+from rbmc.mc.evaluator import CellResult, batch_signature, evaluate_planned, labels_for
 from rbmc.mc.planning import StancePlanner, n_stances, n_tasks, plan_cell
 from rbmc.mc.progress import StageLog, as_progress
 from rbmc.mc.rundir import claim, remove_derived
@@ -307,9 +307,10 @@ def write_cell(job: CellJob, result: CellResult, *, batch: dict, started: float,
     write_json(os.path.join(cell_dir, "config.json"), job.config.model_dump(mode="json"))
     write_json(os.path.join(cell_dir, "stances.json"), result.stances)
     rec = result.records
+    labels = labels_for(job.config)
     write_parquet(os.path.join(cell_dir, "records.parquet"), rec,
-                  metadata={"rbmc.labels": json.dumps(LABELS), "rbmc.format": str(RESULTS_FORMAT)})
-    groups = summarise(rec, LABELS) if rec else []
+                  metadata={"rbmc.labels": json.dumps(labels), "rbmc.format": str(RESULTS_FORMAT)})
+    groups = summarise(rec, labels) if rec else []
     timings = dict(result.timings)
     timings["reporting"] = time.perf_counter() - t_report
     timings["total"] = time.perf_counter() - started  # measured: planning began -> this cell's records written

@@ -1,0 +1,231 @@
+"""The ``robust`` stance planner: the best of the optimal planner's top-K stances by simulated success.
+
+For one (cave, family, task) of a cell:
+
+1. candidates: ``plan_stance(..., "optimal", formulation="fast", top_k=planning.top_k)`` with the
+   cell's planning options and margins (``chance_epsilon``, ``cone_margin``, ``max_reach``), from
+   the stance cache like any plan;
+2. selection: ``rbmc.plan.stance.halving.successive_halving`` over the candidates, each scored on
+   PAIRED trials (trial j is the same sampled task and the same strength draws for every
+   candidate) by the evaluator's own kernels (``rbmc.mc.kernels``: sample -> geometry ->
+   tensions_and_outcomes, stacked by ``rbmc.mc.batch.stack_tasks`` / ``stack_groups``). A trial
+   is a success when the stance succeeds under every morphology of the cell (``robot.morphologies``:
+   the stance is shared by them, as the evaluator does);
+3. the result: a StancePlan of method "robust" with the chosen candidate's assignment and bounds,
+   status "feasible" (the candidates' own status when it is not "optimal"), and in ``details``
+   the selection estimate with its Wilson CI, the trials spent, the metric-vs-success Spearman
+   correlation over the candidates and the candidates' metrics (``details`` keys below).
+
+Selection trials never equal evaluation trials: the evaluator's trial j of task (cave c, family
+f, task t) of a cell with seed s draws from fold_in(task_key, j) with task_key =
+fold_in(fold_in(fold_in(PRNGKey(s), c), f), t) (``rbmc.mc.batch.task_key``); selection draws from
+the same chain rooted at fold_in(PRNGKey(s), SELECTION_SALT) instead of PRNGKey(s). The salt is
+larger than any cave index (caves.count <= 100000), so the first fold_in of the two chains never
+has the same input, for any seeds.
+
+Selection runs in float64 unless ``evaluation.dtype`` is "float32" (no float64 re-check then), so
+a plan does not depend on where it was planned (a CPU worker or a GPU process). The robust plan is
+cached in the stance cache under a key of everything it depends on (``robust_key``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import jax
+import numpy as np
+
+from rbmc.config import Config
+from rbmc.mc import kernels
+from rbmc.mc.batch import _STAGE_PROGRAMS, _bucket, _pad_rows, stack_groups, stack_tasks
+from rbmc.mc.outcomes import Outcome
+from rbmc.mc.planning import margin_args
+from rbmc.mc.programs import PROGRAMS
+from rbmc.mc.scenario import FAMILY_INDEX, build_robot
+from rbmc.plan.stance import StancePlan, cached_stance, plan_stance
+from rbmc.plan.stance import cache as _cache
+from rbmc.plan.stance.halving import successive_halving
+
+#: First fold_in of the selection key chain: above every cave index (rbmc.config: caves.count <= 100000).
+SELECTION_SALT = 0x5E1EC7ED
+#: Cumulative trial growth between halving rounds.
+GROWTH = 2.0
+#: Most (candidate, trial) pairs per compiled chunk.
+MAX_CHUNK = 1 << 14
+_WITH_STANCE = ("optimal", "time_limit", "gap_limit", "feasible")
+
+
+def selection_key(seed: int, cave: int, family: str, task: int) -> np.ndarray:
+    """The selection stream's key (2,) uint32 of one nominal task (module docstring); trial j
+    draws from fold_in(key, j), exactly as an evaluation trial does from ``batch.task_key``."""
+    root = jax.random.fold_in(jax.random.PRNGKey(seed), SELECTION_SALT)
+    return np.asarray(jax.random.fold_in(jax.random.fold_in(jax.random.fold_in(root, cave), FAMILY_INDEX[family]),
+                                         task))
+
+
+def candidate_args(cfg: Config) -> dict:
+    """``plan_stance`` keyword arguments of the robust planner's top-K optimal plan."""
+    p = cfg.planning
+    return dict(formulation="fast", quality=p.quality, confidence=p.confidence, solver=p.solver,
+                time_limit=p.time_limit, top_k=p.top_k, **margin_args(cfg))
+
+
+def selection_dtype(cfg: Config) -> str:
+    return "float32" if cfg.evaluation.dtype == "float32" else "float64"
+
+
+def candidate_list(plan: StancePlan) -> list[dict]:
+    """The candidates of a top-K plan ({"assignment", "metric", "upper"}), best first; the plan's
+    own stance alone when it has no list (top_k = 1); [] when it has no stance."""
+    if plan.status not in _WITH_STANCE or np.any(np.asarray(plan.assignment) < 0):
+        return []
+    if plan.candidates:
+        return [dict(c) for c in plan.candidates]
+    return [{"assignment": [int(a) for a in plan.assignment], "metric": float(plan.metric),
+             "upper": [float(u) for u in plan.upper]}]
+
+
+def robust_key(cfg: Config, cave, task, cave_index: int, family: str, task_index: int, cands: list[dict]) -> str:
+    """The stance-cache key of a robust plan: the candidates (which the top-K plan's own key
+    determines), the cave's strengths, the task with its uncertainty, the robot per morphology,
+    the evaluation model, the selection settings, dtype and seed stream."""
+    p = cfg.planning
+    return _cache.content_key(
+        planner="robust", candidates=[[c["assignment"], c["upper"]] for c in cands],
+        sites=cave.positions, normals=cave.normals,
+        strength=[cave.normal_force, cave.transverse_force, cave.normal_stdev, cave.transverse_stdev],
+        task=[task.positions, task.quats, task.wrenches, task.wrench_var, task.position_var,
+              float(task.orientation_var)],
+        robot=cfg.robot.model_dump(mode="json"),
+        evaluation={"strength": cfg.evaluation.strength, "cone_check": cfg.evaluation.cone_check},
+        selection={"confidence": p.robust_confidence, "first": p.robust_first_trials, "max": p.robust_max_trials,
+                   "growth": GROWTH, "dtype": selection_dtype(cfg), "salt": SELECTION_SALT},
+        seed=[cfg.seed, cave_index, FAMILY_INDEX[family], task_index])
+
+
+class Scorer:
+    """``score(candidates (m,), trials (t,)) -> (m, t) bool`` for ``successive_halving``: success
+    of candidate i on selection trial j under every morphology of the cell."""
+
+    def __init__(self, cfg: Config, cave, task, cands: list[dict], key: np.ndarray, dtype):
+        self.cfg, self.dtype = cfg, dtype
+        tasks = _pad_rows(stack_tasks([(task, key)], dtype), 8)
+        self.n_steps = task.positions.shape[0]
+        self.data = {}
+        plans = [_Stance(np.asarray(c["assignment"], np.int64), np.asarray(c["upper"], float)) for c in cands]
+        for morphology in cfg.robot.morphologies:
+            robot = build_robot(cfg, morphology)
+            groups = stack_groups([(cfg, robot, cave, pl, 0) for pl in plans], dtype, refine=False)
+            self.data[morphology] = (tasks, _pad_rows(groups, _bucket(len(plans))))
+        self.n_booms = cfg.robot.n_booms
+
+    def __call__(self, cand: np.ndarray, trials: np.ndarray) -> np.ndarray:
+        gi = np.repeat(cand, trials.size).astype(np.int32)
+        tj = np.tile(trials, cand.size).astype(np.int32)
+        ok = np.ones(gi.size, bool)
+        size = _bucket(min(gi.size, MAX_CHUNK))
+        for morphology, (tasks, groups) in self.data.items():
+            for start in range(0, gi.size, size):
+                n = min(size, gi.size - start)
+                g, t = np.zeros(size, np.int32), np.zeros(size, np.int32)
+                g[:n], t[:n] = gi[start:start + n], tj[start:start + n]
+                out = self._stages(morphology, tasks, groups, g, t)
+                ok[start:start + n] &= np.asarray(out.outcome)[:n] == Outcome.SUCCESS
+        return ok.reshape(cand.size, trials.size)
+
+    def _stages(self, morphology, tasks, groups, g, t) -> kernels.Records:
+        def run(name, *args):
+            fn, static_of = _STAGE_PROGRAMS[name]
+            program, _ = PROGRAMS.get(name, fn, static_of(self.n_booms, self.dtype, morphology), args)
+            return program(*args)
+        samples = run("sampling", tasks, groups.task, g, t)
+        geo = run("geometry", groups, g, samples)
+        return run("tensions", groups, g, geo, samples)
+
+
+class _Stance:
+    """What ``stack_groups`` reads of a plan."""
+
+    def __init__(self, assignment, upper):
+        self.assignment, self.upper = assignment, upper
+
+
+def plan_robust(cfg: Config, robot, cave, task, cave_index: int, family: str, task_index: int,
+                cache_dir: str | None, cache_only: bool = False) -> StancePlan | None:
+    """The robust stance of one nominal task of a cell (module docstring). ``robot``: the cable
+    robot the stances are planned with; ``cache_dir``: the stance cache (None: none);
+    ``cache_only``: read from the cache, None when missing (nothing planned or simulated)."""
+    t0 = time.perf_counter()
+    args = candidate_args(cfg)
+    if cache_only:
+        base = cached_stance(robot, cave, task, "optimal", cache_dir=cache_dir, **args) if cache_dir else None
+        if base is None:
+            return None
+    else:
+        base = plan_stance(robot, cave, task, "optimal", cache_dir=cache_dir, **args)
+    cands = candidate_list(base)
+    if not cands:  # no stance to choose from: the candidates' plan, as the robust planner's
+        return _as_robust(base, base, {"candidates_status": base.status}, time.perf_counter() - t0)
+    key = robust_key(cfg, cave, task, cave_index, family, task_index, cands) if cache_dir else None
+    if key is not None:
+        hit = _load(cache_dir, key, cands)
+        if hit is not None or cache_only:
+            return hit
+    p = cfg.planning
+    dtype_name = selection_dtype(cfg)
+    t1 = time.perf_counter()
+    with jax.enable_x64(dtype_name == "float64"):
+        score = Scorer(cfg, cave, task, cands, selection_key(cfg.seed, cave_index, family, task_index),
+                       np.float64 if dtype_name == "float64" else np.float32)
+        metrics = np.array([c["metric"] for c in cands], float)
+        res = successive_halving(score, len(cands), max_trials=p.robust_max_trials, confidence=p.robust_confidence,
+                                 first=p.robust_first_trials, growth=GROWTH, metric=metrics)
+    chosen = cands[res.chosen]
+    fin = lambda x: float(x) if math.isfinite(x) else None  # noqa: E731
+    details = {
+        "candidates_status": base.status, "chosen": res.chosen, "estimate": res.estimate,
+        "ci": [float(res.ci[0]), float(res.ci[1])], "confidence": p.robust_confidence,
+        "trials": res.total_trials, "trials_chosen": int(res.trials[res.chosen]), "resolved": bool(res.resolved),
+        "spearman": fin(res.spearman), "metrics": [fin(m) for m in metrics],
+        "successes": [int(k) for k in res.successes], "trials_per_candidate": [int(n) for n in res.trials],
+        "morphologies": list(cfg.robot.morphologies), "dtype": dtype_name,
+        "candidates_time_s": t1 - t0, "selection_time_s": time.perf_counter() - t1,
+    }
+    plan = _as_robust(base, _Chosen(chosen, robot.t_max), details, time.perf_counter() - t0)
+    if key is not None:
+        _cache.store(cache_dir, key, plan.to_dict())
+    return plan
+
+
+class _Chosen:
+    def __init__(self, c: dict, t_max: float):
+        self.assignment = np.asarray(c["assignment"], np.int64)
+        self.upper = np.asarray(c["upper"], float)
+        self.metric = float(c["metric"])
+        self.quality = self.upper / t_max
+        self.status = None
+
+
+def _as_robust(base: StancePlan, chosen, details: dict, seconds: float) -> StancePlan:
+    status = "feasible" if base.status == "optimal" and chosen is not base else base.status
+    ro = lambda a, dt: np.array(a, dt)  # noqa: E731
+    return StancePlan(
+        assignment=ro(chosen.assignment, np.int64), metric=float(chosen.metric), status=status, gap=math.nan,
+        bound=math.nan, solve_time_s=seconds, method="robust", formulation="fast", solver=base.solver,
+        incumbent_source="simulation" if chosen is not base else base.incumbent_source,
+        quality=ro(chosen.quality, float), upper=ro(chosen.upper, float), quality_model=base.quality_model,
+        details=details, candidates=base.candidates)
+
+
+def _load(cache_dir: str, key: str, cands: list[dict]) -> StancePlan | None:
+    """The cached robust plan, if its entry is sound and its stance is one of the candidates."""
+    try:
+        d = _cache.load(cache_dir, key)
+    except _cache.BadEntry:
+        return None
+    if d is None or d.get("method") != "robust":
+        return None
+    if not any(list(d.get("assignment", [])) == list(c["assignment"]) for c in cands):
+        return None
+    return StancePlan.from_dict(d, cached=True)
