@@ -11,8 +11,10 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from rbmc.config.schema import Config
+from rbmc.config.schema import FULL_DUMP, Config
 from rbmc.errors import InputError
+
+_FULL = {FULL_DUMP: True}  # every key, defaults included (Planning leaves some out otherwise)
 
 
 class ConfigError(InputError):
@@ -72,7 +74,7 @@ def validate(data: dict, source: str = "config") -> Config:
     for key, values in cfg.sweep.items():
         for v in values:
             try:
-                apply_overrides(cfg.model_dump(), {key: v}, source=f"{source}: sweep.{key}")
+                apply_overrides(cfg.model_dump(context=_FULL), {key: v}, source=f"{source}: sweep.{key}")
             except ConfigError as e:
                 raise ConfigError(str(e)) from None
     _check_combinations(cfg, source)
@@ -175,7 +177,7 @@ def load_config(path: str | os.PathLike | None = None, overrides: list[str] | No
     if not overrides:
         return validate(data, source)
     try:  # the file's own values, structurally valid, as a full dict to override
-        full = Config.model_validate({**data, "sweep": {}}).model_dump()
+        full = Config.model_validate({**data, "sweep": {}}).model_dump(context=_FULL)
     except ValidationError as e:
         raise ConfigError(_format_validation_error(e, source)) from None
     sweep = dict(data.get("sweep", {})) if isinstance(data.get("sweep", {}), dict) else data.get("sweep")
@@ -200,7 +202,7 @@ def expand_sweep(cfg: Config) -> list[tuple[dict[str, Any], Config]]:
     if not cfg.sweep:
         return [({}, cfg.model_copy(update={"sweep": {}}))]
     keys = list(cfg.sweep)
-    base = cfg.model_dump()
+    base = cfg.model_dump(context=_FULL)
     cells = []
     for values in itertools.product(*(cfg.sweep[k] for k in keys)):
         point = dict(zip(keys, values))

@@ -143,16 +143,21 @@ class Planning(_Table):
         return self
 
     @model_serializer(mode="wrap")
-    def _dump(self, handler):
+    def _dump(self, handler, info):
         # Keys at their defaults are left out of the dump, so a config without them hashes
-        # (rbmc.mc.run.cell_hash) and digests its plans as before they existed.
+        # (rbmc.mc.run.cell_hash) and digests its plans as before they existed. The loader asks for
+        # every key (context FULL_DUMP) to apply --set and sweep overrides.
         data = handler(self)
+        if (info.context or {}).get(FULL_DUMP):
+            return data
         for name in _PLANNING_OPTIONAL:
             if name in data and data[name] == type(self).model_fields[name].default:
                 data.pop(name)
         return data
 
 
+#: ``model_dump(context={FULL_DUMP: True})`` dumps every key, defaults included.
+FULL_DUMP = "full"
 #: Planning keys dumped only when set to a value other than their default (``Planning._dump``).
 _PLANNING_OPTIONAL = ("top_k", "robust_confidence", "robust_first_trials", "robust_max_trials", "chance_epsilon",
                       "cone_margin", "max_reach")
