@@ -26,7 +26,12 @@ def add_parser(subparsers) -> None:
                    help="override a config value (with CONFIG), e.g. --set caves.count=2")
     p.add_argument("--sites", metavar="FILE", help="plan one stance for this sites file (JSON list of sites)")
     # Values are checked by plan_stance (one-line errors naming the field), not by argparse choices.
-    p.add_argument("--method", default="optimal", help="stance planner: optimal, naive or heuristic (default optimal)")
+    p.add_argument("--method", default="optimal",
+                   help="stance planner: optimal, naive, heuristic or robust (default optimal; robust: the best of "
+                        "the top-K optimal stances by simulated success, with the default config's task "
+                        "uncertainty, morphologies and selection settings)")
+    p.add_argument("--top-k", type=int, default=None, metavar="K",
+                   help="robust planner: candidates from the optimal planner (default: planning.top_k, 64)")
     p.add_argument("--formulation", default="fast",
                    help="optimal planner: fast (exact branch and bound) or paper (the paper's MILP) (default fast)")
     p.add_argument("--quality", default="unit",
@@ -70,6 +75,10 @@ def run(args) -> int:
     cave = Cave.load(args.sites)
     robot = Robot()
     task = hold_task(robot)
+    if str(args.method).strip().lower() == "robust":
+        return _run_robust(args, cave, robot, task, print_table)
+    if args.top_k is not None:
+        raise InputError("--top-k: only with --method robust")
     plan = plan_stance(robot, cave, task, args.method, formulation=args.formulation, quality=args.quality,
                        confidence=args.confidence, solver=args.solver, time_limit=args.time_limit,
                        cache_dir=args.cache_dir)
@@ -77,6 +86,42 @@ def run(args) -> int:
     if args.json_out:
         write_json_file(args.json_out, d, "--json")
     print_table([{"cave": os.path.basename(args.sites), **d}], file=sys.stdout)
+    return 0
+
+
+def robust_line(name: str, plan: dict) -> str:
+    """One line on a robust plan: its selection estimate, CI, trials and rank correlation."""
+    d = plan.get("details") or {}
+    if "estimate" not in d:
+        return f"{name}: robust: no candidate stance ({d.get('candidates_status', plan['status'])})"
+    rho = d.get("spearman")
+    return (f"{name}: robust stance {' '.join(str(a) for a in plan['assignment'])}: candidate {d['chosen'] + 1} of "
+            f"{len(d['metrics'])}, success {d['estimate']:.3f} (Wilson {d['confidence']:.0%} CI "
+            f"[{d['ci'][0]:.3f}, {d['ci'][1]:.3f}]) on {d['trials_chosen']} selection trials "
+            f"({d['trials']} in all{', resolved' if d['resolved'] else ''}); metric-vs-success Spearman "
+            f"{'-' if rho is None else format(rho, '.2f')}")
+
+
+def _run_robust(args, cave, robot, task, print_table) -> int:
+    """``rbmc plan --sites FILE --method robust``: the default config's planning, evaluation and
+    robot settings (build_robot of the default config is ``Robot()``), the default hold task."""
+    from rbmc.config import Config
+    from rbmc.config.schema import Planning
+    from rbmc.mc.robust import plan_robust
+
+    extra = {} if args.top_k is None else {"top_k": args.top_k}
+    try:
+        planning = Planning(planners=["robust"], quality=args.quality, confidence=args.confidence,
+                            solver=args.solver, time_limit=args.time_limit, **extra)
+    except ValueError as e:  # pydantic's message names the field
+        raise InputError(f"plan: {e.errors()[0]['loc'][0]}: {e.errors()[0]['msg']}"[:300]) from None
+    cfg = Config(planning=planning)
+    plan = plan_robust(cfg, robot, cave, task, 0, "single_pose", 0, args.cache_dir).to_dict()
+    if args.json_out:
+        write_json_file(args.json_out, plan, "--json")
+    name = os.path.basename(args.sites)
+    print_table([{"cave": name, **plan}], file=sys.stdout)
+    print(robust_line(name, plan), file=sys.stdout)
     return 0
 
 
@@ -96,5 +141,8 @@ def _run_config(args, print_table) -> int:
             rows.append({"cave": f"{ci} {fam}[{ti}] {tag}".strip(), "family": fam, "task": ti, "point": point,
                          **plan.to_dict()})
     print_table(rows, title=f"Stance plans of {cfg.name}", file=sys.stdout)
+    for r in rows:
+        if r["method"] == "robust":
+            print(robust_line(r["cave"], r), file=sys.stdout)
     write_json_file(args.json_out or os.path.join(out, "stances.json"), rows, "--json")
     return 0

@@ -1,0 +1,161 @@
+"""The robust planner in the Monte-Carlo runs (rbmc.mc.robust): its choice against the evaluator's
+held-out trials, the disjoint selection seed stream, the stance cache, and its config keys."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from rbmc.config import load_config
+from rbmc.config.loader import ConfigError
+from rbmc.mc import kernels
+from rbmc.mc.batch import stack_tasks, task_key
+from rbmc.mc.evaluator import evaluate_cell, labels_for
+from rbmc.mc.planning import plan_cave
+from rbmc.mc.robust import SELECTION_SALT, plan_robust, selection_key
+from rbmc.mc.run import config_hash
+from rbmc.mc.scenario import build_caves, build_robot, build_tasks
+from rbmc.stats import wilson
+
+# A 10-site cave whose optimal pick-and-place stance fails often and whose top-8 list holds a much
+# better stance (candidate 7 of 8 succeeded 55 / 64 selection trials against the optimum's 24).
+BASE = ["seed=1", "caves.count=1", "caves.sites=10", "tasks.families=['pick_and_place']", "tasks.trials=400",
+        "robot.morphologies=['cable']", "planning.planners=['optimal', 'robust']", "planning.top_k=8",
+        "planning.robust_max_trials=256", "planning.workers=1", "planning.time_limit=60",
+        "evaluation.progress=false", "evaluation.chunk_size=4096", "evaluation.dtype=float64"]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    cfg = load_config(None, BASE)
+    cache = str(tmp_path_factory.mktemp("stance-cache"))
+    first = evaluate_cell(cfg, cache_dir=cache)
+    second = evaluate_cell(cfg, cache_dir=cache)
+    return cfg, cache, first, second
+
+
+def _rates(res):
+    rec = res.records
+    code = {p: i for i, p in enumerate(labels_for(load_config(None, BASE))["planner"])}
+    out = {}
+    for name in ("optimal", "robust"):
+        ok = rec["outcome"][rec["planner"] == code[name]] == 0  # Outcome.SUCCESS
+        out[name] = (int(ok.sum()), int(ok.size))
+    return out
+
+
+def test_robust_beats_optimal_on_held_out_trials(runs):
+    cfg, _, first, _ = runs
+    stances = {s["planner"]: s for s in first.stances}
+    rob, opt = stances["robust"], stances["optimal"]
+    d = rob["details"]
+    assert rob["method"] == "robust" and rob["status"] == "feasible"
+    assert len(d["metrics"]) == 8 and d["metrics"][0] == pytest.approx(opt["metric"], rel=1e-12)
+    # The optimum is the first candidate; robust chose another, by its selection successes.
+    assert rob["candidates"][0]["assignment"] == opt["assignment"]
+    assert rob["assignment"] != opt["assignment"]
+    assert rob["assignment"] == rob["candidates"][d["chosen"]]["assignment"]
+    assert d["successes"][d["chosen"]] == max(k for k, n in zip(d["successes"], d["trials_per_candidate"])
+                                              if n == d["trials_chosen"])
+    assert d["ci"] == pytest.approx(list(wilson(d["successes"][d["chosen"]], d["trials_chosen"])))
+    assert d["trials"] == sum(d["trials_per_candidate"]) and -1 <= d["spearman"] <= 1
+    # Held-out evaluation trials (the cell seed's own stream): robust succeeds more, CIs apart.
+    r = _rates(first)
+    (kr, nr), (ko, no) = r["robust"], r["optimal"]
+    assert nr == no == cfg.tasks.trials
+    assert kr / nr >= ko / no
+    assert wilson(kr, nr)[0] > wilson(ko, no)[1], r
+    # The selection estimate and the held-out rate agree within their intervals.
+    assert wilson(kr, nr)[0] <= d["ci"][1] and d["ci"][0] <= wilson(kr, nr)[1]
+
+
+def test_robust_stance_served_from_cache(runs):
+    cfg, cache, first, second = runs
+    a = {s["planner"]: s for s in first.stances}
+    b = {s["planner"]: s for s in second.stances}
+    assert b["robust"]["assignment"] == a["robust"]["assignment"]
+    assert b["robust"]["details"]["successes"] == a["robust"]["details"]["successes"]
+    for k in a["robust"]["details"]:  # the record is the stored one (times included)
+        assert b["robust"]["details"][k] == a["robust"]["details"][k]
+    np.testing.assert_array_equal(first.records["outcome"], second.records["outcome"])
+    # The cache-only path (a resumed run) finds it; other selection settings do not.
+    robot = build_robot(cfg, "cable")
+    cave = build_caves(cfg)[0]
+    task = build_tasks(cfg, robot, "pick_and_place", 0)[0]
+    hit = plan_robust(cfg, robot, cave, task, 0, "pick_and_place", 0, cache, cache_only=True)
+    assert hit is not None and hit.cached and list(hit.assignment) == a["robust"]["assignment"]
+    other = load_config(None, BASE + ["planning.robust_confidence=0.9"])
+    assert plan_robust(other, robot, cave, task, 0, "pick_and_place", 0, cache, cache_only=True) is None
+    assert plan_cave(other, cave, 0, cache, cache_only=True) is None
+    tasks, plans = plan_cave(cfg, cave, 0, cache, cache_only=True)
+    assert plans[0, "pick_and_place", 0, "robust"].cached
+
+
+def _draws(key, task, n):
+    """The sampled (wrenches, z) of trials 0..n-1 of ``task`` drawn from ``key`` (float64)."""
+    with jax.enable_x64(True):
+        t = jax.tree_util.tree_map(jax.numpy.asarray, stack_tasks([(task, key)], np.float64))
+        s = kernels.sample(t, np.zeros(n, np.int32), np.arange(n, dtype=np.int32), 8, np.float64)
+        return np.concatenate([np.asarray(s.wrenches).reshape(n, -1), np.asarray(s.z),
+                               np.asarray(s.positions).reshape(n, -1)], axis=1)
+
+
+def test_selection_trials_are_disjoint_from_evaluation_trials():
+    cfg = load_config(None, BASE + ["tasks.position_std=0.05"])
+    robot = build_robot(cfg, "cable")
+    task = build_tasks(cfg, robot, "pick_and_place", 0)[0]
+    n = 512
+    sel = _draws(selection_key(cfg.seed, 0, "pick_and_place", 0), task, n)
+    # Evaluation trials of every nearby cell seed, cave and task index, and of the same cell.
+    for seed, cave, ti in [(cfg.seed, 0, 0), (cfg.seed, 1, 0), (cfg.seed, 0, 1), (0, 0, 0), (SELECTION_SALT, 0, 0)]:
+        ev = _draws(task_key(seed, cave, "pick_and_place", ti), task, n)
+        equal = (sel[:, None, :] == ev[None, :, :]).all(axis=2)
+        assert not equal.any(), (seed, cave, ti)
+        # and no selection strength draw equals an evaluation one, even coordinate-wise per row
+        assert not (sel[:, None, 24:32] == ev[None, :, 24:32]).all(axis=2).any()
+    # The comparison detects equal trials: the evaluation stream against itself, shifted by one.
+    ev = _draws(task_key(cfg.seed, 0, "pick_and_place", 0), task, n)
+    assert (ev[1:, None, :] == ev[None, :, :]).all(axis=2).sum() == n - 1
+    # Selection keys of all caves a config may have never equal an evaluation task key.
+    ev_keys = {tuple(task_key(cfg.seed, c, "pick_and_place", 0)) for c in range(64)}
+    sel_keys = {tuple(selection_key(cfg.seed, c, "pick_and_place", 0)) for c in range(64)}
+    assert not ev_keys & sel_keys
+
+
+def test_evaluation_keys_unchanged_by_the_refactor():
+    # batch.task_key is the chain the evaluator always used (fold_in of the seed by cave, family, task).
+    root = jax.random.PRNGKey(7)
+    ref = jax.random.fold_in(jax.random.fold_in(jax.random.fold_in(root, 3), 1), 2)
+    assert np.array_equal(task_key(7, 3, "pick_and_place", 2), np.asarray(ref))
+
+
+@pytest.mark.parametrize("override, field", [
+    ("planning.top_k=0", "planning.top_k"), ("planning.top_k=100001", "planning.top_k"),
+    ("planning.top_k=2.5", "planning.top_k"), ("planning.robust_confidence=1.0", "planning.robust_confidence"),
+    ("planning.robust_confidence=0", "planning.robust_confidence"),
+    ("planning.robust_first_trials=0", "planning.robust_first_trials"),
+    ("planning.robust_max_trials=32", "planning.robust_max_trials"),
+    ("planning.chance_epsilon=1.5", "planning.chance_epsilon"), ("planning.max_reach=0", "planning.max_reach"),
+    ("planning.cone_margin=-0.1", "planning.cone_margin"), ("planning.planners=['robust', 'best']", "planning.planners"),
+])
+def test_config_errors_name_the_key(override, field):
+    with pytest.raises(ConfigError) as e:
+        load_config(None, [override])
+    msg = str(e.value)
+    assert field in msg and "\n" not in msg, msg
+
+
+def test_config_hash_unchanged_without_the_new_keys():
+    base = load_config(None, [])
+    assert config_hash(load_config(None, ["planning.top_k=64", "planning.robust_confidence=0.95",
+                                          "planning.cone_margin=0.0"])) == config_hash(base)
+    assert config_hash(load_config(None, ["planning.top_k=8"])) != config_hash(base)
+    dump = base.model_dump(mode="json")["planning"]
+    assert not {"top_k", "robust_confidence", "robust_first_trials", "robust_max_trials", "chance_epsilon",
+                "cone_margin", "max_reach"} & set(dump)
+    cfg = load_config(None, ["planning.planners=['robust']", "planning.max_reach=20", "planning.top_k=3"])
+    assert cfg.planning.top_k == 3 and cfg.planning.max_reach == 20.0
+    assert json.loads(json.dumps(cfg.model_dump(mode="json")))["planning"]["max_reach"] == 20.0
+    assert labels_for(base)["planner"] == ["naive", "optimal"]
+    assert labels_for(cfg)["planner"] == ["naive", "optimal", "robust"]
