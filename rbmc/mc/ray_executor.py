@@ -199,6 +199,7 @@ def _plan_cave(cfg: Config, cave_index: int, out: str, token: str, x64: bool, id
     _rendezvous(barrier, "plan")
 
     from rbmc.mc.programs import enable_compilation_cache
+    from rbmc.mc.planning import margin_args
     from rbmc.mc.scenario import build_caves, build_robot, build_tasks
     from rbmc.plan.stance import plan_stance
 
@@ -211,11 +212,16 @@ def _plan_cave(cfg: Config, cave_index: int, out: str, token: str, x64: bool, id
         cave = build_caves(cfg)[cave_index]
         p = cfg.planning
         for family in cfg.tasks.families:
-            for task in build_tasks(cfg, robot, family, cave_index):
+            for ti, task in enumerate(build_tasks(cfg, robot, family, cave_index)):
                 for planner in p.planners:
+                    if planner == "robust":  # as rbmc.mc.planning.plan_cave plans it
+                        from rbmc.mc.robust import plan_robust
+
+                        plan_robust(cfg, robot, cave, task, cave_index, family, ti, cache_dir)
+                        continue
                     plan_stance(robot, cave, task, planner, formulation=p.formulation, quality=p.quality,
                                 confidence=p.confidence, solver=p.solver, time_limit=p.time_limit,
-                                cache_dir=cache_dir)
+                                cache_dir=cache_dir, **(margin_args(cfg) if planner == "optimal" else {}))
         return ({} if shared else _read_folder(cache_dir)), _worker()
     finally:
         if not shared:

@@ -2,6 +2,7 @@
 held-out trials, the disjoint selection seed stream, the stance cache, and its config keys."""
 
 import json
+import os
 
 import jax
 import numpy as np
@@ -18,8 +19,9 @@ from rbmc.mc.run import config_hash
 from rbmc.mc.scenario import build_caves, build_robot, build_tasks
 from rbmc.stats import wilson
 
-# A 10-site cave whose optimal pick-and-place stance fails often and whose top-8 list holds a much
+# A 10-site cave (the smoke config's first, unit quality) whose optimal pick-and-place stance fails often and whose top-8 list holds a much
 # better stance (candidate 7 of 8 succeeded 55 / 64 selection trials against the optimum's 24).
+SMOKE = os.path.join(os.path.dirname(__file__), "..", "..", "configs", "smoke.toml")
 BASE = ["seed=1", "caves.count=1", "caves.sites=10", "tasks.families=['pick_and_place']", "tasks.trials=400",
         "robot.morphologies=['cable']", "planning.planners=['optimal', 'robust']", "planning.top_k=8",
         "planning.robust_max_trials=256", "planning.workers=1", "planning.time_limit=60",
@@ -28,7 +30,7 @@ BASE = ["seed=1", "caves.count=1", "caves.sites=10", "tasks.families=['pick_and_
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    cfg = load_config(None, BASE)
+    cfg = load_config(SMOKE, BASE)
     cache = str(tmp_path_factory.mktemp("stance-cache"))
     first = evaluate_cell(cfg, cache_dir=cache)
     second = evaluate_cell(cfg, cache_dir=cache)
@@ -37,7 +39,7 @@ def runs(tmp_path_factory):
 
 def _rates(res):
     rec = res.records
-    code = {p: i for i, p in enumerate(labels_for(load_config(None, BASE))["planner"])}
+    code = {p: i for i, p in enumerate(labels_for(load_config(SMOKE, BASE))["planner"])}
     out = {}
     for name in ("optimal", "robust"):
         ok = rec["outcome"][rec["planner"] == code[name]] == 0  # Outcome.SUCCESS
@@ -85,7 +87,7 @@ def test_robust_stance_served_from_cache(runs):
     task = build_tasks(cfg, robot, "pick_and_place", 0)[0]
     hit = plan_robust(cfg, robot, cave, task, 0, "pick_and_place", 0, cache, cache_only=True)
     assert hit is not None and hit.cached and list(hit.assignment) == a["robust"]["assignment"]
-    other = load_config(None, BASE + ["planning.robust_confidence=0.9"])
+    other = load_config(SMOKE, BASE + ["planning.robust_confidence=0.9"])
     assert plan_robust(other, robot, cave, task, 0, "pick_and_place", 0, cache, cache_only=True) is None
     assert plan_cave(other, cave, 0, cache, cache_only=True) is None
     tasks, plans = plan_cave(cfg, cave, 0, cache, cache_only=True)
@@ -102,7 +104,7 @@ def _draws(key, task, n):
 
 
 def test_selection_trials_are_disjoint_from_evaluation_trials():
-    cfg = load_config(None, BASE + ["tasks.position_std=0.05"])
+    cfg = load_config(SMOKE, BASE + ["tasks.position_std=0.05"])
     robot = build_robot(cfg, "cable")
     task = build_tasks(cfg, robot, "pick_and_place", 0)[0]
     n = 512
