@@ -32,6 +32,9 @@ def add_parser(subparsers) -> None:
                         "uncertainty, morphologies and selection settings)")
     p.add_argument("--top-k", type=int, default=None, metavar="K",
                    help="robust planner: candidates from the optimal planner (default: planning.top_k, 64)")
+    p.add_argument("--max-trials", type=int, default=None, metavar="N",
+                   help="robust planner: most selection trials per candidate (default: planning.robust_max_trials, "
+                        "4096)")
     p.add_argument("--formulation", default="fast",
                    help="optimal planner: fast (exact branch and bound) or paper (the paper's MILP) (default fast)")
     p.add_argument("--quality", default="unit",
@@ -77,8 +80,9 @@ def run(args) -> int:
     task = hold_task(robot)
     if str(args.method).strip().lower() == "robust":
         return _run_robust(args, cave, robot, task, print_table)
-    if args.top_k is not None:
-        raise InputError("--top-k: only with --method robust")
+    for opt, value in (("--top-k", args.top_k), ("--max-trials", args.max_trials)):
+        if value is not None:
+            raise InputError(f"{opt}: only with --method robust")
     plan = plan_stance(robot, cave, task, args.method, formulation=args.formulation, quality=args.quality,
                        confidence=args.confidence, solver=args.solver, time_limit=args.time_limit,
                        cache_dir=args.cache_dir)
@@ -109,12 +113,16 @@ def _run_robust(args, cave, robot, task, print_table) -> int:
     from rbmc.config.schema import Planning
     from rbmc.mc.robust import plan_robust
 
-    extra = {} if args.top_k is None else {"top_k": args.top_k}
+    extra = {k: v for k, v in (("top_k", args.top_k), ("robust_max_trials", args.max_trials)) if v is not None}
+    if "robust_max_trials" in extra:
+        extra["robust_first_trials"] = min(64, max(1, extra["robust_max_trials"]))
     try:
         planning = Planning(planners=["robust"], quality=args.quality, confidence=args.confidence,
                             solver=args.solver, time_limit=args.time_limit, **extra)
     except ValueError as e:  # pydantic's message names the field
-        raise InputError(f"plan: {e.errors()[0]['loc'][0]}: {e.errors()[0]['msg']}"[:300]) from None
+        err = e.errors()[0]
+        raise InputError(f"planning.{err['loc'][0] if err['loc'] else 'robust_max_trials'}: "
+                         f"{str(err['msg']).removeprefix('Value error, ')}"[:300]) from None
     cfg = Config(planning=planning)
     plan = plan_robust(cfg, robot, cave, task, 0, "single_pose", 0, args.cache_dir).to_dict()
     if args.json_out:

@@ -51,7 +51,8 @@ from rbmc.plan.stance.halving import successive_halving
 SELECTION_SALT = 0x5E1EC7ED
 #: Cumulative trial growth between halving rounds.
 GROWTH = 2.0
-#: Most (candidate, trial) pairs per compiled chunk.
+#: Most (candidate, trial) pairs per chunk. Every chunk of a selection has the same size (the
+#: first round's pairs, padded to a power of two, at most this), so each stage compiles once.
 MAX_CHUNK = 1 << 14
 _WITH_STANCE = ("optimal", "time_limit", "gap_limit", "feasible")
 
@@ -108,8 +109,9 @@ class Scorer:
     """``score(candidates (m,), trials (t,)) -> (m, t) bool`` for ``successive_halving``: success
     of candidate i on selection trial j under every morphology of the cell."""
 
-    def __init__(self, cfg: Config, cave, task, cands: list[dict], key: np.ndarray, dtype):
+    def __init__(self, cfg: Config, cave, task, cands: list[dict], key: np.ndarray, dtype, first: int):
         self.cfg, self.dtype = cfg, dtype
+        self.size = _bucket(min(MAX_CHUNK, len(cands) * first))
         tasks = _pad_rows(stack_tasks([(task, key)], dtype), 8)
         self.n_steps = task.positions.shape[0]
         self.data = {}
@@ -124,7 +126,7 @@ class Scorer:
         gi = np.repeat(cand, trials.size).astype(np.int32)
         tj = np.tile(trials, cand.size).astype(np.int32)
         ok = np.ones(gi.size, bool)
-        size = _bucket(min(gi.size, MAX_CHUNK))
+        size = self.size
         for morphology, (tasks, groups) in self.data.items():
             for start in range(0, gi.size, size):
                 n = min(size, gi.size - start)
@@ -177,7 +179,7 @@ def plan_robust(cfg: Config, robot, cave, task, cave_index: int, family: str, ta
     t1 = time.perf_counter()
     with jax.enable_x64(dtype_name == "float64"):
         score = Scorer(cfg, cave, task, cands, selection_key(cfg.seed, cave_index, family, task_index),
-                       np.float64 if dtype_name == "float64" else np.float32)
+                       np.float64 if dtype_name == "float64" else np.float32, p.robust_first_trials)
         metrics = np.array([c["metric"] for c in cands], float)
         res = successive_halving(score, len(cands), max_trials=p.robust_max_trials, confidence=p.robust_confidence,
                                  first=p.robust_first_trials, growth=GROWTH, metric=metrics)

@@ -161,3 +161,22 @@ def test_config_hash_unchanged_without_the_new_keys():
     assert json.loads(json.dumps(cfg.model_dump(mode="json")))["planning"]["max_reach"] == 20.0
     assert labels_for(base)["planner"] == ["naive", "optimal"]
     assert labels_for(cfg)["planner"] == ["naive", "optimal", "robust"]
+
+
+def test_cli_plan_method_robust(tmp_path, capsys):
+    from rbmc.cli import main
+    from rbmc.models import sample_cave
+
+    sites = tmp_path / "cave.json"
+    sample_cave(10, 3).save(sites)
+    out = tmp_path / "plan.json"
+    assert main(["plan", "--sites", str(sites), "--method", "robust", "--top-k", "3", "--max-trials", "128",
+                 "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    plan = json.loads(out.read_text())
+    d = plan["details"]
+    assert plan["method"] == "robust" and plan["assignment"] == plan["candidates"][d["chosen"]]["assignment"]
+    k, n = d["successes"][d["chosen"]], d["trials_chosen"]
+    assert d["estimate"] == k / n and 1 <= n <= 128 and d["ci"] == pytest.approx(list(wilson(k, n)))
+    assert f"robust stance {' '.join(str(a) for a in plan['assignment'])}" in printed
+    assert f"success {k / n:.3f}" in printed
