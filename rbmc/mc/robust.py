@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import time
+from types import SimpleNamespace
 
 import jax
 import numpy as np
@@ -115,11 +116,10 @@ class Scorer:
         tasks = _pad_rows(stack_tasks([(task, key)], dtype), 8)
         self.n_steps = task.positions.shape[0]
         self.data = {}
-        plans = [_Stance(np.asarray(c["assignment"], np.int64), np.asarray(c["upper"], float)) for c in cands]
         for morphology in cfg.robot.morphologies:
             robot = build_robot(cfg, morphology)
-            groups = stack_groups([(cfg, robot, cave, pl, 0) for pl in plans], dtype, refine=False)
-            self.data[morphology] = (tasks, _pad_rows(groups, _bucket(len(plans))))
+            groups = stack_groups([(cfg, robot, cave, _stance(c, robot.t_max), 0) for c in cands], dtype, refine=False)
+            self.data[morphology] = (tasks, _pad_rows(groups, _bucket(len(cands))))
         self.n_booms = cfg.robot.n_booms
 
     def __call__(self, cand: np.ndarray, trials: np.ndarray) -> np.ndarray:
@@ -146,11 +146,11 @@ class Scorer:
         return run("tensions", groups, g, geo, samples)
 
 
-class _Stance:
-    """What ``stack_groups`` reads of a plan."""
-
-    def __init__(self, assignment, upper):
-        self.assignment, self.upper = assignment, upper
+def _stance(c: dict, t_max: float) -> SimpleNamespace:
+    """A candidate as the plan fields ``stack_groups`` and ``_as_robust`` read."""
+    upper = np.asarray(c["upper"], float)
+    return SimpleNamespace(assignment=np.asarray(c["assignment"], np.int64), upper=upper, metric=float(c["metric"]),
+                           quality=upper / t_max)
 
 
 def plan_robust(cfg: Config, robot, cave, task, cave_index: int, family: str, task_index: int,
@@ -194,22 +194,16 @@ def plan_robust(cfg: Config, robot, cave, task, cave_index: int, family: str, ta
         "morphologies": list(cfg.robot.morphologies), "dtype": dtype_name,
         "candidates_time_s": t1 - t0, "selection_time_s": time.perf_counter() - t1,
     }
-    plan = _as_robust(base, _Chosen(chosen, robot.t_max), details, time.perf_counter() - t0)
+    plan = _as_robust(base, _stance(chosen, robot.t_max), details, time.perf_counter() - t0)
     if key is not None:
         _cache.store(cache_dir, key, plan.to_dict())
     return plan
 
 
-class _Chosen:
-    def __init__(self, c: dict, t_max: float):
-        self.assignment = np.asarray(c["assignment"], np.int64)
-        self.upper = np.asarray(c["upper"], float)
-        self.metric = float(c["metric"])
-        self.quality = self.upper / t_max
-        self.status = None
-
-
 def _as_robust(base: StancePlan, chosen, details: dict, seconds: float) -> StancePlan:
+    """The robust planner's StancePlan: ``chosen`` (a candidate, or ``base`` itself when it has no
+    stance) with the candidates' plan's solver, quality model and top-K list; status "feasible"
+    where the candidates were proven (the choice claims no metric optimality), else theirs."""
     status = "feasible" if base.status == "optimal" and chosen is not base else base.status
     ro = lambda a, dt: np.array(a, dt)  # noqa: E731
     return StancePlan(
