@@ -87,7 +87,7 @@ def dump(path: str, caves: int) -> None:
     import rbmc
     from rbmc.config.loader import load_config
     from rbmc.mc.planning import plan_cave
-    from rbmc.mc.scenario import build_caves
+    from rbmc.scenario import build_caves
 
     out = {"rbmc": os.path.dirname(rbmc.__file__), "plans": {}}
     if caves == 0:  # the JAX kernels only

@@ -17,14 +17,13 @@ import numpy as np
 
 from rbmc.mc import kernels
 from rbmc.mc.devices import Placement
-from rbmc.mc.outcomes import Outcome
 from rbmc.mc.planning import PlannedCell
 from rbmc.mc.programs import ProgramCache, ProgramEvent
 from rbmc.mc.progress import Progress
-from rbmc.mc.scenario import FAMILY_INDEX, build_robot
+from rbmc.scenario import build_robot
+from rbmc.vocab import FAMILY_INDEX, MORPHOLOGIES, PLANNERS, StaticOutcome
 
-PLANNERS = ["naive", "optimal", "robust"]  # label codes: append only (records store the index)
-MORPHOLOGIES = ["cable", "boom"]
+
 EVALUABLE = ("optimal", "time_limit", "gap_limit", "feasible")  # plan statuses that carry a stance
 STAGE_TIMES = ("compile", "sampling", "geometry", "tensions", "transfer", "refine")
 REFINE_CHUNK = 1024  # trials re-checked together in float64: one shape, whatever the count
@@ -345,7 +344,7 @@ def _not_evaluated(label, trials: int, n_booms: int, with_physics: bool) -> dict
 
     ci, ti, pl, mo, fa = label
     full = lambda v, dt: np.full(trials, v, dt)  # noqa: E731
-    return dict(outcome=full(Outcome.NOT_EVALUATED, np.int8), failed_step=full(-1, np.int8),
+    return dict(outcome=full(StaticOutcome.NOT_EVALUATED, np.int8), failed_step=full(-1, np.int8),
                 failed_boom=full(-1, np.int8), margin=full(np.nan, np.float64), log_p=full(-np.inf, np.float64),
                 p_success=full(0.0, np.float64), tension=np.full((trials, n_booms), np.nan),
                 tension_status=full(-1, np.int8), cone_violation=full(False, bool),

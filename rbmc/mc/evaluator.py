@@ -27,27 +27,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from rbmc.config import Config
-from rbmc.mc.batch import (EVALUABLE, MORPHOLOGIES, PLANNERS, REFINE_CHUNK, Batch, Block, Data, _concat,
-                           capacity_of)
+from rbmc.mc.batch import EVALUABLE, REFINE_CHUNK, Batch, Block, Data, _concat, capacity_of
 from rbmc.mc.devices import Placement
 from rbmc.mc.planning import PlannedCell, plan_cell, plan_stances
 from rbmc.mc.programs import PROGRAMS, ProgramCache, enable_compilation_cache
 from rbmc.mc.progress import NullProgress, Progress, as_progress
-from rbmc.mc.scenario import FAMILY_INDEX, build_robot
+from rbmc.scenario import build_robot
+from rbmc.vocab import FAMILY_INDEX, LABELS, MORPHOLOGIES, PLANNERS
 
-FAMILIES = list(FAMILY_INDEX)
-LABELS = {"planner": PLANNERS, "morphology": MORPHOLOGIES, "family": FAMILIES}
-
-
-def labels_for(cfg: Config) -> dict:
-    """``LABELS`` with the planner names cut after the last one the config plans (records store
-    indices into them, so every code stays valid): a run without "robust" writes the labels it
-    wrote before the robust planner existed."""
-    n = 1 + max(PLANNERS.index(p) for p in cfg.planning.planners)
-    return {**LABELS, "planner": PLANNERS[:max(n, 2)]}
 
 __all__ = ["CellResult", "evaluate_cell", "evaluate_planned", "batch_signature", "resolve_dtype", "plan_stances",
-           "enable_compilation_cache", "capacity_of", "LABELS", "EVALUABLE", "labels_for"]
+           "enable_compilation_cache", "capacity_of", "LABELS", "EVALUABLE"]
 
 
 @dataclasses.dataclass

@@ -40,13 +40,13 @@ import numpy as np
 from rbmc.config import Config
 from rbmc.mc import kernels
 from rbmc.mc.batch import _STAGE_PROGRAMS, _bucket, _pad_rows, stack_groups, stack_tasks
-from rbmc.mc.outcomes import Outcome
 from rbmc.mc.planning import margin_args
 from rbmc.mc.programs import PROGRAMS
-from rbmc.mc.scenario import FAMILY_INDEX, build_robot
 from rbmc.plan.stance import StancePlan, cached_stance, plan_stance
 from rbmc.plan.stance import cache as _cache
 from rbmc.plan.stance.halving import successive_halving
+from rbmc.scenario import build_robot
+from rbmc.vocab import FAMILY_INDEX, StaticOutcome
 
 #: First fold_in of the selection key chain: above every cave index (rbmc.config: caves.count <= 100000).
 SELECTION_SALT = 0x5E1EC7ED
@@ -133,7 +133,7 @@ class Scorer:
                 g, t = np.zeros(size, np.int32), np.zeros(size, np.int32)
                 g[:n], t[:n] = gi[start:start + n], tj[start:start + n]
                 out = self._stages(morphology, tasks, groups, g, t)
-                ok[start:start + n] &= np.asarray(out.outcome)[:n] == Outcome.SUCCESS
+                ok[start:start + n] &= np.asarray(out.outcome)[:n] == StaticOutcome.SUCCESS
         return ok.reshape(cand.size, trials.size)
 
     def _stages(self, morphology, tasks, groups, g, t) -> kernels.Records:

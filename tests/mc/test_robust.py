@@ -12,11 +12,12 @@ from rbmc.config import load_config
 from rbmc.config.loader import ConfigError
 from rbmc.mc import kernels
 from rbmc.mc.batch import stack_tasks, task_key
-from rbmc.mc.evaluator import evaluate_cell, labels_for
+from rbmc.mc.evaluator import evaluate_cell
+from rbmc.vocab import labels
 from rbmc.mc.planning import plan_cave
 from rbmc.mc.robust import SELECTION_SALT, plan_robust, selection_key
 from rbmc.mc.run import config_hash
-from rbmc.mc.scenario import build_caves, build_robot, build_tasks
+from rbmc.scenario import build_caves, build_robot, build_tasks
 from rbmc.stats import wilson
 
 # A 10-site cave (the smoke config's first, unit quality) whose optimal pick-and-place stance fails often and whose top-8 list holds a much
@@ -39,7 +40,7 @@ def runs(tmp_path_factory):
 
 def _rates(res):
     rec = res.records
-    code = {p: i for i, p in enumerate(labels_for(load_config(SMOKE, BASE))["planner"])}
+    code = {p: i for i, p in enumerate(labels(load_config(SMOKE, BASE).planning.planners)["planner"])}
     out = {}
     for name in ("optimal", "robust"):
         ok = rec["outcome"][rec["planner"] == code[name]] == 0  # Outcome.SUCCESS
@@ -159,8 +160,8 @@ def test_config_hash_unchanged_without_the_new_keys():
     cfg = load_config(None, ["planning.planners=['robust']", "planning.max_reach=20", "planning.top_k=3"])
     assert cfg.planning.top_k == 3 and cfg.planning.max_reach == 20.0
     assert json.loads(json.dumps(cfg.model_dump(mode="json")))["planning"]["max_reach"] == 20.0
-    assert labels_for(base)["planner"] == ["naive", "optimal"]
-    assert labels_for(cfg)["planner"] == ["naive", "optimal", "robust"]
+    assert labels(base.planning.planners)["planner"] == ["naive", "optimal"]
+    assert labels(cfg.planning.planners)["planner"] == ["naive", "optimal", "robust"]
 
 
 def test_cli_plan_method_robust(tmp_path, capsys):
