@@ -35,7 +35,6 @@ from rbmc.mc.progress import NullProgress, Progress, as_progress
 from rbmc.scenario import build_robot
 from rbmc.vocab import FAMILY_INDEX, LABELS, MORPHOLOGIES, PLANNERS
 
-
 __all__ = ["CellResult", "evaluate_cell", "evaluate_planned", "batch_signature", "resolve_dtype", "plan_stances",
            "enable_compilation_cache", "capacity_of", "LABELS", "EVALUABLE"]
 
