@@ -13,8 +13,9 @@ import enum
 
 from rbmc.errors import InputError
 
-PLANNERS = ["naive", "optimal"]
-"""Stance planners of a Monte-Carlo run (config ``planning.planners``), record code = index."""
+PLANNERS = ["naive", "optimal", "robust"]
+"""Stance planners of a Monte-Carlo run (config ``planning.planners``), record code = index
+(append only)."""
 
 
 class Morphology(str, enum.Enum):
@@ -54,7 +55,16 @@ FAMILIES = [TaskFamily.SINGLE_POSE.value, TaskFamily.PICK_AND_PLACE.value]
 FAMILY_INDEX = {f: i for i, f in enumerate(FAMILIES)}
 """Family -> record code; also folded into the seeds of a cell's tasks and trial keys."""
 LABELS = {"planner": PLANNERS, "morphology": MORPHOLOGIES, "family": FAMILIES}
-"""Record column -> names by code (records.parquet metadata ``rbmc.labels``)."""
+"""Record column -> names by code."""
+
+
+def labels(planners) -> dict:
+    """The records' labels (records.parquet metadata ``rbmc.labels``) of a run planning
+    ``planners``: ``LABELS`` with the planner names cut after the last one used (at least naive
+    and optimal; every code stays valid), so a run without "robust" writes the labels it wrote
+    before the robust planner existed."""
+    n = max([2] + [1 + PLANNERS.index(p) for p in planners])
+    return {**LABELS, "planner": PLANNERS[:n]}
 
 
 class StaticOutcome(enum.IntEnum):

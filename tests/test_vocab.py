@@ -21,9 +21,13 @@ def test_codes_are_the_stored_ones():
     assert [(s.name, int(s)) for s in vocab.TensionStatus] == [
         ("OPTIMAL", 0), ("INFEASIBLE", 1), ("OUT_OF_SPAN", 2), ("MAX_ITERATIONS", 3), ("UNDECIDED", 4),
         ("DEGENERATE", 5)]
-    # the records' rbmc.labels metadata, byte for byte
-    assert json.dumps(vocab.LABELS) == ('{"planner": ["naive", "optimal"], "morphology": ["cable", "boom"], '
-                                        '"family": ["single_pose", "pick_and_place"]}')
+    # the records' rbmc.labels metadata, byte for byte (runs without the robust planner: as before it)
+    old = ('{"planner": ["naive", "optimal"], "morphology": ["cable", "boom"], '
+           '"family": ["single_pose", "pick_and_place"]}')
+    for planners in (["naive", "optimal"], ["optimal"], ["naive"], ["optimal", "naive"]):
+        assert json.dumps(vocab.labels(planners)) == old
+    assert json.dumps(vocab.labels(["optimal", "robust"])) == old.replace('"optimal"]', '"optimal", "robust"]')
+    assert vocab.LABELS["planner"] == ["naive", "optimal", "robust"]
     assert vocab.FAMILY_INDEX == {"single_pose": 0, "pick_and_place": 1}  # folded into task and trial seeds
     assert vocab.STATIC_OUTCOMES[:3] == vocab.RATED_OUTCOMES
 

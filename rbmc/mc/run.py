@@ -42,7 +42,7 @@ from rbmc.mc.planning import StancePlanner, n_stances, n_tasks, plan_cell
 from rbmc.mc.progress import StageLog, as_progress
 from rbmc.mc.rundir import claim, remove_derived
 from rbmc.results import RESULTS_FORMAT, SEAL, provenance, read_json, seal_cell, seal_problem, summarise, write_json, write_parquet
-from rbmc.vocab import LABELS
+from rbmc.vocab import labels as labels_of
 
 
 #: Keys that only say where and how the trials are executed; the results do not depend on them
@@ -308,9 +308,10 @@ def write_cell(job: CellJob, result: CellResult, *, batch: dict, started: float,
     write_json(os.path.join(cell_dir, "config.json"), job.config.model_dump(mode="json"))
     write_json(os.path.join(cell_dir, "stances.json"), result.stances)
     rec = result.records
+    labels = labels_of(job.config.planning.planners)
     write_parquet(os.path.join(cell_dir, "records.parquet"), rec,
-                  metadata={"rbmc.labels": json.dumps(LABELS), "rbmc.format": str(RESULTS_FORMAT)})
-    groups = summarise(rec, LABELS) if rec else []
+                  metadata={"rbmc.labels": json.dumps(labels), "rbmc.format": str(RESULTS_FORMAT)})
+    groups = summarise(rec, labels) if rec else []
     timings = dict(result.timings)
     timings["reporting"] = time.perf_counter() - t_report
     timings["total"] = time.perf_counter() - started  # measured: planning began -> this cell's records written
