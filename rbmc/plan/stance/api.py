@@ -296,9 +296,49 @@ def _milp(problem, solver, deadline, phase):
     return solve_milp(problem, solver, left)
 
 
+@dataclasses.dataclass(frozen=True)
+class _NaiveResult:
+    status: str
+    objective: float
+    gap: float
+    has_solution: bool
+    x: np.ndarray | None
+    message: str
+    details: dict
+
+
+def _naive(prob, solver, deadline) -> _NaiveResult:
+    """The naive MILP: with HiGHS by the LP branch-and-bound of ``naive_bnb`` (the cvxpy MILP only
+    if a node LP fails), with SCIP as a cvxpy MILP."""
+    from rbmc.plan.stance import naive_bnb
+    from rbmc.plan.stance.naive import naive_problem
+
+    if solver == "highs":
+        if deadline.remaining("naive") <= 0:
+            return _NaiveResult("time_limit", math.nan, math.inf, False, None,
+                                "time limit reached before the solve", {"naive_solver": "lp-bnb"})
+        try:
+            res = naive_bnb.solve(prob, deadline)
+        except naive_bnb.LpTrouble as e:
+            _log.warning("naive planner: %s; solving the MILP instead", e)
+        else:
+            x = None
+            if res.pairs is not None:
+                x = np.zeros(prob.n_pairs)
+                x[res.pairs] = 1.0
+            gap = (abs(res.bound - res.objective) / max(abs(res.objective), 1e-10)
+                   if res.pairs is not None and math.isfinite(res.bound) else math.inf)
+            return _NaiveResult(res.status, res.objective, gap, res.pairs is not None, x,
+                                f"lp branch-and-bound: {res.status}",
+                                {"naive_solver": "lp-bnb", "naive_nodes": res.nodes})
+    problem, xv = naive_problem(prob)
+    out = _milp(problem, solver, deadline, "naive")
+    return _NaiveResult(out.status, out.objective, out.gap, out.has_solution,
+                        xv.value if out.has_solution else None, out.message, {"naive_solver": "milp"})
+
+
 def _plan_method(robot, cave, task, prob, method, formulation, quality, solver, deadline, seed, n_starts, t0, details):
     from rbmc.plan.stance import fast, heuristic
-    from rbmc.plan.stance.naive import naive_problem
     from rbmc.plan.stance.paper import paper_problem
 
     bound, gap, source = math.nan, math.nan, "solver"
@@ -309,12 +349,12 @@ def _plan_method(robot, cave, task, prob, method, formulation, quality, solver, 
             return _none_plan(prob, method, formulation, solver, "infeasible", t0, quality, details)
         assignment, status, source = prob.site_of[res.pairs], "feasible", "heuristic"
     elif method == "naive":
-        problem, x = naive_problem(prob)
-        out = _milp(problem, solver, deadline, "naive")
-        details.update(solver_status=out.message, naive_objective=out.objective, naive_gap=out.gap)
+        out = _naive(prob, solver, deadline)
+        details.update(solver_status=out.message, naive_objective=out.objective, naive_gap=out.gap,
+                       **out.details)
         if not out.has_solution:
             return _none_plan(prob, method, formulation, solver, out.status, t0, quality, details)
-        assignment = _assignment_from_x(prob, x.value)
+        assignment = _assignment_from_x(prob, out.x)
         status = {"optimal": "feasible"}.get(out.status, out.status)
     elif formulation == "paper":
         problem, x = paper_problem(prob)
