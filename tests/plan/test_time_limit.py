@@ -113,7 +113,7 @@ def test_plan_stance_every_phase_consults_the_deadline(prob20):
     assert {"heuristic", "bnb"} <= set(unlimited.details["deadline"]["checks"])
 
 
-@pytest.mark.parametrize("method,formulation,phase", [("optimal", "paper", "paper"), ("naive", "fast", "naive")])
+@pytest.mark.parametrize("method,formulation,phase", [("optimal", "paper", "paper")])
 def test_milp_solvers_get_the_time_left(monkeypatch, method, formulation, phase):
     """The MILP solve is given the time left after the build, and none when the build used it all."""
     import rbmc.plan.stance.api as api
@@ -135,3 +135,17 @@ def test_milp_solvers_get_the_time_left(monkeypatch, method, formulation, phase)
     seen.clear()
     plan = plan_stance(robot, cave, task, method, formulation=formulation, time_limit=1.0, clock=TickClock(1.0))  # used up before the solve
     assert seen == [] and plan.status == "time_limit"
+
+
+def test_naive_branch_and_bound_honours_the_deadline():
+    """The naive planner's LP branch-and-bound consults the deadline before every node LP: used up
+    before the solve gives no stance; expiring mid-search gives "time_limit", never "feasible"."""
+    robot, cave, task = Robot(), sample_cave(20, 1), hold_task(Robot())
+    plan = plan_stance(robot, cave, task, "naive", time_limit=1.0, clock=TickClock(1.0))
+    assert plan.status == "time_limit" and np.all(plan.assignment == -1)
+    full = plan_stance(robot, cave, task, "naive", time_limit=1e5)
+    assert full.status == "feasible" and full.details["deadline"]["stopped_in"] is None
+    assert full.details["naive_nodes"] > 3  # this instance branches, so a 3-tick budget stops inside the search
+    cut = plan_stance(robot, cave, task, "naive", time_limit=6.0, clock=TickClock(1.0))
+    assert cut.status == "time_limit" and cut.details["deadline"]["stopped_in"] == "naive"
+    assert cut.details["naive_nodes"] < full.details["naive_nodes"]
