@@ -38,7 +38,9 @@ def worker(config: str, repeat: int) -> dict:
     args = dict(quality=p.quality, confidence=p.confidence, solver=p.solver, time_limit=p.time_limit)
     inputs = [(ci, f, ti, cave, task) for ci, cave in enumerate(build_caves(cfg)) for f in cfg.tasks.families
               for ti, task in enumerate(build_tasks(cfg, robot, f, ci))]
-    plan_stance(robot, inputs[0][3], inputs[0][4], "naive", **args)  # compile the scorer (not timed)
+    for family in cfg.tasks.families:  # compile the scorer for each task shape (not timed)
+        _, _, _, cave, task = next(i for i in inputs if i[1] == family)
+        plan_stance(robot, cave, task, "naive", **args)
     rows = []
     for rep in range(repeat):
         for ci, f, ti, cave, task in inputs:
