@@ -3,8 +3,10 @@ HiGHS, without cvxpy and without HiGHS's MIP machinery (whose root cuts, restart
 heuristics took ~0.7 s per 20-site instance for 20-60 nodes).
 
 The LP relaxation (x in [0, 1]) is built once per instance with highspy; a node only changes the
-bounds of x, so HiGHS re-solves it warm from the previous basis (~1 ms). Best-first search on the
-LP bound; branch on the most fractional x (lowest pair index on ties), the x = 1 child first. An
+bounds of x, so HiGHS re-solves it warm from the previous basis (~0.6 ms). Best-first search on the
+LP bound; branch on the fractional x whose pair carries the most tension in the LP solution
+(lowest pair index on ties; fewer nodes than the most fractional x: 2654 vs 4482 LPs over the 20
+Fig. 7 stances), the x = 1 child first. An
 integral LP solution is a stance that carries the nominal wrench; its objective is the exact sum of
 the chosen cone cosines. A node is pruned when its bound is not above the incumbent by more than
 ``PRUNE_TOL`` (absolute), so the result is the optimum up to that tolerance and deterministic.
@@ -107,7 +109,8 @@ def solve(prob: StanceProblem, deadline: Deadline, phase: str = "naive") -> Naiv
         obj = h.getInfo().objective_function_value
         if obj <= best + PRUNE_TOL:
             continue
-        x = np.asarray(h.getSolution().col_value[:n])
+        sol = np.asarray(h.getSolution().col_value)
+        x, tension = sol[:n], sol[n:]
         frac = np.abs(x - np.round(x))
         if frac.max() < INT_TOL:
             chosen = np.flatnonzero(x > 0.5)
@@ -115,7 +118,7 @@ def solve(prob: StanceProblem, deadline: Deadline, phase: str = "naive") -> Naiv
             if value > best:
                 best, best_pairs = value, chosen
             continue
-        j = int(np.argmax(frac))
+        j = int(np.argmax(np.where(frac >= INT_TOL, tension + 1e-9, -1.0)))  # the fractional pair pulling hardest
         one_lo, zero_hi = lo.copy(), hi.copy()
         one_lo[j], zero_hi[j] = 1.0, 0.0
         for child_lo, child_hi in ((one_lo, hi), (lo, zero_hi)):
