@@ -145,7 +145,9 @@ def plan_stance(robot: Robot, cave: Cave, task: Task, method: str = "optimal", *
         pull-out force along the nominal pull direction, first task pose, over t_max; per pair).
       confidence: the confidence of that bound, in (0, 1).
       solver: "highs" | "scip": the MILP solver of the paper formulation and the naive planner
-        (the fast formulation solves by its own exact search and records solver "bnb").
+        (the fast formulation solves by its own exact search and records solver "bnb"; the naive
+        planner with "highs" solves its MILP by an LP branch-and-bound on HiGHS,
+        ``rbmc.plan.stance.naive_bnb``, ``details["naive_solver"] == "lp-bnb"``).
       time_limit: planning wall-clock limit, s, in (0, 1e6]. A plan stopped by it is "time_limit".
         Every phase consults it (``rbmc.plan.stance.deadline``: what it bounds and what not);
         ``details["deadline"]`` records the consultations per phase and where it stopped.

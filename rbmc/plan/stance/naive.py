@@ -6,6 +6,10 @@
                sum_ij T_ij [d_ij; r_i x d_ij] = w  (the nominal wrench at the first pose)
 
 One tension set, so it only guarantees the nominal wrench. Built once per shape with Parameters.
+
+This cvxpy statement is solved for solver "scip" and whenever the LP branch-and-bound fails
+on a node; with "highs" the planner solves the same MILP by ``rbmc.plan.stance.naive_bnb``
+(same optimum, ~5x faster: no cvxpy canonicalisation, no MIP root cuts or sub-MIP heuristics).
 """
 
 from __future__ import annotations
