@@ -54,3 +54,19 @@ def test_unreachable_wrench_is_infeasible_for_both():
     assert naive_bnb.solve(prob, unlimited()).status == "infeasible"
     plan = plan_stance(robot, cave, task, "naive")
     assert plan.status == "infeasible" and plan.metric == -math.inf
+
+
+def test_runner_up_equals_the_milp_with_the_optimum_cut_off():
+    robot = Robot()
+    cave = sample_cave(12, 4)
+    task = hold_task(robot)
+    prob = build_problem(robot, cave, task, site_qualities(robot, cave, task, "limit-surface"))
+    best = naive_bnb.solve(prob, unlimited())
+    second = naive_bnb.solve(prob, unlimited(), exclude=[best.pairs])
+    problem, x = naive_problem(prob)
+    cut = cp.Problem(problem.objective, problem.constraints + [cp.sum(x[best.pairs]) <= prob.n_booms - 1])
+    cut.solve(solver=cp.HIGHS, mip_rel_gap=0.0, mip_abs_gap=1e-12)
+    ref = np.flatnonzero(x.value > 0.5)
+    assert second.pairs.tolist() == ref.tolist() and second.pairs.tolist() != best.pairs.tolist()
+    np.testing.assert_allclose(second.objective, float(np.sum(prob.cone_cos[ref])), rtol=1e-9)
+    assert second.objective < best.objective

@@ -77,14 +77,19 @@ def _relaxation(prob: StanceProblem) -> highspy.HighsLp:
     return lp
 
 
-def solve(prob: StanceProblem, deadline: Deadline, phase: str = "naive") -> NaiveOutcome:
+def solve(prob: StanceProblem, deadline: Deadline, phase: str = "naive", exclude=()) -> NaiveOutcome:
     """Maximise sum cone_cos over stances that carry the nominal wrench (see module docstring).
     Consults ``deadline`` before every node LP; on expiry returns the incumbent as "time_limit".
+    ``exclude``: stances (pair-index arrays, one pair per boom) to leave out, each by the row
+    sum of their x <= n_booms - 1 (to find the runner-up, e.g. for tie checks).
     Raises LpTrouble if HiGHS fails on a node (the caller falls back to the MILP)."""
     n = prob.n_pairs
     h = highspy.Highs()
     h.setOptionValue("output_flag", False)
     h.passModel(_relaxation(prob))
+    for pairs in exclude:
+        pairs = np.asarray(pairs, np.int32)
+        h.addRow(-math.inf, prob.n_booms - 1, pairs.size, pairs, np.ones(pairs.size))
     cols = np.arange(n, dtype=np.int32)
     optimal, infeasible = highspy.HighsModelStatus.kOptimal, highspy.HighsModelStatus.kInfeasible
     best, best_pairs, nodes, count = -math.inf, None, 0, 0
