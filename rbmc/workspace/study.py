@@ -71,7 +71,7 @@ def run_study(cfg: Config, *, log=print) -> dict:
     Returns a JSON-ready dict with one record per (cave, planner, morphology, variant) and the mean
     volumes / ratios per variant (plus "metrics" records when workspace.metrics selects any), and
     the boolean grids of cave 0 (key "grids", numpy, not JSON) for plotting."""
-    from rbmc.mc.scenario import build_caves, build_robot
+    from rbmc.scenario import build_caves, build_robot
     from rbmc.plan.stance import plan_stance
 
     ws, p = cfg.workspace or WorkspaceStudy(), cfg.planning

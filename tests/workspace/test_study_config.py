@@ -123,7 +123,7 @@ def test_sampled_volume_agrees_with_the_grid(small_study):
 
 
 def test_metrics_match_independent_references(small_study):
-    from rbmc.mc.scenario import build_caves, build_robot
+    from rbmc.scenario import build_caves, build_robot
     from rbmc.models import hold_task
     from rbmc.plan.stance import plan_stance
 
