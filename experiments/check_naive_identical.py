@@ -33,7 +33,10 @@ def worker(config: str, repeat: int, margin: bool = False) -> dict:
     (needs rbmc.plan.stance.naive_bnb, i.e. this tree)."""
     import rbmc
     from rbmc.config.loader import load_config
-    from rbmc.mc.scenario import build_caves, build_robot, build_tasks
+    try:
+        from rbmc.scenario import build_caves, build_robot, build_tasks
+    except ImportError:  # trees where it lived in rbmc.mc
+        from rbmc.mc.scenario import build_caves, build_robot, build_tasks
     from rbmc.plan.stance import plan_stance
 
     cfg = load_config(config)
