@@ -46,17 +46,17 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=os.path.join(chk.ROOT, "results", "bench", "naive.json"))
     a = ap.parse_args(argv)
     sys.path.insert(0, chk.ROOT)
-    import rbmc
-    from rbmc.results.provenance import source_commit
+    import rbmc  # this tree (ROOT first on sys.path)
+    from rbmc.results.provenance import provenance
 
     new = _side(chk.ROOT, a.repeat)
     old = _side(a.before, a.repeat)
     identical = not chk.compare({"rows": [r for r in new["rows"] if r["repeat"] == 0]},
                                 {"rows": [r for r in old["rows"] if r["repeat"] == 0]})
-    commit, dirty = source_commit()
-    doc = {"benchmark": "naive stance planner per stance, Fig. 7 caves (20 sites, single_pose + pick_and_place)",
+    prov = provenance(devices=False)
+    doc = {"provenance": prov, "benchmark": "naive stance planner per stance, Fig. 7 caves (20 sites, single_pose + pick_and_place)",
            "target": "< 0.3 s per stance at 20 sites on 2 CPU cores (paper: 0.244 s, MOSEK)",
-           "rbmc_version": rbmc.__version__, "commit": commit, "dirty": dirty,
+           "rbmc_version": rbmc.__version__, "commit": prov["commit"], "dirty": prov["dirty"],
            "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": sys.version.split()[0],
                        "note": "shared 2-core CPU machine (other jobs running): wall times are indicative"},
            "repeat": a.repeat, "identical_stances": identical, "new": new, "before": old,
