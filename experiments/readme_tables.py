@@ -711,6 +711,11 @@ def _time_limit_row(r: Results, sites: int, limit: float) -> dict:
 
 
 QUOTES = [
+    Quote("it takes {} s per stance median ({} s max) on the 20-site Fig. 7 inputs against {} s for the cvxpy MILP",
+          "results/bench/naive.json",
+          lambda r: (sig(r.get("results/bench/naive.json", "new", "wall", "median_s")),
+                     sig(r.get("results/bench/naive.json", "new", "wall", "max_s")),
+                     sig(r.get("results/bench/naive.json", "before", "wall", "median_s")))),
     Quote("at 500 sites a 5 s limit ended after {} s and a 30 s limit after {} s (stopped in {})", TIME_LIMIT,
           lambda r: (f"{_time_limit_row(r, 500, 5.0)['solve_time_s']:.1f}", f"{_time_limit_row(r, 500, 30.0)['solve_time_s']:.1f}",
                      _time_limit_row(r, 500, 30.0)["stopped_in"])),
