@@ -760,7 +760,7 @@ QUOTES = [
           STANCE_BOTH, lambda r: (str(sum(1 for x in r.get(STANCE_BOTH, "rows")
                                           if x["formulation"] == "paper" and x["status"] == "optimal")),
                                   f"{r.get(STANCE_BOTH, 'fast_vs_paper_max_rel_diff'):g}")),
-    Quote("This version's search takes {} s median on the five 30-site hold caves against {} s for", "results/bench/stance-search.json",
+    Quote("The search as measured then took {} s median on the five 30-site hold caves against {} s for", "results/bench/stance-search.json",
           lambda r: (sig(r.get("results/bench/stance-search.json", "summary", "current", "median_s"), 3),
                      sig(r.get("results/bench/stance-search.json", "summary", "baseline", "median_s"), 3))),
     Quote("Strict xfails left in tests/: {}.", "tests/ (xfail markers)",
