@@ -45,3 +45,25 @@ def lp_ray_extent(gen: np.ndarray, w: np.ndarray, e: np.ndarray) -> float:
         return -np.inf
     assert res.status == 0, res.message
     return float(res.x[-1])
+
+
+def small_case(kind: str, morph: str, n_sites: int, seed: int):
+    """A seeded (robot, cave, task) for enumeration tests: a hold, or a pick-and-place from
+    (-1, 0, -3) to (1, 0, -3) m."""
+    from rbmc.models import Robot, hold_task, pick_and_place_task, sample_cave
+
+    robot = Robot(morphology=morph)
+    cave = sample_cave(n_sites, seed)
+    task = hold_task(robot) if kind == "hold" else pick_and_place_task(robot, pick=(-1.0, 0.0, -3.0),
+                                                                        place=(1.0, 0.0, -3.0))
+    return robot, cave, task
+
+
+def batched_metric():
+    """rbmc.wrench.stance_metric jitted and vmapped over (sites, upper) batches."""
+    import jax
+
+    from rbmc.wrench import stance_metric
+
+    return jax.jit(jax.vmap(stance_metric, in_axes=(None, 0, 0, None, None, None, None)))
+

@@ -20,18 +20,12 @@ from rbmc.models import Robot, hold_task, pick_and_place_task, sample_cave  # no
 from rbmc.plan.stance import plan_stance, site_qualities  # noqa: E402
 from rbmc.plan.stance.margins import Margins, check_margins, pose_bounds, restrict  # noqa: E402
 from rbmc.plan.stance.problem import build_problem  # noqa: E402
-from rbmc.wrench import stance_metric  # noqa: E402
+from tests.helpers import batched_metric, small_case  # noqa: E402
 
 RTOL = 1e-6
-_metric = jax.jit(jax.vmap(stance_metric, in_axes=(None, 0, 0, None, None, None, None)))
+_metric = batched_metric()
 
-
-def make(kind, morph, n_sites, seed):
-    robot = Robot(morphology=morph)
-    cave = sample_cave(n_sites, seed)
-    task = hold_task(robot) if kind == "hold" else pick_and_place_task(robot, pick=(-1.0, 0.0, -3.0),
-                                                                        place=(1.0, 0.0, -3.0))
-    return robot, cave, task
+make = small_case
 
 
 def reference_limits(robot, cave, task, q, eps, margin, reach):

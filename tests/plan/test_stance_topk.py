@@ -15,19 +15,13 @@ from rbmc.errors import InputError  # noqa: E402
 from rbmc.models import Robot, hold_task, pick_and_place_task, sample_cave  # noqa: E402
 from rbmc.plan.stance import plan_stance, site_qualities  # noqa: E402
 from rbmc.plan.stance.problem import build_problem  # noqa: E402
-from rbmc.wrench import stance_metric  # noqa: E402
+from tests.helpers import batched_metric, small_case  # noqa: E402
 
 RTOL = 1e-6  # the search's relative tolerance is MIP_REL_GAP / 2 = 5e-7
 _B = 2048
-_metric = jax.jit(jax.vmap(stance_metric, in_axes=(None, 0, 0, None, None, None, None)))
+_metric = batched_metric()
 
-
-def make(kind, morph, n_sites, seed):
-    robot = Robot(morphology=morph)
-    cave = sample_cave(n_sites, seed)
-    task = hold_task(robot) if kind == "hold" else pick_and_place_task(robot, pick=(-1.0, 0.0, -3.0),
-                                                                        place=(1.0, 0.0, -3.0))
-    return robot, cave, task
+make = small_case
 
 
 def enumerate_all(robot, cave, task, prob):
