@@ -711,6 +711,11 @@ def _time_limit_row(r: Results, sites: int, limit: float) -> dict:
 
 
 QUOTES = [
+    Quote("it takes {} s per stance median ({} s max) on the 20-site Fig. 7 inputs against {} s for the cvxpy MILP",
+          "results/bench/naive.json",
+          lambda r: (sig(r.get("results/bench/naive.json", "new", "wall", "median_s")),
+                     sig(r.get("results/bench/naive.json", "new", "wall", "max_s")),
+                     sig(r.get("results/bench/naive.json", "before", "wall", "median_s")))),
     Quote("at 500 sites a 5 s limit ended after {} s and a 30 s limit after {} s (stopped in {})", TIME_LIMIT,
           lambda r: (f"{_time_limit_row(r, 500, 5.0)['solve_time_s']:.1f}", f"{_time_limit_row(r, 500, 30.0)['solve_time_s']:.1f}",
                      _time_limit_row(r, 500, 30.0)["stopped_in"])),
@@ -755,7 +760,7 @@ QUOTES = [
           STANCE_BOTH, lambda r: (str(sum(1 for x in r.get(STANCE_BOTH, "rows")
                                           if x["formulation"] == "paper" and x["status"] == "optimal")),
                                   f"{r.get(STANCE_BOTH, 'fast_vs_paper_max_rel_diff'):g}")),
-    Quote("This version's search takes {} s median on the five 30-site hold caves against {} s for", "results/bench/stance-search.json",
+    Quote("The search as measured then took {} s median on the five 30-site hold caves against {} s for", "results/bench/stance-search.json",
           lambda r: (sig(r.get("results/bench/stance-search.json", "summary", "current", "median_s"), 3),
                      sig(r.get("results/bench/stance-search.json", "summary", "baseline", "median_s"), 3))),
     Quote("Strict xfails left in tests/: {}.", "tests/ (xfail markers)",
