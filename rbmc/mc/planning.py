@@ -23,6 +23,7 @@ import math
 import multiprocessing
 import os
 import sys
+import threading
 import time
 import numpy as np
 
@@ -168,6 +169,17 @@ def _worker_init() -> None:
     # start a CUDA backend and preallocate 75 % of the GPU's memory (JAX's default), which the
     # evaluating parent holds already. (A worker is a process of its own: this is its entry.)
     jax.config.update("jax_platforms", "cpu")
+    # A parent killed outright (SIGKILL) never closes the pool: without this an idle worker would
+    # wait for work forever, holding its memory. Once the parent is gone the worker's parent pid
+    # changes (reparented), and the worker exits.
+    parent = os.getppid()
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
+
+
+def _exit_with_parent(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(1.0)
+    os._exit(0)
 
 
 @contextlib.contextmanager
