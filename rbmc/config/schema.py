@@ -124,11 +124,17 @@ class Planning(_Table):
     workers: Literal["auto"] | Annotated[Int, In(1, 1024)] = "auto"
     # The robust planner (rbmc.mc.robust): the top_k best stances by the optimal planner's metric
     # (fast formulation), scored on paired simulated trials by successive halving; confidence of
-    # its best-arm identification, trials of its first round, most trials per candidate.
+    # its best-arm identification, trials of its first round, most trials per candidate, and the
+    # tolerance of its stop: selection ends once the leader is certified within robust_tolerance
+    # (a success probability) of the best candidate (rbmc.plan.stance.halving).
     top_k: Annotated[Int, In(1, 100_000)] = 64
     robust_confidence: Annotated[Float, In(0, 1, lo_open=True, hi_open=True)] = 0.95
     robust_first_trials: Annotated[Int, In(1, 100_000_000)] = 64
     robust_max_trials: Annotated[Int, In(1, 100_000_000)] = 4096
+    robust_tolerance: Annotated[Float, In(0, 1, hi_open=True)] = 0.02
+    # what a selection trial's success is: "static" (the evaluator's geometric and tension check) or
+    # "physics" (also an MJX rollout with the [physics] options that ends held or recovered)
+    robust_score: Literal["static", "physics"] = "static"
     # Constraints of the optimal planner and of the robust planner's candidates
     # (rbmc.plan.stance.margins); None / 0: off.
     chance_epsilon: Annotated[Float, In(0, 1, lo_open=True, hi_open=True)] | None = None
@@ -159,8 +165,8 @@ class Planning(_Table):
 #: ``model_dump(context={FULL_DUMP: True})`` dumps every key, defaults included.
 FULL_DUMP = "full"
 #: Planning keys dumped only when set to a value other than their default (``Planning._dump``).
-_PLANNING_OPTIONAL = ("top_k", "robust_confidence", "robust_first_trials", "robust_max_trials", "chance_epsilon",
-                      "cone_margin", "max_reach")
+_PLANNING_OPTIONAL = ("top_k", "robust_confidence", "robust_first_trials", "robust_max_trials", "robust_tolerance",
+                      "robust_score", "chance_epsilon", "cone_margin", "max_reach")
 
 
 class Evaluation(_Table):

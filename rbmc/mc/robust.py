@@ -10,7 +10,10 @@ For one (cave, family, task) of a cell:
    candidate) by the evaluator's own kernels (``rbmc.mc.kernels``: sample -> geometry ->
    tensions_and_outcomes, stacked by ``rbmc.mc.batch.stack_tasks`` / ``stack_groups``). A trial
    is a success when the stance succeeds under every morphology of the cell (``robot.morphologies``:
-   the stance is shared by them, as the evaluator does);
+   the stance is shared by them, as the evaluator does). With ``planning.robust_score =
+   "physics"`` (physics in the loop) success also needs the trial's MJX rollout (``rbmc.mc.physics``,
+   the [physics] table's options, the trial's own sampled task, strengths and disturbances) to end
+   HELD or RECOVERED; the rollouts run only for the statically successful trials;
 3. the result: a StancePlan of method "robust" with the chosen candidate's assignment and bounds,
    status "feasible" (the candidates' own status when it is not "optimal"), and in ``details``
    the selection estimate with its Wilson CI, the trials spent, the metric-vs-success Spearman
@@ -46,7 +49,7 @@ from rbmc.plan.stance import StancePlan, cached_stance, plan_stance
 from rbmc.plan.stance import cache as _cache
 from rbmc.plan.stance.halving import successive_halving
 from rbmc.scenario import build_robot
-from rbmc.vocab import FAMILY_INDEX, StaticOutcome
+from rbmc.vocab import FAMILY_INDEX, PhysicsOutcome, StaticOutcome
 
 #: First fold_in of the selection key chain: above every cave index (rbmc.config: caves.count <= 100000).
 SELECTION_SALT = 0x5E1EC7ED
@@ -101,14 +104,16 @@ def robust_key(cfg: Config, cave, task, cave_index: int, family: str, task_index
               float(task.orientation_var)],
         robot=cfg.robot.model_dump(mode="json"),
         evaluation={"strength": cfg.evaluation.strength, "cone_check": cfg.evaluation.cone_check},
-        selection={"confidence": p.robust_confidence, "first": p.robust_first_trials, "max": p.robust_max_trials,
-                   "growth": GROWTH, "dtype": selection_dtype(cfg), "salt": SELECTION_SALT},
+        physics=cfg.physics.model_dump(mode="json") if p.robust_score == "physics" else None,
+        selection={"score": p.robust_score, "confidence": p.robust_confidence, "first": p.robust_first_trials, "max": p.robust_max_trials,
+                   "tolerance": p.robust_tolerance, "score": p.robust_score, "growth": GROWTH, "dtype": selection_dtype(cfg), "salt": SELECTION_SALT},
         seed=[cfg.seed, cave_index, FAMILY_INDEX[family], task_index])
 
 
 class Scorer:
     """``score(candidates (m,), trials (t,)) -> (m, t) bool`` for ``successive_halving``: success
-    of candidate i on selection trial j under every morphology of the cell."""
+    of candidate i on selection trial j under every morphology of the cell (static, or static and
+    physics: module docstring)."""
 
     def __init__(self, cfg: Config, cave, task, cands: list[dict], key: np.ndarray, dtype, first: int):
         self.cfg, self.dtype = cfg, dtype
@@ -121,6 +126,7 @@ class Scorer:
             groups = stack_groups([(cfg, robot, cave, _stance(c, robot.t_max), 0) for c in cands], dtype, refine=False)
             self.data[morphology] = (tasks, _pad_rows(groups, _bucket(len(cands))))
         self.n_booms = cfg.robot.n_booms
+        self.cave, self.physics = cave, cfg.planning.robust_score == "physics"
 
     def __call__(self, cand: np.ndarray, trials: np.ndarray) -> np.ndarray:
         gi = np.repeat(cand, trials.size).astype(np.int32)
@@ -132,18 +138,39 @@ class Scorer:
                 n = min(size, gi.size - start)
                 g, t = np.zeros(size, np.int32), np.zeros(size, np.int32)
                 g[:n], t[:n] = gi[start:start + n], tj[start:start + n]
-                out = self._stages(morphology, tasks, groups, g, t)
-                ok[start:start + n] &= np.asarray(out.outcome)[:n] == StaticOutcome.SUCCESS
+                static, samples = self._static(morphology, tasks, groups, g, t)
+                part = ok[start:start + n]
+                part &= static[:n]
+                if self.physics and part.any():
+                    part[part] = self._held(morphology, tasks, groups, g, t, samples, np.flatnonzero(part))
         return ok.reshape(cand.size, trials.size)
 
-    def _stages(self, morphology, tasks, groups, g, t) -> kernels.Records:
-        def run(name, *args):
-            fn, static_of = _STAGE_PROGRAMS[name]
-            program, _ = PROGRAMS.get(name, fn, static_of(self.n_booms, self.dtype, morphology), args)
-            return program(*args)
-        samples = run("sampling", tasks, groups.task, g, t)
-        geo = run("geometry", groups, g, samples)
-        return run("tensions", groups, g, geo, samples)
+    def _run(self, name, morphology, *args):
+        fn, static_of = _STAGE_PROGRAMS[name]
+        program, _ = PROGRAMS.get(name, fn, static_of(self.n_booms, self.dtype, morphology), args)
+        return program(*args)
+
+    def _static(self, morphology, tasks, groups, g, t):
+        """Static success (size,) bool of the (candidate g, trial t) pairs of one chunk, and the
+        pairs' kernels.Samples."""
+        samples = self._run("sampling", morphology, tasks, groups.task, g, t)
+        geo = self._run("geometry", morphology, groups, g, samples)
+        out = self._run("tensions", morphology, groups, g, geo, samples)
+        return np.asarray(out.outcome) == StaticOutcome.SUCCESS, samples
+
+    def _held(self, morphology, tasks, groups, g, t, samples, idx) -> np.ndarray:
+        """Physics success (m,) bool of the chunk's pairs ``idx`` (m,) (statically successful):
+        the rollout of each pair's own sampled trial ends HELD or RECOVERED
+        (rbmc.mc.physics.rollouts). The batch is padded to a power of two (repeating the last
+        pair) so that rollouts compile once per size bucket, not once per count."""
+        from rbmc.mc import physics
+
+        m = idx.size
+        pad = np.concatenate([idx, np.full(_bucket(m) - m, idx[-1])])
+        sub = jax.tree.map(lambda x: x[pad], samples)
+        out = physics.rollouts(self.cfg, build_robot(self.cfg, morphology), self.cave, groups, tasks, g[pad], t[pad],
+                               sub, self.dtype)
+        return np.isin(out["physics_outcome"][:m], (PhysicsOutcome.HELD, PhysicsOutcome.RECOVERED))
 
 
 def _stance(c: dict, t_max: float) -> SimpleNamespace:
@@ -182,12 +209,14 @@ def plan_robust(cfg: Config, robot, cave, task, cave_index: int, family: str, ta
                        np.float64 if dtype_name == "float64" else np.float32, p.robust_first_trials)
         metrics = np.array([c["metric"] for c in cands], float)
         res = successive_halving(score, len(cands), max_trials=p.robust_max_trials, confidence=p.robust_confidence,
-                                 first=p.robust_first_trials, growth=GROWTH, metric=metrics)
+                                 first=p.robust_first_trials, growth=GROWTH, metric=metrics,
+                                 tolerance=p.robust_tolerance)
     chosen = cands[res.chosen]
     fin = lambda x: float(x) if math.isfinite(x) else None  # noqa: E731
     details = {
         "candidates_status": base.status, "chosen": res.chosen, "estimate": res.estimate,
         "ci": [float(res.ci[0]), float(res.ci[1])], "confidence": p.robust_confidence,
+        "tolerance": p.robust_tolerance, "score": p.robust_score,
         "trials": res.total_trials, "trials_chosen": int(res.trials[res.chosen]), "resolved": bool(res.resolved),
         "spearman": fin(res.spearman), "metrics": [fin(m) for m in metrics],
         "successes": [int(k) for k in res.successes], "trials_per_candidate": [int(n) for n in res.trials],

@@ -141,6 +141,9 @@ def test_evaluation_keys_unchanged_by_the_refactor():
     ("planning.robust_max_trials=32", "planning.robust_max_trials"),
     ("planning.chance_epsilon=1.5", "planning.chance_epsilon"), ("planning.max_reach=0", "planning.max_reach"),
     ("planning.cone_margin=-0.1", "planning.cone_margin"), ("planning.planners=['robust', 'best']", "planning.planners"),
+    ("planning.robust_tolerance=1", "planning.robust_tolerance"),
+    ("planning.robust_tolerance=-0.01", "planning.robust_tolerance"),
+    ("planning.robust_score='sim'", "planning.robust_score"),
 ])
 def test_config_errors_name_the_key(override, field):
     with pytest.raises(ConfigError) as e:
@@ -152,11 +155,13 @@ def test_config_errors_name_the_key(override, field):
 def test_config_hash_unchanged_without_the_new_keys():
     base = load_config(None, [])
     assert config_hash(load_config(None, ["planning.top_k=64", "planning.robust_confidence=0.95",
-                                          "planning.cone_margin=0.0"])) == config_hash(base)
+                                          "planning.cone_margin=0.0", "planning.robust_tolerance=0.02",
+                                          "planning.robust_score='static'"])) == config_hash(base)
+    assert config_hash(load_config(None, ["planning.robust_tolerance=0.01"])) != config_hash(base)
     assert config_hash(load_config(None, ["planning.top_k=8"])) != config_hash(base)
     dump = base.model_dump(mode="json")["planning"]
-    assert not {"top_k", "robust_confidence", "robust_first_trials", "robust_max_trials", "chance_epsilon",
-                "cone_margin", "max_reach"} & set(dump)
+    assert not {"top_k", "robust_confidence", "robust_first_trials", "robust_max_trials", "robust_tolerance",
+                "robust_score", "chance_epsilon", "cone_margin", "max_reach"} & set(dump)
     cfg = load_config(None, ["planning.planners=['robust']", "planning.max_reach=20", "planning.top_k=3"])
     assert cfg.planning.top_k == 3 and cfg.planning.max_reach == 20.0
     assert json.loads(json.dumps(cfg.model_dump(mode="json")))["planning"]["max_reach"] == 20.0
@@ -181,3 +186,41 @@ def test_cli_plan_method_robust(tmp_path, capsys):
     assert d["estimate"] == k / n and 1 <= n <= 128 and d["ci"] == pytest.approx(list(wilson(k, n)))
     assert f"robust stance {' '.join(str(a) for a in plan['assignment'])}" in printed
     assert f"success {k / n:.3f}" in printed
+
+
+@pytest.mark.slow
+def test_physics_score_is_the_rollouts_of_the_static_successes():
+    """robust_score = "physics": a pair succeeds when it is a static success AND its own rollout
+    (rbmc.mc.physics.rollouts on exactly that trial, computed here unpadded) ends held or
+    recovered; large impulses make some static successes fail in the physics score."""
+    from rbmc.mc import physics
+    from rbmc.mc.robust import Scorer, candidate_args, candidate_list
+    from rbmc.plan.stance import plan_stance
+    from rbmc.vocab import PhysicsOutcome
+
+    cfg = load_config(SMOKE, BASE + ["planning.top_k=2", "planning.robust_score='physics'", "physics.duration=1.0",
+                                     "physics.settle_time=0.5", "physics.impulse_count=1",
+                                     "physics.impulse_force=20.0"])
+    robot = build_robot(cfg, "cable")
+    cave = build_caves(cfg)[0]
+    task = build_tasks(cfg, robot, "pick_and_place", 0)[0]
+    cands = candidate_list(plan_stance(robot, cave, task, "optimal", **candidate_args(cfg)))
+    with jax.enable_x64(True):
+        key = selection_key(cfg.seed, 0, "pick_and_place", 0)
+        scorer = Scorer(cfg, cave, task, cands, key, np.float64, 8)
+        got = scorer(np.arange(2), np.arange(8))
+        static_cfg = load_config(SMOKE, BASE + ["planning.top_k=2"])
+        static = Scorer(static_cfg, cave, task, cands, key, np.float64, 8)(np.arange(2), np.arange(8))
+        tasks, groups = scorer.data["cable"]
+        size = scorer.size
+        gp, tp = np.zeros(size, np.int32), np.zeros(size, np.int32)
+        gp[:16], tp[:16] = np.repeat(np.arange(2), 8), np.tile(np.arange(8), 2)
+        _, chunk = scorer._static("cable", tasks, groups, gp, tp)
+        idx = np.flatnonzero(static.ravel())
+        sub = jax.tree.map(lambda x: x[idx], chunk)
+        ref = physics.rollouts(cfg, robot, cave, groups, tasks, gp[idx], tp[idx], sub, np.float64)
+    held = np.isin(ref["physics_outcome"], (PhysicsOutcome.HELD, PhysicsOutcome.RECOVERED))
+    want = np.zeros(16, bool)
+    want[idx] = held
+    np.testing.assert_array_equal(got.ravel(), want)
+    assert static.sum() > 0 and got.sum() < static.sum(), (got.sum(), static.sum())

@@ -131,3 +131,48 @@ def test_options_are_validated(kw, field):
 def test_bad_callback_output_is_named():
     with pytest.raises(InputError, match="score"):
         successive_halving(lambda c, t: np.zeros((c.size, t.size)), 3, max_trials=10, first=5)
+
+
+P_CLOSE = [0.95, 0.949, 0.90, 0.946, 0.60, 0.948, 0.80, 0.93]  # best 0.95; four arms within 0.005 of it
+
+
+@pytest.mark.parametrize("common", [False, True])
+def test_tolerance_returns_an_eps_good_arm_at_the_stated_confidence(common):
+    """Arms too close to separate within max_trials: with eps = 0.02 the search stops early,
+    certified (resolved), and the chosen arm is within eps of the best in >= confidence of the
+    runs; without a tolerance it runs the whole schedule unresolved."""
+    confidence, eps, reps, max_trials = 0.9, 0.02, 100, 32768
+    bad, spent_eps, spent_none = 0, [], []
+    for seed in range(reps):
+        score, _ = bernoulli_arms(P_CLOSE, max_trials, seed, common)
+        res = successive_halving(score, len(P_CLOSE), max_trials=max_trials, confidence=confidence, first=64,
+                                 tolerance=eps)
+        assert res.resolved
+        assert res.trials.max() < max_trials  # stopped before the schedule's end
+        bad += P_CLOSE[res.chosen] < max(P_CLOSE) - eps
+        spent_eps.append(res.total_trials)
+        if seed < 10:
+            score, _ = bernoulli_arms(P_CLOSE, max_trials, seed, common)
+            ref = successive_halving(score, len(P_CLOSE), max_trials=max_trials, confidence=confidence, first=64)
+            assert not ref.resolved and ref.trials.max() == max_trials
+            spent_none.append(ref.total_trials)
+    assert bad <= stats.binom.ppf(0.999, reps, 1 - confidence), bad
+    assert np.mean(spent_eps) < 0.5 * np.mean(spent_none)
+
+
+def test_tolerance_stop_rule_on_known_counts():
+    """The stop rule by hand: two all-success arms stop as soon as the Wilson lower bound at
+    the Bonferroni z is within eps of 1 (the other arm's upper bound), not before."""
+    eps, first = 0.02, 64
+    sched = schedule(first, 2.0, 4096)
+    z = z_two_sided(1 - 0.05 / (len(sched) * 2))
+    stop = next(n for n in sched if wilson(n, n, z)[0] >= wilson(n, n, z)[1] - eps)
+    res = successive_halving(lambda c, t: np.ones((c.size, t.size), bool), 2, max_trials=4096, first=first,
+                             tolerance=eps)
+    assert res.resolved and res.chosen == 0 and int(res.trials[0]) == int(res.trials[1]) == stop
+    assert stop == 512  # lo(n, n) = n / (n + z^2) with z ~ 2.9: 0.968 at 256, 0.984 at 512
+
+
+def test_tolerance_is_validated():
+    with pytest.raises(InputError, match="tolerance"):
+        successive_halving(lambda c, t: np.ones((c.size, t.size), bool), 2, max_trials=64, tolerance=1.0)

@@ -15,10 +15,18 @@ probability >= confidence every interval ever computed contains its arm's true s
 probability. A survivor is dropped when hi_i < max_j lo_j (the leader: the survivor with the
 highest lower bound). On that event the true best arm is never dropped (its hi >= p_best >=
 p_leader >= lo_leader), so when one candidate remains it is the best one with probability >=
-confidence. The search stops when one candidate remains, when the schedule reaches
-``max_trials``, or when the next round would exceed ``budget`` candidate-trials in all; it then
-returns the survivor with the most successes (fewest index on ties; all survivors have the same
-trial count), which is the best arm only if the arms were separated ("resolved" is False then).
+confidence.
+
+With a ``tolerance`` eps > 0 the search also stops once the leader is eps-good: when
+lo_leader >= hi_j - eps for every other survivor j. On the same event the leader is then within
+eps of the best arm (p_leader >= lo_leader >= hi_best - eps >= p_best - eps, or it is the best),
+so arms that are equal, or too close to tell apart in the trials the schedule allows, stop
+costing trials once their intervals are narrow enough. The search stops when one candidate
+remains, when the leader is eps-good ("resolved" is True in both cases), when the schedule
+reaches ``max_trials``, or when the next round would exceed ``budget`` candidate-trials in all
+("resolved" False); it returns the survivor with the most successes (fewest index on ties; all
+survivors have the same trial count, so it is the leader), which is certified only if
+"resolved".
 
 The chosen arm's estimate k / n is biased upwards (it won a selection on these very trials):
 evaluate it on a disjoint trial stream. Its ``ci`` is the plain Wilson interval at ``confidence``
@@ -47,7 +55,8 @@ class HalvingResult:
       ci: its Wilson interval at ``confidence`` (lo, hi).
       successes, trials: successes and trials spent per candidate (n_candidates,) int.
       survivors: candidates alive after each round, one index array per round.
-      resolved: True when one candidate remained (the certified case), False at the budget.
+      resolved: True when one candidate remained or the leader was certified ``tolerance``-good
+        (the certified cases), False at the schedule's end or the budget.
       total_trials: candidate-trials spent in all (sum of ``trials``).
       spearman: Spearman rank correlation between ``metric`` and the success estimates
         successes / trials over all candidates (nan without a metric, with fewer than 2
@@ -107,7 +116,8 @@ def spearman(a, b) -> float:
 
 
 def successive_halving(score, n_candidates: int, *, max_trials: int, confidence: float = 0.95, first: int = 64,
-                       growth: float = 2.0, budget: int | None = None, metric=None) -> HalvingResult:
+                       growth: float = 2.0, budget: int | None = None, metric=None,
+                       tolerance: float = 0.0) -> HalvingResult:
     """Best-arm identification by successive halving (module docstring).
 
     Args:
@@ -119,6 +129,8 @@ def successive_halving(score, n_candidates: int, *, max_trials: int, confidence:
         cumulative counts, in (1, 1e3].
       budget: most candidate-trials in all (None: no limit), integer >= n_candidates * first.
       metric: the planner's metric per candidate (n_candidates,), for the rank correlation.
+      tolerance: eps of the eps-good stop, a success probability in [0, 1) (0: stop only when one
+        candidate remains).
     Returns:
       HalvingResult.
     """
@@ -127,6 +139,7 @@ def successive_halving(score, n_candidates: int, *, max_trials: int, confidence:
     confidence = number("confidence", confidence, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
     first = integer("first", first, lo=1, hi=max_trials)
     growth = number("growth", growth, lo=1.0, hi=1e3, lo_open=True)
+    tolerance = number("tolerance", tolerance, lo=0.0, hi=1.0, hi_open=True)
     if budget is not None:
         budget = integer("budget", budget, lo=n * first)
     if metric is not None:
@@ -138,9 +151,9 @@ def successive_halving(score, n_candidates: int, *, max_trials: int, confidence:
     k = np.zeros(n, np.int64)
     t = np.zeros(n, np.int64)
     alive = np.arange(n)
-    survivors, done, spent = [], 0, 0
+    survivors, done, spent, good = [], 0, 0, False
     for n_r in sched:
-        if alive.size == 1 and done:  # a single candidate still gets the first round (its estimate)
+        if (alive.size == 1 or good) and done:  # a single candidate still gets the first round (its estimate)
             break
         cost = alive.size * (n_r - done)
         if budget is not None and spent + cost > budget:
@@ -156,9 +169,12 @@ def successive_halving(score, n_candidates: int, *, max_trials: int, confidence:
         done = n_r
         ci = np.array([wilson(int(k[i]), int(n_r), z) for i in alive])
         keep = ci[:, 1] >= np.max(ci[:, 0])
+        lead = int(np.argmax(ci[:, 0]))
+        others = np.delete(ci[:, 1], lead)[np.delete(keep, lead)]
+        good = tolerance > 0 and (others.size == 0 or ci[lead, 0] >= np.max(others) - tolerance)
         alive = alive[keep]
         survivors.append(alive.copy())
-    resolved = alive.size == 1
+    resolved = bool(alive.size == 1 or good)
     chosen = int(alive[np.argmax(k[alive])])  # argmax: the lowest index on ties
     nc = int(t[chosen])
     est = k[chosen] / nc if nc else math.nan
