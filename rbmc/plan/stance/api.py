@@ -458,15 +458,21 @@ def _plan_method(robot, cave, task, prob, method, formulation, quality, solver, 
 
 
 def _candidates(robot, cave, task, prob, top, assignment, metric) -> tuple:
-    """The search's top-K list as ``StancePlan.candidates``, each scored by ``reported_metric``
-    (the plan's own stance first, with the plan's metric), without the stances of negative metric
+    """The search's top-K list as ``StancePlan.candidates``, scored by ``reported_metrics`` (one
+    batched call; the plan's own stance first, with the plan's metric), without the stances of negative metric
     after the first (they cannot hold the nominal task, and the search does not rank them)."""
-    out = []
-    for i, (pairs, m_search) in enumerate(top):
-        if i and m_search < 0:  # the list is complete for stances that hold the nominal task only
-            continue
-        a = prob.site_of[np.asarray(pairs)]
-        up = prob.upper[np.asarray(pairs)]
-        m = metric if np.array_equal(a, assignment) else reported_metric(robot, cave, task, a, up)
-        out.append({"assignment": [int(v) for v in a], "metric": float(m), "upper": [float(u) for u in up]})
+    from rbmc.plan.stance.evaluate import reported_metrics
+
+    # the list is complete for stances that hold the nominal task only
+    kept = [np.asarray(pairs) for i, (pairs, m_search) in enumerate(top) if not (i and m_search < 0)]
+    sites = [prob.site_of[p] for p in kept]
+    ups = [prob.upper[p] for p in kept]
+    own = [np.array_equal(a, assignment) for a in sites]
+    rest = [i for i, o in enumerate(own) if not o]
+    metrics = np.full(len(kept), metric)
+    if rest:
+        metrics[rest] = reported_metrics(robot, cave, task, np.stack([sites[i] for i in rest]),
+                                         np.stack([ups[i] for i in rest]))
+    out = [{"assignment": [int(v) for v in a], "metric": float(m), "upper": [float(u) for u in up]}
+           for a, up, m in zip(sites, ups, metrics)]
     return tuple(out)

@@ -104,3 +104,37 @@ def reported_metric(robot, cave, task, assignment, upper) -> float:
                     complete = True
                     break
         return float(stance_metric(*args, complete=complete))
+
+
+def reported_metrics(robot, cave, task, assignments, uppers) -> np.ndarray:
+    """``reported_metric`` of many assignments in one batched call (k,): the same
+    ``rbmc.wrench.stance_metric`` in float64, over a leading stance axis (one JAX dispatch per
+    operation for all k, not k; e.g. a top-K plan's candidates). Values agree with
+    ``reported_metric``'s to rounding (a batched reduction may sum in another order).
+
+    assignments: site per boom (k, n_booms) int; uppers: tension bounds, N (k, n_booms)."""
+    import jax
+    import jax.numpy as jnp
+
+    from rbmc.wrench import stance_metric, unit_wrenches
+
+    assignments = np.asarray(assignments, np.int64).reshape(-1, robot.n_booms)
+    out = np.empty(assignments.shape[0])
+    if not out.size:
+        return out
+    with jax.enable_x64(True):
+        sites = jnp.asarray(cave.positions[assignments], jnp.float64)  # (k, n, 3)
+        upper = jnp.asarray(np.asarray(uppers, float).reshape(assignments.shape), jnp.float64)
+        att = jnp.asarray(robot.attachments, jnp.float64)
+        pose = (jnp.asarray(task.positions, jnp.float64), jnp.asarray(task.quats, jnp.float64))
+        rest = (jnp.asarray(task.wrenches, jnp.float64), jnp.asarray(task.directions, jnp.float64))
+        if robot.n_booms < 6:
+            complete = np.ones(out.size, bool)
+        else:  # as reported_metric: the complete construction for stances degenerate at some pose
+            g, _, _ = unit_wrenches(att, sites[:, None], *pose)  # (k, P, 6, n)
+            complete = np.asarray(is_degenerate(g * upper[:, None, None, :])).any(axis=-1)
+        for flag in (False, True):
+            idx = np.flatnonzero(complete == flag)
+            if idx.size:
+                out[idx] = np.asarray(stance_metric(att, sites[idx], upper[idx], *pose, *rest, complete=flag))
+    return out
