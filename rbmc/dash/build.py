@@ -24,6 +24,8 @@ Entity layout (static unless noted; <cell> = cell-0000, <group> = <planner>/<mor
     caves/<cell>/cave<k>/stances/<family>/task<t>/<planner>  LineStrips3D booms corner -> site
     rollouts/<cell>/<group>/<best|median|worst>/{body,booms,detached}
                                                animated on the duration timeline ``rollout_time``
+    robust/<cell>/...                          the Robust tab (cells run with both the optimal and
+                                               the robust planner only): rbmc.dash.robust_view
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ from rbmc.vocab import PHYSICS_OUTCOMES, RATED_OUTCOMES, STATIC_OUTCOMES
 OUTCOME_COLORS = {"success": (46, 160, 67), "geometric_failure": (214, 39, 40), "stochastic_failure": (255, 127, 14),
                   "held": (31, 119, 180), "recovered": (148, 103, 189), "unsettled": (188, 189, 34),
                   "lost": (90, 90, 90), "not_evaluated": (160, 160, 160)}
-PLANNER_COLORS = {"naive": (255, 140, 0), "optimal": (30, 144, 255)}
+PLANNER_COLORS = {"naive": (255, 140, 0), "optimal": (30, 144, 255), "robust": (200, 40, 160)}
 SHORT = {"success": "ok", "geometric_failure": "geo", "stochastic_failure": "sto", "held": "held",
          "recovered": "rec", "unsettled": "unset", "lost": "lost"}
 BAR = 6.0  # width of one bar of the failure chart, in chart units (height: 1 unit per %)
@@ -321,13 +323,16 @@ def _log_rollouts(rec, rr, cell: dd.Cell, max_frames: int, replay: bool = False)
 
 
 TABS = ("Failures", "Sweep", "Caves", "Distributions", "Rollouts")
+#: The tab of runs with both the optimal and the robust planner (rbmc.dash.robust_view), after Failures.
+ROBUST_TAB = "Robust"
+ALL_TABS = TABS[:1] + (ROBUST_TAB,) + TABS[1:]
 
 
-def tab_names(axes: dict, cave_paths: list, rollout_paths: list) -> list[str]:
-    """The tabs the blueprint shows, in order (Sweep, Caves and Rollouts only with content)."""
-    have = {"Failures": True, "Sweep": bool(axes), "Caves": bool(cave_paths), "Distributions": True,
-            "Rollouts": bool(rollout_paths)}
-    return [t for t in TABS if have[t]]
+def tab_names(axes: dict, cave_paths: list, rollout_paths: list, robust: bool = False) -> list[str]:
+    """The tabs the blueprint shows, in order (Robust, Sweep, Caves and Rollouts only with content)."""
+    have = {"Failures": True, ROBUST_TAB: robust, "Sweep": bool(axes), "Caves": bool(cave_paths),
+            "Distributions": True, "Rollouts": bool(rollout_paths)}
+    return [t for t in ALL_TABS if have[t]]
 
 
 def _chart_view(rrb, c: dd.Cell):
@@ -338,8 +343,9 @@ def _chart_view(rrb, c: dd.Cell):
 
 
 def blueprint(rrb, run: dd.Run, axes: dict, cave_paths: list, rollout_paths: list, active_tab: str = "Failures",
-              variants: list | None = None):
-    """The dashboard layout: tabs Failures, Sweep (sweeps only), Caves, Distributions, Rollouts
+              variants: list | None = None, robust: list | None = None):
+    """The dashboard layout: tabs Failures, Robust (``robust``: the (cell, comparisons) of cells run
+    with both the optimal and robust planners), Sweep (sweeps only), Caves, Distributions, Rollouts
     (physics only), ``active_tab`` shown first. With ``variants`` (several runs), the Failures tab
     puts the first cell of each variant side by side above the overview."""
     tabs = []
@@ -354,6 +360,10 @@ def blueprint(rrb, run: dd.Run, axes: dict, cave_paths: list, rollout_paths: lis
         tabs.append(rrb.Horizontal(rrb.TextDocumentView(origin="overview", name="overview"),
                                    rrb.Grid(*charts, name="failure breakdown") if len(charts) > 1 else charts[0],
                                    column_shares=[1, 1], name="Failures"))
+    if robust:
+        from rbmc.dash.robust_view import views as robust_views
+
+        tabs.append(robust_views(rrb, robust, cave_paths))
     if axes:
         views = []
         for axis, outs in axes.items():
@@ -384,7 +394,7 @@ def blueprint(rrb, run: dd.Run, axes: dict, cave_paths: list, rollout_paths: lis
     if active_tab == "Rollouts":
         timeline = "rollout_time"
     panel = rrb.TimePanel(state="expanded" if timeline else "collapsed", timeline=timeline)
-    names = tab_names(axes, cave_paths, rollout_paths)
+    names = tab_names(axes, cave_paths, rollout_paths, robust=bool(robust))
     if active_tab not in names:
         raise InputError(f"active_tab: must be one of {names} for this run, got {active_tab!r}")
     return rrb.Blueprint(rrb.Tabs(*tabs, active_tab=names.index(active_tab)), panel,
@@ -435,7 +445,7 @@ def build(run_dir, out: str | None = None, *, names=None, active_tab: str = "Fai
 
     run_dir: a run directory, or a list of them (variants side by side; then ``out`` is required
     and ``names`` names the variants, default the directory base names). active_tab: the tab the
-    viewer opens on (rbmc.dash.build.TABS). replay: physics cells without rollouts.npz get
+    viewer opens on (rbmc.dash.build.ALL_TABS; Robust only for runs with the robust planner). replay: physics cells without rollouts.npz get
     replayed rollouts (rbmc.dash.replay) for the Rollouts tab.
     """
     import rerun as rr
@@ -445,8 +455,8 @@ def build(run_dir, out: str | None = None, *, names=None, active_tab: str = "Fai
                         ("bins", bins, 1)):
         if not isinstance(v, (int, np.integer)) or v < lo:
             raise InputError(f"{name}: must be an integer >= {lo}, got {v!r}")
-    if active_tab not in TABS:
-        raise InputError(f"active_tab: must be one of {list(TABS)}, got {active_tab!r}")
+    if active_tab not in ALL_TABS:
+        raise InputError(f"active_tab: must be one of {list(ALL_TABS)}, got {active_tab!r}")
     several = not isinstance(run_dir, (str, os.PathLike)) and len(run_dir) > 1
     if several and out is None:
         raise InputError("out: required with several run directories (e.g. --out fig7.rrd)")
@@ -485,6 +495,9 @@ def _write(rr, rrb, run, variants, tmp: str, max_caves: int, max_frames: int, ac
         axes = _log_sweep(rec, rr, run)
         for cell in run.cells[:4]:
             cave_paths += _log_caves(rec, rr, cell, max_caves)
+        from rbmc.dash.robust_view import log_robust
+
+        robust = [(cell, comps) for cell in run.cells if (comps := log_robust(rec, rr, cell, PLANNER_COLORS))]
         for i, cell in enumerate(run.cells):
             rollout_paths += _log_rollouts(rec, rr, cell, max_frames, replay=replay and i == 0)
         if rollout_paths:
@@ -495,7 +508,8 @@ def _write(rr, rrb, run, variants, tmp: str, max_caves: int, max_frames: int, ac
                    "records' trials." if replay and run.cells[0].has_physics and ro.load_rollouts(run.cells[0].path) is None
                    else ""),
                 media_type="text/markdown"), static=True)
-        rec.send_blueprint(blueprint(rrb, run, axes, cave_paths, rollout_paths, active_tab, variants), make_active=True,
+        rec.send_blueprint(blueprint(rrb, run, axes, cave_paths, rollout_paths, active_tab, variants, robust),
+                           make_active=True,
                            make_default=True)
     except BaseException:
         rec.disconnect()

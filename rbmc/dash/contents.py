@@ -7,6 +7,8 @@ from __future__ import annotations
 # Entity roots shown by each tab of rbmc.dash.build.blueprint.
 TAB_ROOTS = {"Failures": ("failures", "overview"), "Sweep": ("sweep",), "Caves": ("caves",),
              "Distributions": ("distributions", "samples"), "Rollouts": ("rollouts",)}
+# Tabs only some runs have (rbmc.dash.build.ROBUST_TAB: runs with the robust planner), counted only when present.
+OPTIONAL_TAB_ROOTS = {"Robust": ("robust",)}
 
 
 def _data_columns(rb) -> list[str]:
@@ -31,11 +33,14 @@ def entity_rows(path: str) -> dict[str, int]:
 
 
 def tab_entity_counts(path: str) -> dict[str, int]:
-    """Tab name -> number of entities under that tab's roots with logged data (0: the tab is empty)."""
+    """Tab name -> number of entities under that tab's roots with logged data (0: the tab is empty);
+    the optional tabs (OPTIONAL_TAB_ROOTS) only where they have any."""
     rows = entity_rows(path)
     counts = {}
-    for tab, roots in TAB_ROOTS.items():
-        counts[tab] = sum(1 for e in rows if e.strip("/").split("/", 1)[0] in roots)
+    for tab, roots in (TAB_ROOTS | OPTIONAL_TAB_ROOTS).items():
+        n = sum(1 for e in rows if e.strip("/").split("/", 1)[0] in roots)
+        if n or tab in TAB_ROOTS:
+            counts[tab] = n
     return counts
 
 

@@ -290,3 +290,99 @@ def _site_counts(rec, stances, labels, config) -> tuple[np.ndarray, np.ndarray]:
     m = site >= 0
     fail = np.bincount(cp[m] * fail.shape[2] + site[m], minlength=fail.size).reshape(fail.shape).astype(np.int64)
     return fail, use
+
+
+# --- the robust planner against the optimal one -------------------------------------------------
+
+@dataclasses.dataclass
+class Selection:
+    """The robust planner's choice for one nominal task (cave, family, task) of a cell, from the
+    "robust" entry of stances.json (rbmc.mc.robust.plan_robust's ``details``).
+
+    metrics / successes / trials_per_candidate: (K,) per candidate, in the top-K list's order (best
+    metric first); chosen: index into them. estimate and ci (lo, hi): the chosen candidate's
+    selection success rate and its Wilson interval at ``confidence``, from the selection trials
+    (a seed stream disjoint from the evaluation's). spearman: metric-vs-success rank correlation
+    over the candidates (None when undefined). same_as_optimal: the chosen assignment equals the
+    optimal planner's stance of the same nominal task (None when that stance is missing).
+    """
+
+    cave: int
+    family: str
+    task: int
+    assignment: list
+    status: str
+    chosen: int
+    trials: int
+    trials_chosen: int
+    estimate: float
+    ci: tuple
+    confidence: float
+    spearman: float | None
+    resolved: bool
+    metrics: np.ndarray
+    successes: np.ndarray
+    trials_per_candidate: np.ndarray
+    same_as_optimal: bool | None
+
+    @property
+    def n_candidates(self) -> int:
+        return int(self.metrics.size)
+
+    @property
+    def rates(self) -> np.ndarray:
+        """Selection success rate per candidate (K,), NaN where it got no trial."""
+        n = self.trials_per_candidate.astype(float)
+        return np.divide(self.successes, n, out=np.full(n.shape, np.nan), where=n > 0)
+
+
+@dataclasses.dataclass
+class Comparison:
+    """One (morphology, family) of a cell run with both the optimal and the robust planner: the two
+    groups (rates and 95 % CIs from summary.json) and the robust selections of that family (the
+    stance, and so its selection, is shared by the morphologies)."""
+
+    morphology: str
+    family: str
+    optimal: Group
+    robust: Group
+    selections: list
+
+
+def robust_selections(stances: list) -> list[Selection]:
+    """Every robust stance of stances.json that made a selection (details with "chosen"), in file
+    order; robust entries without a stance to choose from are left out."""
+    optimal = {(int(s["cave"]), s["family"], int(s["task"])): list(s.get("assignment") or [])
+               for s in stances if s.get("planner") == "optimal"}
+    out = []
+    for s in stances:
+        d = s.get("details") or {}
+        if s.get("planner") != "robust" or "chosen" not in d:
+            continue
+        key = (int(s["cave"]), s["family"], int(s["task"]))
+        opt = optimal.get(key)
+        out.append(Selection(
+            cave=key[0], family=key[1], task=key[2], assignment=list(s["assignment"]), status=s.get("status", ""),
+            chosen=int(d["chosen"]), trials=int(d["trials"]), trials_chosen=int(d.get("trials_chosen", 0)),
+            estimate=float(d["estimate"]), ci=(float(d["ci"][0]), float(d["ci"][1])),
+            confidence=float(d.get("confidence", 0.95)), spearman=None if d.get("spearman") is None
+            else float(d["spearman"]), resolved=bool(d.get("resolved", False)),
+            metrics=np.array([np.nan if m is None else m for m in d["metrics"]], float),
+            successes=np.asarray(d["successes"], np.int64), trials_per_candidate=np.asarray(d["trials_per_candidate"],
+                                                                                           np.int64),
+            same_as_optimal=None if opt is None else opt == list(s["assignment"])))
+    return out
+
+
+def robust_comparison(cell: Cell) -> list[Comparison]:
+    """The (morphology, family) cells where both the optimal and the robust planner were
+    evaluated, in the order of the cell's groups; [] for a run without both planners."""
+    by = {(g.planner, g.morphology, g.family): g for g in cell.groups}
+    selections = robust_selections(cell.stances)
+    out = []
+    for g in cell.groups:
+        if g.planner != "optimal" or ("robust", g.morphology, g.family) not in by:
+            continue
+        out.append(Comparison(g.morphology, g.family, g, by["robust", g.morphology, g.family],
+                              [s for s in selections if s.family == g.family]))
+    return out

@@ -22,13 +22,13 @@ def _cell_config(sites: int, caves: int, trials: int, seed: int) -> dict:
 
 
 def synthetic_records(n_per_group: int, n_caves: int, n_booms: int, rng: np.random.Generator,
-                      physics: bool = False) -> dict[str, np.ndarray]:
+                      physics: bool = False, planners: tuple = ("naive", "optimal")) -> dict[str, np.ndarray]:
     """Records of every (cave, family, planner, morphology) group, task 0, n_per_group trials each."""
     cols = {k: [] for k in ("cave", "task", "planner", "morphology", "family", "trial")}
     outs = []
     for ci in range(n_caves):
         for fa in range(2):
-            for pl in range(2):
+            for pl in (LABELS["planner"].index(p) for p in planners):
                 for mo in range(2):
                     p = rng.dirichlet([4.0, 1.0 + pl, 1.5 + mo])  # distinct rates per group
                     outs.append(rng.choice(3, size=n_per_group, p=p))
@@ -52,9 +52,13 @@ def synthetic_records(n_per_group: int, n_caves: int, n_booms: int, rng: np.rand
 
 
 def write_synthetic_run(path: str, *, n_trials: int = 4000, sweep_sites: tuple = (10, 12), n_caves: int = 2,
-                        seed: int = 0, physics: bool = False, rollouts: bool = False) -> str:
+                        seed: int = 0, physics: bool = False, rollouts: bool = False,
+                        planners: tuple = ("naive", "optimal")) -> str:
     """A run directory with one cell per value of the sweep axis ``caves.sites``, about n_trials
-    records per cell (n_caves x 2 families x 2 planners x 2 morphologies groups). Returns path."""
+    records per cell (n_caves x 2 families x 2 planners x 2 morphologies groups). Returns path.
+
+    planners: the two planners of the run; a "robust" one gets stances with a selection's
+    ``details`` (rbmc.mc.robust.plan_robust's keys, seeded random numbers)."""
     rng = np.random.default_rng(seed)
     n_booms = 8
     n_groups = n_caves * 8
@@ -65,22 +69,27 @@ def write_synthetic_run(path: str, *, n_trials: int = 4000, sweep_sites: tuple =
         cdir = os.path.join(path, "cells", name)
         cfg = _cell_config(sites, n_caves, per, seed)
         write_json(os.path.join(cdir, "config.json"), cfg)
+        cfg["planning"]["planners"] = list(planners)
         stances = []
         for ci in range(n_caves):
             for fam in LABELS["family"]:
-                for pl in LABELS["planner"]:
+                for pl in planners:
                     a = rng.choice(sites, size=n_booms, replace=False)
                     stances.append({"cave": ci, "family": fam, "task": 0, "planner": pl, "assignment": a.tolist(),
                                     "metric": float(rng.uniform(1, 30)), "status": "optimal" if pl == "optimal"
                                     else "feasible", "gap": 0.0, "upper": [30.0] * n_booms})
+                    if pl == "robust":
+                        stances[-1]["details"] = synthetic_selection(rng, stances[-2] if len(stances) > 1 and
+                                                                     stances[-2]["planner"] == "optimal" else None,
+                                                                     stances[-1], sites)
         write_json(os.path.join(cdir, "stances.json"), stances)
-        rec = synthetic_records(per, n_caves, n_booms, rng, physics=physics)
+        rec = synthetic_records(per, n_caves, n_booms, rng, physics=physics, planners=planners)
         write_parquet(os.path.join(cdir, "records.parquet"), rec,
                       metadata={"rbmc.labels": json.dumps(LABELS), "rbmc.format": str(RESULTS_FORMAT)})
         summary = {"format": RESULTS_FORMAT, "hash": "synthetic", "cell": name, "point": {"caves.sites": sites},
                    "status": "done", "dtype": "float64", "n_trials": int(rec["outcome"].size),
-                   "groups": summarise({k: v for k, v in rec.items() if k != "physics_outcome"}, LABELS), "stances": {"naive:feasible": 2 * n_caves,
-                                                                   "optimal:optimal": 2 * n_caves}}
+                   "groups": summarise({k: v for k, v in rec.items() if k != "physics_outcome"}, LABELS),
+                   "stances": {f"{p}:{'optimal' if p == 'optimal' else 'feasible'}": 2 * n_caves for p in planners}}
         write_json(os.path.join(cdir, "summary.json"), summary)
         seal_cell(cdir, name, "synthetic", ["config.json", "stances.json", "records.parquet", "summary.json"])
         if rollouts:
@@ -92,6 +101,34 @@ def write_synthetic_run(path: str, *, n_trials: int = 4000, sweep_sites: tuple =
     write_json(os.path.join(path, "config.json"), _cell_config(sweep_sites[0], n_caves, per, seed))
     write_json(os.path.join(path, "summary.json"), top)
     return path
+
+
+def synthetic_selection(rng: np.random.Generator, optimal: dict | None, robust: dict, n_sites: int, k: int = 6) -> dict:
+    """A robust stance's ``details`` (the keys of rbmc.mc.robust.plan_robust): k candidates with
+    falling metrics, the first the optimal stance; the chosen one (the best selection rate, at
+    least 1) gets ``robust``'s assignment and metric, which are set here."""
+    from rbmc.stats import wilson
+
+    metrics = np.sort(rng.uniform(5, 30, k))[::-1]
+    trials = np.where(rng.uniform(size=k) < 0.5, 64, 256).astype(np.int64)
+    successes = rng.binomial(trials, rng.uniform(0.4, 0.95, k))
+    chosen = 1 + int(np.argmax(successes[1:] / trials[1:]))
+    trials[chosen] = 512
+    successes[chosen] = rng.binomial(512, 0.97)
+    robust["metric"] = float(metrics[chosen])
+    if optimal is not None:
+        optimal["metric"] = float(metrics[0])
+        while robust["assignment"] == optimal["assignment"]:
+            robust["assignment"] = rng.choice(n_sites, size=len(robust["assignment"]), replace=False).tolist()
+    est = float(successes[chosen] / trials[chosen])
+    lo, hi = wilson(int(successes[chosen]), int(trials[chosen]))
+    rank = lambda x: np.argsort(np.argsort(x)).astype(float)  # noqa: E731 (no ties: continuous draws)
+    rho = float(np.corrcoef(rank(metrics), rank(successes / trials + 1e-9 * np.arange(k)))[0, 1])
+    return {"candidates_status": "optimal", "chosen": chosen, "estimate": est, "ci": [float(lo), float(hi)],
+            "confidence": 0.95, "trials": int(trials.sum()), "trials_chosen": int(trials[chosen]), "resolved": True,
+            "spearman": rho, "metrics": metrics.tolist(),
+            "successes": successes.tolist(), "trials_per_candidate": trials.tolist(), "morphologies": ["cable", "boom"],
+            "dtype": "float64", "candidates_time_s": 0.1, "selection_time_s": 0.2}
 
 
 def write_synthetic_rollouts(cell_dir: str, stances: list, n_sites: int, rng: np.random.Generator,
