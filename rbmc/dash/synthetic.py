@@ -13,11 +13,11 @@ from rbmc.results import RESULTS_FORMAT, seal_cell, summarise, write_json, write
 from rbmc.vocab import LABELS
 
 
-def _cell_config(sites: int, caves: int, trials: int, seed: int) -> dict:
+def _cell_config(sites: int, caves: int, trials: int, seed: int, planners=("naive", "optimal")) -> dict:
     from rbmc.config.schema import Config
 
     cfg = Config.model_validate({"name": "synthetic", "seed": seed, "caves": {"count": caves, "sites": sites},
-                                 "tasks": {"trials": trials}})
+                                 "tasks": {"trials": trials}, "planning": {"planners": list(planners)}})
     return cfg.model_dump(mode="json")
 
 
@@ -67,9 +67,8 @@ def write_synthetic_run(path: str, *, n_trials: int = 4000, sweep_sites: tuple =
     for i, sites in enumerate(sweep_sites):
         name = f"cell-{i:04d}"
         cdir = os.path.join(path, "cells", name)
-        cfg = _cell_config(sites, n_caves, per, seed)
+        cfg = _cell_config(sites, n_caves, per, seed, planners)
         write_json(os.path.join(cdir, "config.json"), cfg)
-        cfg["planning"]["planners"] = list(planners)
         stances = []
         for ci in range(n_caves):
             for fam in LABELS["family"]:
@@ -98,7 +97,7 @@ def write_synthetic_run(path: str, *, n_trials: int = 4000, sweep_sites: tuple =
     top = {"format": RESULTS_FORMAT, "name": "synthetic", "n_cells": len(cells),
            "sweep": {"caves.sites": list(sweep_sites)} if len(sweep_sites) > 1 else {}, "cells": cells,
            "complete": True}
-    write_json(os.path.join(path, "config.json"), _cell_config(sweep_sites[0], n_caves, per, seed))
+    write_json(os.path.join(path, "config.json"), _cell_config(sweep_sites[0], n_caves, per, seed, planners))
     write_json(os.path.join(path, "summary.json"), top)
     return path
 
