@@ -80,7 +80,7 @@ def markdown(cell: dd.Cell, comps: list) -> str:
             continue
         seen.append(c.family)
         lines += ["", f"## Selections, {c.family} (shared by the morphologies: success under all of them)", "",
-                  "| cave | task | candidates | chosen (metric rank) | same as optimal | trials | chosen's trials "
+                  "| cave | task | candidates | chosen (metric rank, 0 = optimal's) | same as optimal | trials | chosen's trials "
                   "| selection estimate [CI] | Spearman metric vs success | resolved |",
                   "|---|---|---|---|---|---|---|---|---|---|"]
         for s in c.selections:
@@ -184,19 +184,16 @@ def log_robust(rec, rr, cell: dd.Cell, colors: dict) -> list:
             ci95_high=[g.ci95["success"][1] for g in gs], counts=[g.counts.get("success", 0) for g in gs],
             n_evaluated=[g.n_evaluated for g in gs], difference=rates[1] - rates[0]), static=True)
     _log_chart(rec, rr, cell, comps, colors)
-    done = set()
-    for c in comps:
-        for s in c.selections:
-            if (s.family, s.cave, s.task) not in done:
-                done.add((s.family, s.cave, s.task))
-                _log_selection(rec, rr, cell, s, colors)
+    for s in {(s.family, s.cave, s.task): s for c in comps for s in c.selections}.values():
+        _log_selection(rec, rr, cell, s, colors)
     return comps
 
 
 def views(rrb, cells_comps: list, cave_paths: list):
     """The Robust tab: comparison charts of the first 4 cells with a comparison and, for the first,
     its text, one 3D view per family of its first cave (walls, sites, task poses, the optimal and
-    robust stances of task 0) and the first selection's per-candidate bars and scatter."""
+    robust stances of task 0) and the metric-vs-success scatters of its first 4 selections (the
+    per-candidate bars ``by_rank`` are logged, not shown)."""
     cell, comps = cells_comps[0]
     charts = []
     for c, cs in cells_comps[:4]:
@@ -207,7 +204,7 @@ def views(rrb, cells_comps: list, cave_paths: list):
            rrb.TextDocumentView(origin=f"robust/{cell.name}/doc", name=f"robust selection {cell.name}")]
     bottom = []
     families = list(dict.fromkeys(c.family for c in comps))
-    selections = [s for c in comps for s in c.selections]
+    selections = list({(s.family, s.cave, s.task): s for c in comps for s in c.selections}.values())
     cave = min((s.cave for s in selections), default=0)
     root = f"caves/{cell.name}/cave{cave}"
     if root in cave_paths:
@@ -216,14 +213,13 @@ def views(rrb, cells_comps: list, cave_paths: list):
                         f"+ /{root}/stances/{f}/task0/optimal", f"+ /{root}/stances/{f}/task0/robust"]
             bottom.append(rrb.Spatial3DView(origin=root, contents=contents,
                                             name=f"cave{cave} {_family(f)} task0: optimal (blue) vs robust (magenta)"))
-    if selections:
-        s = selections[0]
-        p = selection_path(cell, s)
-        bottom.append(rrb.Spatial2DView(origin=f"{p}/metric_vs_success", name=f"metric vs selection success "
-                                        f"cave{s.cave} {_family(s.family)} task{s.task}",
-                                        visual_bounds=rrb.VisualBounds2D(x_range=[-24, 112], y_range=[-110, 14])))
-        bottom.append(rrb.BarChartView(origin=f"{p}/by_rank", name="selection success % by metric rank"))
+    scatters = [rrb.Spatial2DView(origin=f"{selection_path(cell, s)}/metric_vs_success",
+                                  name=f"metric vs selection success cave{s.cave} {_family(s.family)} task{s.task}",
+                                  visual_bounds=rrb.VisualBounds2D(x_range=[-24, 112], y_range=[-110, 14]))
+                for s in selections[:4]]
+    if scatters:
+        bottom.append(rrb.Grid(*scatters, name="metric vs selection success") if len(scatters) > 1 else scatters[0])
     rows = [rrb.Horizontal(*top, column_shares=[3, 2])]
     if bottom:
         rows.append(rrb.Horizontal(*bottom))
-    return rrb.Vertical(*rows, name="Robust") if len(rows) > 1 else rrb.Vertical(rows[0], name="Robust")
+    return rrb.Vertical(*rows, row_shares=[1, 1][: len(rows)], name="Robust")

@@ -166,7 +166,11 @@ def test_robust_tab_in_blueprint(robust_run, tmp_path):
     assert {"success: optimal vs robust cell-0000", "robust selection cell-0000",
             "cave0 hold task0: optimal (blue) vs robust (magenta)",
             "cave0 pick&place task0: optimal (blue) vs robust (magenta)",
-            "metric vs selection success cave0 hold task0", "selection success % by metric rank"} <= names
+            "metric vs selection success cave0 hold task0", "metric vs selection success cave1 pick&place task0",
+            "metric vs selection success"} <= names
+    # one scatter view per selection (2 caves x 2 families), none twice
+    # 2D views: failure chart, trial sample (other tabs), comparison chart + 4 scatters
+    assert sum(c == "2D" for c in classes) == 2 + 1 + 4
     assert tab_entity_counts(rrd)["Robust"] > 0
     assert build_dashboard(path, str(tmp_path / "r.rrd"), active_tab="Robust")
 
