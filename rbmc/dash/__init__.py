@@ -4,7 +4,8 @@
 ``rerun FILE.rrd``); ``serve_dashboard(path)`` serves it to the web viewer on localhost. Only this
 package imports rerun, and only when one of these functions runs: ``import rbmc.dash`` is cheap
 and the evaluator never needs the viewer. The entity layout is documented in rbmc.dash.build, the
-optional physics rollout file in rbmc.dash.rollouts.
+optional physics rollout file in rbmc.dash.rollouts, the Robust tab (runs with both the optimal and the
+robust planner: the two side by side) in rbmc.dash.robust_view.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ def build_dashboard(run_dir, out: str | None = None, **options) -> str:
     """Build the Rerun recording (with blueprint) of a run or sweep directory, or of a list of them
     (named variants side by side; ``out`` required); return the .rrd path.
 
-    options: names (variant names), active_tab ("Failures"), replay (True: replayed rollouts for
+    options: names (variant names), active_tab ("Failures"; rbmc.dash.build.ALL_TABS), replay (True: replayed rollouts for
     physics runs without rollouts.npz), max_caves (4: caves shown per cell, first 4 cells), max_frames (240: time samples per
     rollout), max_samples (2000: trials in the scatter sample), bins (40: histogram bins).
     """
