@@ -80,8 +80,8 @@ def markdown(cell: dd.Cell, comps: list) -> str:
             continue
         seen.append(c.family)
         lines += ["", f"## Selections, {c.family} (shared by the morphologies: success under all of them)", "",
-                  "| cave | task | candidates | chosen (metric rank, 0 = optimal's) | same as optimal | trials | chosen's trials "
-                  "| selection estimate [CI] | Spearman metric vs success | resolved |",
+                  "| cave | task | candidates | chosen (metric rank, 0 = optimal's) | same as optimal | trials "
+                  "| chosen's trials | selection estimate [CI] | Spearman metric vs success | resolved |",
                   "|---|---|---|---|---|---|---|---|---|---|"]
         for s in c.selections:
             same = {None: "n/a", True: "yes", False: "no"}[s.same_as_optimal]
