@@ -9,7 +9,8 @@ from rbmc.errors import InputError
 
 
 def add_parser(subparsers):
-    help_ = "compute the manipulation-workspace volumes of naive vs optimal stances (paper Fig. 6)"
+    help_ = ("compute the manipulation-workspace volumes of naive vs optimal (and robust: planning.planners) "
+             "stances (paper Fig. 6)")
     p = subparsers.add_parser("workspace", help=help_, description=help_ + ".")
     p.add_argument("config", help="an rbmc config with a [workspace] section, TOML (e.g. configs/paper/fig6.toml)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
@@ -31,7 +32,10 @@ def run(args) -> int:
         raise InputError(f"--json {args.json!r}: is a directory, expected a file path")
     cfg = load_study(args.config, args.overrides)
     log = (lambda *a, **k: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
-    result = run_study(cfg, log=log)
+    robust = None
+    if "robust" in cfg.planning.planners:  # the study's layer is below rbmc.mc: the planner is passed in
+        from rbmc.mc.robust import plan_robust as robust
+    result = run_study(cfg, log=log, robust_planner=robust)
     print(format_table(result))
     if args.json:
         from rbmc.commands.plan import write_json_file
