@@ -69,9 +69,11 @@ def test_robust_stance_is_plan_robust_s(cli_study):
         assert rec["robust"]["chosen"] == direct.details["chosen"]
         assert rec["robust"]["estimate"] == direct.details["estimate"]
         assert rec["robust"]["trials"] == direct.details["trials"] and rec["robust"]["candidates"] == 4
-        # the robust stance is one of the optimal planner's top-4 (candidate 0 is the optimal stance)
+        # the robust stance is one of the optimal planner's top-4, whose best has the optimal metric
+        # (the assignment may differ: ties)
         opt = next(p for p in out["plans"] if p["planner"] == "optimal")
-        assert direct.candidates[0]["assignment"] == opt["assignment"]
+        assert rec["assignment"] in [c["assignment"] for c in direct.candidates]
+        assert direct.candidates[0]["metric"] == pytest.approx(opt["metric"], rel=1e-9)
         # its workspace record is the workspace of that stance, computed here
         w = workspace(robot, cave, direct.assignment, limits=cfg.workspace.grid.limits,
                       spacing=cfg.workspace.grid.spacing, upper=direct.upper,
