@@ -71,7 +71,7 @@ def _robust_record(plan) -> dict:
     """What a plans record carries of a robust plan's selection (``rbmc.mc.robust`` details)."""
     d = plan.details or {}
     keys = ("candidates_status", "chosen", "estimate", "ci", "trials", "trials_chosen", "resolved", "spearman",
-            "selection_time_s")
+            "candidates_time_s", "selection_time_s")
     out = {k: d[k] for k in keys if k in d}
     out["candidates"] = len(plan.candidates or [])
     return out
