@@ -9,8 +9,9 @@ results/paper/fig6.json (plans, per-cave volumes, means and ratios) and results/
 With --robust (issue 19's acceptance: "robust + cone margin ... its cone-checked Fig. 6 workspace
 is at least the naive stance's"), instead: the cone-checked variant (--variant, default "cones")
 of the naive and optimal stances (the config as is), and of the optimal and robust stances with a
-cone margin (planning.cone_margin = ``pose_cone_margin``, from the task's pose uncertainty at
---pose-confidence) and robust selection with cones checked at the sampled poses
+cone margin (planning.pose_confidence = --pose-confidence: each (boom, site) pair's margin from
+the task's pose uncertainty, rbmc.plan.stance.margins.pose_margins; the largest of them,
+``pose_cone_margin``, is reported) and robust selection with cones checked at the sampled poses
 (evaluation.cone_check = true), per cave and morphology; JSON to --results (no figure):
 
     python experiments/fig6.py --robust [--caves N] [--top-k K] [--max-trials T] \
@@ -117,11 +118,12 @@ def robust_main(args) -> int:
     p = base.planning
     top_k = p.top_k if args.top_k is None else args.top_k
     max_trials = p.robust_max_trials if args.max_trials is None else args.max_trials
-    sets = common + ["planning.planners=['optimal', 'robust']", f"planning.cone_margin={delta!r}",
+    sets = common + ["planning.planners=['optimal', 'robust']", f"planning.pose_confidence={args.pose_confidence!r}",
                      "evaluation.cone_check=true", f"planning.top_k={top_k}", f"planning.robust_max_trials={max_trials}",
                      f"planning.robust_first_trials={min(p.robust_first_trials, max_trials)}"]
     margin = _one_variant(load_study(args.config, sets), args.variant)
-    print(f"cone margin {delta:.4f} rad ({np.degrees(delta):.2f} deg) at pose confidence {args.pose_confidence}")
+    print(f"per-pair cone margins up to {delta:.4f} rad ({np.degrees(delta):.2f} deg) at pose confidence "
+          f"{args.pose_confidence}")
     plain = run_study(base)
     t1 = time.perf_counter()
     marg = run_study(margin, robust_planner=plan_robust)
@@ -129,7 +131,7 @@ def robust_main(args) -> int:
     rows = _robust_rows(plain, marg, base.robot.morphologies)
     out = {"config": args.config, "variant": args.variant,
            "variant_filters": margin.workspace.variants[0].model_dump(mode="json"),
-           "cone_margin_rad": delta, "pose_confidence": args.pose_confidence,
+           "largest_pair_cone_margin_rad": delta, "pose_confidence": args.pose_confidence,
            "planning": {"top_k": top_k, "robust_max_trials": max_trials,
                         "robust_first_trials": margin.planning.robust_first_trials,
                         "robust_confidence": margin.planning.robust_confidence},

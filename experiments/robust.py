@@ -1,18 +1,27 @@
 """Robust vs optimal stances on Fig. 7's caves (issue 19's acceptance benchmark).
 
-For each model variant of experiments/fig7.py (paper, unit-quality, cone-checked) one ``rbmc run``
+For each model variant of experiments/fig7.py (paper, unit-quality, cone-checked), and
+"cone-margin" (cone-checked, with the stance optimisation's cone margin from the task's pose
+uncertainty, planning.pose_confidence = 0.99, for the optimal planner and the robust planner's
+candidates alike), one ``rbmc run``
 of configs/paper/fig7.toml with ``planning.planners = ["optimal", "robust"]``: the robust planner
 (rbmc.mc.robust) picks among the top-K optimal stances by successive halving on its own selection
 trials, and the evaluator scores both planners' stances on the cell's evaluation trials, a stream
 disjoint from the selection trials (held out: no selection trial equals an evaluation trial,
 tests/mc/test_robust.py). Reported per (variant, morphology, family): each planner's success with
-its 95 % Wilson interval, robust minus optimal, whether the intervals are disjoint; per robust
-stance: the candidates, selection trials, estimate and CI, metric-vs-success Spearman, and the
-planning time.
+its 95 % Wilson interval and geometric failure, robust minus optimal, whether the intervals are
+disjoint; per robust stance: the candidates, selection trials, estimate and CI, metric-vs-success
+Spearman, and the planning time (top-K search and selection, each stance in one planning worker);
+the cost summary (median / max seconds per robust stance) with the machine it ran on.
 
     python experiments/robust.py [--config configs/paper/fig7.toml] [--output runs/robust]
                                  [--variants paper unit-quality cone-checked] [--set k=v ...]
                                  [--results results/paper/robust.json]
+    python experiments/robust.py --merge PART.json ... [--results results/paper/robust.json]
+
+The JSON is rewritten after every variant (a run cut short keeps the finished ones). ``--merge``
+joins the variants of several such files (e.g. variants run in separate device calls) into one,
+keeping each part's provenance and machine.
 
 Each run directory (runs/robust/<variant>) is an ordinary ``rbmc run`` directory (a re-run keeps
 finished cells) and the stance cache (runs/robust/stance-cache) is shared by the variants.
@@ -22,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import platform
 import sys
 import time
 
@@ -29,13 +39,17 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, HERE)
 
-from fig7 import VARIANTS, groups_of, run_one  # noqa: E402
+from fig7 import VARIANTS as FIG7_VARIANTS, groups_of, run_one  # noqa: E402
 
 from rbmc.config import load_config  # noqa: E402
 from rbmc.mc.programs import enable_compilation_cache  # noqa: E402
 from rbmc.results import provenance, read_json, write_json  # noqa: E402
 
 PLANNERS = ["optimal", "robust"]
+VARIANTS = {**FIG7_VARIANTS, "cone-margin": (
+    ["evaluation.cone_check=true", "planning.pose_confidence=0.99"],
+    "cone-checked, and both planners keep every boom inside its cone at all of a trial's sampled poses with "
+    "probability >= 0.99 (planning.pose_confidence: a per-pair cone margin from the task's pose uncertainty)")}
 MORPHOLOGIES, FAMILIES = ("cable", "boom"), ("single_pose", "pick_and_place")
 
 
@@ -49,9 +63,12 @@ def compare(groups: dict) -> list[dict]:
             if o is None or r is None:
                 continue
             so, sr = o["success"], r["success"]
+            go, gr = o["geometric_failure"], r["geometric_failure"]
             rows.append({"morphology": m, "family": f,
-                         "optimal": {"count": so["count"], "n": o["n_trials"], "rate": so["rate"], "ci95": so["ci95"]},
-                         "robust": {"count": sr["count"], "n": r["n_trials"], "rate": sr["rate"], "ci95": sr["ci95"]},
+                         "optimal": {"count": so["count"], "n": o["n_trials"], "rate": so["rate"], "ci95": so["ci95"],
+                                     "geometric_failure": {"count": go["count"], "rate": go["rate"], "ci95": go["ci95"]}},
+                         "robust": {"count": sr["count"], "n": r["n_trials"], "rate": sr["rate"], "ci95": sr["ci95"],
+                                    "geometric_failure": {"count": gr["count"], "rate": gr["rate"], "ci95": gr["ci95"]}},
                          "difference": None if so["rate"] is None or sr["rate"] is None else sr["rate"] - so["rate"],
                          "robust_above": bool(sr["ci95"][0] > so["ci95"][1])})
     return rows
@@ -75,6 +92,39 @@ def selections(run_dir: str) -> list[dict]:
     return out
 
 
+def cost(stances: list[dict]) -> dict:
+    """Seconds per robust stance planned in this run (not served from the cache): top-K search,
+    selection and their sum, median and max; trials spent."""
+    fresh = [s for s in stances if not s["cached"] and s["candidates_time_s"] is not None]
+    out = {"stances": len(fresh)}
+    for name, f in (("candidates_s", lambda s: s["candidates_time_s"]), ("selection_s", lambda s: s["selection_time_s"]),
+                    ("total_s", lambda s: s["candidates_time_s"] + s["selection_time_s"]),
+                    ("trials", lambda s: s["trials"])):
+        v = sorted(f(s) for s in fresh)
+        out[name] = {"median": v[len(v) // 2] if v else None, "max": v[-1] if v else None}
+    return out
+
+
+def machine() -> dict:
+    import jax
+
+    d = jax.devices()[0]
+    return {"platform": platform.platform(), "cpus": os.cpu_count(), "device": f"{d.platform}:{d.device_kind}",
+            "load_average": [round(x, 2) for x in os.getloadavg()]}
+
+
+def merge(paths: list[str]) -> dict:
+    """One document of the variants of several robust.json parts (later parts win a variant)."""
+    parts = [read_json(p) for p in paths]
+    variants = {}
+    for doc in parts:
+        for name, v in doc["variants"].items():
+            variants[name] = {**v, "provenance": doc["provenance"], "machine": doc.get("machine")}
+    return {**{k: v for k, v in parts[-1].items() if k != "variants"}, "merged_from": [
+        {"path": os.path.basename(p), "provenance": d["provenance"], "machine": d.get("machine"),
+         "variants": list(d["variants"])} for p, d in zip(paths, parts)], "variants": variants}
+
+
 def markdown(variants: dict) -> str:
     lines = ["| variant | morphology | family | optimal success (95 % CI) | robust success (95 % CI) | robust above |",
              "|---|---|---|---|---|---|"]
@@ -94,26 +144,35 @@ def main() -> None:
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--results", default=os.path.join(ROOT, "results", "paper", "robust.json"))
+    ap.add_argument("--merge", nargs="+", default=None, metavar="PART", help="join these robust.json parts")
     args = ap.parse_args()
+    if args.merge:
+        doc = merge(args.merge)
+        write_json(args.results, doc)
+        print(markdown(doc["variants"]))
+        return
     enable_compilation_cache()
     log = lambda msg: print(msg, flush=True)  # noqa: E731
     cache_dir = os.path.join(args.output, "stance-cache")
     t0 = time.perf_counter()
     variants, cfg = {}, None
+    os.makedirs(os.path.dirname(os.path.abspath(args.results)), exist_ok=True)
     for name in args.variants:
         over = ["planning.planners=['optimal', 'robust']"] + VARIANTS[name][0] + args.overrides
         cfg = load_config(args.config, over)
         out = os.path.join(args.output, name)
         log(f"{name}: {cfg.caves.count} caves x {cfg.tasks.trials} trials, top_k {cfg.planning.top_k}")
         got = run_one(cfg, out, cache_dir, log=log)
+        chosen = selections(out)
         variants[name] = {"description": VARIANTS[name][1], "overrides": over, "comparison": compare(groups_of(got["summary"])),
-                          "robust_stances": selections(out), "run": {k: v for k, v in got.items() if k != "summary"}}
-    doc = {"what": "robust vs optimal stance success on Fig. 7's caves, evaluation trials held out from selection",
-           "provenance": provenance(), "wall_s": round(time.perf_counter() - t0, 1),
-           "config": os.path.relpath(args.config, ROOT), "overrides": args.overrides,
-           "resolved_config": cfg.model_dump(mode="json") if cfg else None, "variants": variants}
-    os.makedirs(os.path.dirname(os.path.abspath(args.results)), exist_ok=True)
-    write_json(args.results, doc)
+                          "cost": cost(chosen), "robust_stances": chosen,
+                          "run": {k: v for k, v in got.items() if k != "summary"}}
+        doc = {"what": "robust vs optimal stance success on Fig. 7's caves, evaluation trials held out from selection",
+               "provenance": provenance(), "machine": machine(), "wall_s": round(time.perf_counter() - t0, 1),
+               "config": os.path.relpath(args.config, ROOT), "overrides": args.overrides,
+               "resolved_config": cfg.model_dump(mode="json"), "variants": variants}
+        write_json(args.results, doc)
+        log(f"{name}: done, cost {variants[name]['cost']}")
     log(markdown(variants))
 
 

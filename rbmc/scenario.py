@@ -14,6 +14,14 @@ from rbmc.models import Cave, Robot, StrengthPriors, Task, cube_corners, hold_ta
 from rbmc.vocab import FAMILY_INDEX, TaskFamily
 
 
+def margin_args(cfg: Config) -> dict:
+    """The constraint options of ``plan_stance`` from [planning], for the optimal planner (and
+    the robust planner's candidates); all off (the defaults) gives the plans without them."""
+    p = cfg.planning
+    return dict(chance_epsilon=p.chance_epsilon, cone_margin=p.cone_margin, max_reach=p.max_reach,
+                pose_confidence=p.pose_confidence)
+
+
 def build_robot(cfg: Config, morphology: str) -> Robot:
     """The robot of a config's [robot] table with the given morphology."""
     r = cfg.robot

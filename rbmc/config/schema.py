@@ -140,6 +140,9 @@ class Planning(_Table):
     chance_epsilon: Annotated[Float, In(0, 1, lo_open=True, hi_open=True)] | None = None
     cone_margin: Annotated[Float, In(0, math.pi, hi_open=True)] = 0.0  # rad
     max_reach: Annotated[Float, In(0, LIMITS["length"][1], lo_open=True)] | None = None  # m
+    # a per-pair cone margin from the task's pose uncertainty: with this probability every boom of
+    # the stance stays inside its cone at every sampled pose (rbmc.plan.stance.margins.pose_margins)
+    pose_confidence: Annotated[Float, In(0, 1, lo_open=True, hi_open=True)] | None = None
 
     @model_validator(mode="after")
     def _robust_trials(self):
@@ -166,7 +169,7 @@ class Planning(_Table):
 FULL_DUMP = "full"
 #: Planning keys dumped only when set to a value other than their default (``Planning._dump``).
 _PLANNING_OPTIONAL = ("top_k", "robust_confidence", "robust_first_trials", "robust_max_trials", "robust_tolerance",
-                      "robust_score", "chance_epsilon", "cone_margin", "max_reach")
+                      "robust_score", "chance_epsilon", "cone_margin", "max_reach", "pose_confidence")
 
 
 class Evaluation(_Table):

@@ -29,15 +29,8 @@ import numpy as np
 
 from rbmc.config import Config
 from rbmc.mc.progress import NullProgress, Progress
-from rbmc.scenario import build_caves, build_robot, build_tasks
-
-
-def margin_args(cfg: Config) -> dict:
-    """The constraint options of ``plan_stance`` from [planning], for the optimal planner (and
-    the robust planner's candidates); all off (the defaults) gives the plans without them."""
-    p = cfg.planning
-    return dict(chance_epsilon=p.chance_epsilon, cone_margin=p.cone_margin, max_reach=p.max_reach)
 from rbmc.plan.stance import StancePlan, cached_stance, plan_stance
+from rbmc.scenario import build_caves, build_robot, build_tasks, margin_args
 
 
 @dataclasses.dataclass

@@ -24,6 +24,7 @@ import numpy as np
 from rbmc.config import Config, ConfigError, load_config
 from rbmc.config.schema import WorkspaceStudy
 from rbmc.models import Task, hold_task
+from rbmc.scenario import margin_args
 from rbmc.workspace.core import WorkspaceOptions, sample_volume, workspace
 
 
@@ -58,13 +59,6 @@ def study_task(cfg: Config, robot) -> Task:
     t = cfg.tasks
     return hold_task(robot, wrench_var=np.square(t.wrench_std), position_var=np.full(3, t.position_std ** 2),
                      orientation_var=math.radians(t.orientation_std_deg) ** 2)
-
-
-def margin_args(cfg: Config) -> dict:
-    """The [planning] constraint options of the optimal planner (``plan_stance`` keywords), as
-    ``rbmc run`` gives them (rbmc.mc.planning.margin_args); all off by default."""
-    p = cfg.planning
-    return dict(chance_epsilon=p.chance_epsilon, cone_margin=p.cone_margin, max_reach=p.max_reach)
 
 
 def _robust_record(plan) -> dict:
