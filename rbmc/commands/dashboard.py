@@ -19,8 +19,9 @@ def add_parser(sub) -> None:
                                              "several: variants shown side by side (then --out is required)")
     p.add_argument("--out", help="output .rrd (default: RUN_DIR/dashboard.rrd; required with several run directories)")
     p.add_argument("--names", help="comma-separated variant names, one per run directory (default: directory names)")
-    p.add_argument("--tab", default="Failures", help="tab the viewer opens on: Failures, Sweep, Caves, Distributions "
-                                                     "or Rollouts (default Failures)")
+    p.add_argument("--tab", default="Failures", help="tab the viewer opens on: Failures, Sweep, Caves, Distributions, "
+                                                     "Rollouts, or Robust (runs with both the optimal and the robust "
+                                                     "planner; default Failures)")
     p.add_argument("--serve", action="store_true", help="serve it to the web viewer on 127.0.0.1 until Ctrl-C")
     p.add_argument("--web-port", type=int, help="web viewer HTTP port with --serve (default: a free port)")
     p.add_argument("--grpc-port", type=int, help="recording gRPC port with --serve (default: a free port)")
