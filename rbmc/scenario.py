@@ -42,15 +42,21 @@ def build_caves(cfg: Config) -> list[Cave]:
                         priors=priors) for i in range(c.count)]
 
 
+def task_uncertainty(cfg: Config) -> dict:
+    """The task-model variances of [tasks] as ``rbmc.models`` task keywords: wrench_var =
+    wrench_std^2 (6,) (N^2, (Nm)^2), position_var = position_std^2 per axis (3,) (m^2),
+    orientation_var = radians(orientation_std_deg)^2 (rad^2)."""
+    t = cfg.tasks
+    return dict(wrench_var=np.square(t.wrench_std), position_var=np.full(3, t.position_std**2),
+                orientation_var=math.radians(t.orientation_std_deg) ** 2)
+
+
 def build_tasks(cfg: Config, robot: Robot, family: str, cave_index: int) -> list[Task]:
     """The nominal tasks of one (cave, family), seeded by (seed, cave, family)."""
     t = cfg.tasks
     rng = np.random.default_rng([cfg.seed, cave_index, FAMILY_INDEX[family], 7])
-    common = dict(
-        wrench_var=np.square(t.wrench_std), position_var=np.full(3, t.position_std**2),
-        orientation_var=math.radians(t.orientation_std_deg) ** 2, sigma=np.tile(t.sigma, 2),
-        orientation_heuristic=t.orientation_heuristic, object_mass=t.object_mass,
-    )
+    common = dict(**task_uncertainty(cfg), sigma=np.tile(t.sigma, 2), orientation_heuristic=t.orientation_heuristic,
+                  object_mass=t.object_mass)
     tasks = []
     for _ in range(t.count):
         if family == TaskFamily.SINGLE_POSE.value:

@@ -24,7 +24,7 @@ import numpy as np
 from rbmc.config import Config, ConfigError, load_config
 from rbmc.config.schema import WorkspaceStudy
 from rbmc.models import Task, hold_task
-from rbmc.scenario import margin_args
+from rbmc.scenario import margin_args, task_uncertainty
 from rbmc.workspace.core import WorkspaceOptions, sample_volume, workspace
 
 
@@ -50,15 +50,11 @@ def variant_options(study: WorkspaceStudy) -> list[tuple[str, WorkspaceOptions]]
 def study_task(cfg: Config, robot) -> Task:
     """The study's nominal task (``rbmc.models.hold_task`` at the origin, identity orientation, no
     object: the task Fig. 6 has always used) with the uncertainty ``rbmc.scenario.build_tasks``
-    gives a single_pose task of the same config: wrench_var = tasks.wrench_std^2 (N^2, (Nm)^2),
-    position_var = tasks.position_std^2 per axis (m^2), orientation_var =
-    radians(tasks.orientation_std_deg)^2 (rad^2). Only the robust planner reads the uncertainty: the
+    gives every task of the same config (``rbmc.scenario.task_uncertainty``). Only the robust planner reads the uncertainty: the
     stance-plan inputs (poses, wrenches, task polytope with sigma = 1 and no orientation heuristic)
     are those of ``hold_task(robot)``, so the naive and optimal plans and their cache keys are
     unchanged by [tasks]."""
-    t = cfg.tasks
-    return hold_task(robot, wrench_var=np.square(t.wrench_std), position_var=np.full(3, t.position_std ** 2),
-                     orientation_var=math.radians(t.orientation_std_deg) ** 2)
+    return hold_task(robot, **task_uncertainty(cfg))
 
 
 def _robust_record(plan) -> dict:
