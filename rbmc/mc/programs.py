@@ -17,6 +17,7 @@ every cache read), not guessed from the duration.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import os
 import threading
@@ -75,11 +76,17 @@ class ProgramEvent:
 
 
 class ProgramCache:
-    """Stage programs compiled ahead of time, by signature (see the module docstring)."""
+    """Stage programs compiled ahead of time, by signature (see the module docstring).
 
-    def __init__(self):
-        self._programs: dict[Any, Any] = {}
+    Holds at most ``max_programs`` programs: the least recently used one is dropped when a new one
+    would exceed it (a long-lived process that evaluates many shapes, e.g. a notebook sweeping
+    chunk sizes, does not keep every executable alive). A dropped program is compiled again (or
+    loaded from the persistent cache) if its signature comes back."""
+
+    def __init__(self, max_programs: int = 256):
+        self._programs: collections.OrderedDict[Any, Any] = collections.OrderedDict()
         self._lock = threading.Lock()
+        self.max_programs = int(max_programs)
 
     def __len__(self) -> int:
         return len(self._programs)
@@ -105,6 +112,8 @@ class ProgramCache:
         key = self._key(name, fn, static, args)
         with self._lock:
             program = self._programs.get(key)
+            if program is not None:
+                self._programs.move_to_end(key)
         if program is not None:
             return program, ProgramEvent(name, "reused", 0.0)
         events = cache_events()
@@ -116,6 +125,8 @@ class ProgramCache:
         hits1, _ = events.snapshot()
         with self._lock:
             self._programs[key] = program
+            while len(self._programs) > self.max_programs:
+                self._programs.popitem(last=False)
         return program, ProgramEvent(name, "loaded" if hits1 > hits0 else "compiled", seconds)
 
 

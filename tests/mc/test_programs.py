@@ -89,3 +89,24 @@ def test_a_second_process_loads_every_program_from_the_persistent_cache(tmp_path
     assert {_stage(e) for e in programs[1]} == {"sampling", "geometry", "tensions"}
     assert {e["source"] for e in programs[1]} <= {"loaded", "reused"}, programs[1]
     assert os.listdir(tmp_path / "jax-cache")
+
+
+def test_program_cache_keeps_the_most_recently_used_programs():
+    """A bounded cache: the least recently used program is dropped, a reused one is kept, and a
+    dropped signature is compiled again (a new executable), not served stale."""
+    import jax.numpy as jnp
+
+    from rbmc.mc.programs import ProgramCache
+
+    cache = ProgramCache(max_programs=2)
+    double = lambda k, x: x * k  # noqa: E731
+    args = lambda n: (jnp.zeros(n),)  # noqa: E731
+    p1, e1 = cache.get("double", double, (2.0,), args(1))
+    cache.get("double", double, (2.0,), args(2))
+    assert cache.get("double", double, (2.0,), args(1))[1].source == "reused"  # 1 is now the most recent
+    cache.get("double", double, (2.0,), args(3))  # drops 2, the least recently used
+    assert len(cache) == 2
+    assert cache.has("double", double, (2.0,), args(1)) and cache.has("double", double, (2.0,), args(3))
+    assert not cache.has("double", double, (2.0,), args(2))
+    p2, e2 = cache.get("double", double, (2.0,), args(2))
+    assert e2.source != "reused" and float(p2(jnp.ones(2))[1]) == 2.0
