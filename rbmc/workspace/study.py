@@ -50,8 +50,8 @@ def variant_options(study: WorkspaceStudy) -> list[tuple[str, WorkspaceOptions]]
 def study_task(cfg: Config, robot) -> Task:
     """The study's nominal task (``rbmc.models.hold_task`` at the origin, identity orientation, no
     object: the task Fig. 6 has always used) with the uncertainty ``rbmc.scenario.build_tasks``
-    gives every task of the same config (``rbmc.scenario.task_uncertainty``). Only the robust planner reads the uncertainty: the
-    stance-plan inputs (poses, wrenches, task polytope with sigma = 1 and no orientation heuristic)
+    gives every task of the same config (``rbmc.scenario.task_uncertainty``). Only the robust
+    planner reads the uncertainty: the stance-plan inputs (poses, wrenches, task polytope with sigma = 1 and no orientation heuristic)
     are those of ``hold_task(robot)``, so the naive and optimal plans and their cache keys are
     unchanged by [tasks]."""
     return hold_task(robot, **task_uncertainty(cfg))
