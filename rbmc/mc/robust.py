@@ -5,7 +5,8 @@ For one (cave, family, task) of a cell:
 1. candidates: ``plan_stance(..., "optimal", formulation="fast", top_k=planning.top_k)`` with the
    cell's planning options and margins (``chance_epsilon``, ``cone_margin``, ``max_reach``), from
    the stance cache like any plan;
-2. selection: ``rbmc.plan.stance.halving.successive_halving`` over the candidates, each scored on
+2. selection: ``rbmc.plan.stance.halving.successive_halving`` over the candidates (LUCB-style
+   rounds of one evaluation chunk each, ``batch``), each scored on
    PAIRED trials (trial j is the same sampled task and the same strength draws for every
    candidate) by the evaluator's own kernels (``rbmc.mc.kernels``: sample -> geometry ->
    tensions_and_outcomes, stacked by ``rbmc.mc.batch.stack_tasks`` / ``stack_groups``). A trial
@@ -129,8 +130,12 @@ class Scorer:
         self.cave, self.physics = cave, cfg.planning.robust_score == "physics"
 
     def __call__(self, cand: np.ndarray, trials: np.ndarray) -> np.ndarray:
-        gi = np.repeat(cand, trials.size).astype(np.int32)
-        tj = np.tile(trials, cand.size).astype(np.int32)
+        return self.pairs(np.repeat(cand, trials.size), np.tile(trials, cand.size)).reshape(cand.size, trials.size)
+
+    def pairs(self, cand: np.ndarray, trial: np.ndarray) -> np.ndarray:
+        """Success (m,) bool of candidate cand[i] on selection trial trial[i], in chunks of
+        ``self.size`` pairs (the last one padded)."""
+        gi, tj = np.asarray(cand, np.int32), np.asarray(trial, np.int32)
         ok = np.ones(gi.size, bool)
         size = self.size
         for morphology, (tasks, groups) in self.data.items():
@@ -143,7 +148,7 @@ class Scorer:
                 part &= static[:n]
                 if self.physics and part.any():
                     part[part] = self._held(morphology, tasks, groups, g, t, samples, np.flatnonzero(part))
-        return ok.reshape(cand.size, trials.size)
+        return ok
 
     def _run(self, name, morphology, *args):
         fn, static_of = _STAGE_PROGRAMS[name]
@@ -210,7 +215,7 @@ def plan_robust(cfg: Config, robot, cave, task, cave_index: int, family: str, ta
         metrics = np.array([c["metric"] for c in cands], float)
         res = successive_halving(score, len(cands), max_trials=p.robust_max_trials, confidence=p.robust_confidence,
                                  first=p.robust_first_trials, growth=GROWTH, metric=metrics,
-                                 tolerance=p.robust_tolerance)
+                                 tolerance=p.robust_tolerance, batch=score.size)
     chosen = cands[res.chosen]
     fin = lambda x: float(x) if math.isfinite(x) else None  # noqa: E731
     details = {

@@ -176,3 +176,57 @@ def test_tolerance_stop_rule_on_known_counts():
 def test_tolerance_is_validated():
     with pytest.raises(InputError, match="tolerance"):
         successive_halving(lambda c, t: np.ones((c.size, t.size), bool), 2, max_trials=64, tolerance=1.0)
+
+
+class PairScore:
+    """``bernoulli_arms`` as a pairs callback (the robust planner's protocol), logging each call."""
+
+    def __init__(self, p, max_trials, seed):
+        self.p = np.asarray(p)
+        self.U = np.random.default_rng(seed).random((max_trials, self.p.size))
+        self.calls, self.arms = [], []
+
+    def __call__(self, cands, trials):  # the first round
+        return self.pairs(np.repeat(cands, trials.size), np.tile(trials, cands.size)).reshape(cands.size, -1)
+
+    def pairs(self, cand, trial):
+        self.calls.append(cand.size)
+        self.arms.append(np.unique(cand).size)
+        return self.U[trial, cand] < self.p[cand]
+
+
+@pytest.mark.parametrize("p", [P_CLOSE, P])
+def test_batched_rounds_keep_the_guarantee_and_spend_less(p):
+    """LUCB-style rounds (batch): the chosen arm is eps-good in >= confidence of the runs, every
+    round after the first scores at most ``batch`` pairs (plus the leader's and its challenger's
+    level when they alone exceed it), counts add up, and the trials spent are fewer than with
+    every survivor advancing."""
+    confidence, eps, reps, max_trials, batch = 0.9, 0.02, 100, 32768, 4096
+    bad, spent, spent_all = 0, [], []
+    for seed in range(reps):
+        sc = PairScore(p, max_trials, seed)
+        res = successive_halving(sc, len(p), max_trials=max_trials, confidence=confidence, first=64,
+                                 tolerance=eps, batch=batch)
+        bad += p[res.chosen] < max(p) - eps
+        assert res.total_trials == int(res.trials.sum()) == sum(sc.calls)
+        # over the batch only when the leader and its challenger alone exceed it
+        assert all(c <= batch or a == 2 for c, a in zip(sc.calls[1:], sc.arms[1:]))
+        for c in range(len(p)):  # successes recounted from the arm's own first trials
+            assert res.successes[c] == int(np.sum(sc.U[:res.trials[c], c] < p[c]))
+        spent.append(res.total_trials)
+        if seed < 10:
+            score, _ = bernoulli_arms(p, max_trials, seed)
+            spent_all.append(successive_halving(score, len(p), max_trials=max_trials, confidence=confidence,
+                                                first=64, tolerance=eps).total_trials)
+    assert bad <= stats.binom.ppf(0.999, reps, 1 - confidence), bad
+    assert np.mean(spent[:10]) < np.mean(spent_all)
+
+
+def test_batched_rounds_on_equal_certain_arms_need_only_the_leader_certified():
+    """64 arms that always succeed (the top of a stance list): the leader alone must reach the
+    trials of its certificate (lo >= 1 - eps at 1024 trials with z ~ 3.9); the others stop early."""
+    ones = type("Ones", (), {"__call__": lambda self, c, t: np.ones((c.size, t.size), bool),
+                             "pairs": lambda self, c, t: np.ones(c.size, bool)})()
+    res = successive_halving(ones, 64, max_trials=4096, first=64, tolerance=0.02, batch=4096)
+    assert res.resolved and res.chosen == 0 and res.trials[0] == 1024
+    assert res.total_trials <= 5 * 4096 < 64 * 1024

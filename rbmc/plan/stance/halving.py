@@ -24,9 +24,21 @@ so arms that are equal, or too close to tell apart in the trials the schedule al
 costing trials once their intervals are narrow enough. The search stops when one candidate
 remains, when the leader is eps-good ("resolved" is True in both cases), when the schedule
 reaches ``max_trials``, or when the next round would exceed ``budget`` candidate-trials in all
-("resolved" False); it returns the survivor with the most successes (fewest index on ties; all
-survivors have the same trial count, so it is the leader), which is certified only if
-"resolved".
+("resolved" False); it returns the leader (the survivor with the highest lower bound, fewest index on ties: without a
+``batch`` all survivors have the same trial count, so the one with the most successes), which is
+certified only if "resolved".
+
+With a ``batch`` (the robust planner's: one evaluation chunk) the rounds after the first are
+LUCB-style (Kalyanakrishnan et al., 2012): instead of every survivor, the leader and then the
+survivors that still block the stop (those with hi_j - eps > lo_leader), highest upper bound
+first and fewest trials first among equals, each advance to their next schedule level, as many
+as fit ``batch`` candidate-trials (the leader and its strongest challenger always). Arms then have
+different trial counts; each interval is still one of the R n of the union bound (arm i at a
+schedule level), so the guarantees above hold. Candidates that all succeed in nearly every trial
+(common for the top of a stance list) then cost one chunk per round instead of every candidate
+at every level: only the leader must reach the trials its tolerance-good certificate needs.
+A callback with a ``pairs(candidates (m,), trials (m,)) -> (m,) bool`` method is then called once
+per round with every (candidate, trial) pair of the round.
 
 The chosen arm's estimate k / n is biased upwards (it won a selection on these very trials):
 evaluate it on a disjoint trial stream. Its ``ci`` is the plain Wilson interval at ``confidence``
@@ -115,9 +127,51 @@ def spearman(a, b) -> float:
     return float(ra @ rb) / den if den > 0 else math.nan
 
 
+def _leader(alive: np.ndarray, k: np.ndarray, t: np.ndarray, z: float) -> int:
+    """The survivor with the highest Wilson lower bound (the lowest index on ties)."""
+    lo = [wilson(int(k[i]), int(t[i]), z)[0] for i in alive]
+    return int(alive[int(np.argmax(lo))])
+
+
+def _fill(order: np.ndarray, t: np.ndarray, levels: list[int], batch: int) -> np.ndarray:
+    """The first arms of ``order`` whose next-level trials fit ``batch`` pairs in all (the
+    first two always, so that the leader and its strongest challenger advance)."""
+    out, used = [], 0
+    for j, i in enumerate(order):
+        if t[i] >= levels[-1]:
+            continue
+        c = next(v for v in levels if v > t[i]) - int(t[i])
+        if len(out) >= 2 and used + c > batch:
+            continue
+        out.append(i)
+        used += c
+    return np.array(out, np.int64)
+
+
+def _score_round(score, arms: np.ndarray, start: np.ndarray, stop: np.ndarray, k: np.ndarray) -> None:
+    """Score each arm on its trials [start, stop) and add its successes to k (in place): one call
+    of ``score.pairs`` for the whole round when the callback has it, else one ``score`` call per
+    distinct trial range (paired: every arm of a call gets the same trial indices)."""
+    if hasattr(score, "pairs"):
+        cand = np.concatenate([np.full(b - a, i, np.int64) for i, a, b in zip(arms, start, stop)])
+        trial = np.concatenate([np.arange(a, b, dtype=np.int64) for a, b in zip(start, stop)])
+        out = np.asarray(score.pairs(cand.copy(), trial.copy()))
+        if out.shape != cand.shape or out.dtype != np.bool_:
+            raise InputError(f"score.pairs: returned {out.dtype} {out.shape}, expected bool ({cand.size},)")
+        np.add.at(k, cand, out.astype(np.int64))
+        return
+    for a, b in sorted({(int(a), int(b)) for a, b in zip(start, stop)}):
+        sel = arms[(start == a) & (stop == b)]
+        out = np.asarray(score(sel.copy(), np.arange(a, b, dtype=np.int64)))
+        if out.shape != (sel.size, b - a) or out.dtype != np.bool_:
+            raise InputError(f"score: returned {out.dtype} {out.shape}, expected bool "
+                             f"({sel.size}, {b - a}) (one row per candidate, one column per trial)")
+        k[sel] += out.sum(axis=1)
+
+
 def successive_halving(score, n_candidates: int, *, max_trials: int, confidence: float = 0.95, first: int = 64,
                        growth: float = 2.0, budget: int | None = None, metric=None,
-                       tolerance: float = 0.0) -> HalvingResult:
+                       tolerance: float = 0.0, batch: int | None = None) -> HalvingResult:
     """Best-arm identification by successive halving (module docstring).
 
     Args:
@@ -131,6 +185,9 @@ def successive_halving(score, n_candidates: int, *, max_trials: int, confidence:
       metric: the planner's metric per candidate (n_candidates,), for the rank correlation.
       tolerance: eps of the eps-good stop, a success probability in [0, 1) (0: stop only when one
         candidate remains).
+      batch: None (every survivor advances each round, all on the same trials) or the most
+        candidate-trials per round after the first: the leader and the survivors that block the
+        stop, highest upper bound first, advance one schedule level each (module docstring).
     Returns:
       HalvingResult.
     """
@@ -140,42 +197,48 @@ def successive_halving(score, n_candidates: int, *, max_trials: int, confidence:
     first = integer("first", first, lo=1, hi=max_trials)
     growth = number("growth", growth, lo=1.0, hi=1e3, lo_open=True)
     tolerance = number("tolerance", tolerance, lo=0.0, hi=1.0, hi_open=True)
+    if batch is not None:
+        batch = integer("batch", batch, lo=1)
     if budget is not None:
         budget = integer("budget", budget, lo=n * first)
     if metric is not None:
         metric = np.asarray(metric, float).ravel()
         if metric.size != n:
             raise InputError(f"metric: {metric.size} values for {n} candidates")
-    sched = schedule(first, growth, max_trials)
-    z = z_two_sided(1.0 - (1.0 - confidence) / (len(sched) * n))
+    levels = schedule(first, growth, max_trials)
+    z = z_two_sided(1.0 - (1.0 - confidence) / (len(levels) * n))
     k = np.zeros(n, np.int64)
     t = np.zeros(n, np.int64)
     alive = np.arange(n)
-    survivors, done, spent, good = [], 0, 0, False
-    for n_r in sched:
-        if (alive.size == 1 or good) and done:  # a single candidate still gets the first round (its estimate)
-            break
-        cost = alive.size * (n_r - done)
+    survivors, spent, resolved, advance = [], 0, False, alive
+    while True:
+        if spent:  # after a round: drop, stop, or choose the next round's arms
+            ci = np.array([wilson(int(k[i]), int(t[i]), z) for i in alive])
+            lead = int(np.argmax(ci[:, 0]))
+            keep = ci[:, 1] >= ci[lead, 0]
+            alive, ci, lead = alive[keep], ci[keep], int(np.sum(keep[:lead]))
+            survivors.append(alive.copy())
+            others = np.delete(np.arange(alive.size), lead)
+            blockers = others[ci[others, 1] - tolerance > ci[lead, 0]] if tolerance > 0 else others
+            if blockers.size == 0:  # one arm left, or the leader is tolerance-good
+                resolved = True
+                break
+            if batch is None:
+                advance = alive
+            else:  # the leader, then the blockers with the highest upper bounds (fewest trials first)
+                order = blockers[np.lexsort((alive[blockers], t[alive[blockers]], -ci[blockers, 1]))]
+                advance = _fill(alive[np.concatenate([[lead], order])], t, levels, batch)
+            advance = advance[t[advance] < max_trials]
+            if advance.size == 0:
+                break
+        nxt = np.array([next(v for v in levels if v > t[i]) for i in advance], np.int64)
+        cost = int(np.sum(nxt - t[advance]))
         if budget is not None and spent + cost > budget:
             break
-        trials = np.arange(done, n_r, dtype=np.int64)
-        out = np.asarray(score(alive.copy(), trials.copy()))
-        if out.shape != (alive.size, trials.size) or out.dtype != np.bool_:
-            raise InputError(f"score: returned {out.dtype} {out.shape}, expected bool "
-                             f"({alive.size}, {trials.size}) (one row per candidate, one column per trial)")
-        k[alive] += out.sum(axis=1)
-        t[alive] = n_r
+        _score_round(score, advance, t[advance].copy(), nxt, k)
+        t[advance] = nxt
         spent += cost
-        done = n_r
-        ci = np.array([wilson(int(k[i]), int(n_r), z) for i in alive])
-        keep = ci[:, 1] >= np.max(ci[:, 0])
-        lead = int(np.argmax(ci[:, 0]))
-        others = np.delete(ci[:, 1], lead)[np.delete(keep, lead)]
-        good = tolerance > 0 and (others.size == 0 or ci[lead, 0] >= np.max(others) - tolerance)
-        alive = alive[keep]
-        survivors.append(alive.copy())
-    resolved = bool(alive.size == 1 or good)
-    chosen = int(alive[np.argmax(k[alive])])  # argmax: the lowest index on ties
+    chosen = _leader(alive, k, t, z)
     nc = int(t[chosen])
     est = k[chosen] / nc if nc else math.nan
     rate = np.where(t > 0, k / np.maximum(t, 1), np.nan)
