@@ -106,8 +106,9 @@ def robust_key(cfg: Config, cave, task, cave_index: int, family: str, task_index
         robot=cfg.robot.model_dump(mode="json"),
         evaluation={"strength": cfg.evaluation.strength, "cone_check": cfg.evaluation.cone_check},
         physics=cfg.physics.model_dump(mode="json") if p.robust_score == "physics" else None,
-        selection={"score": p.robust_score, "confidence": p.robust_confidence, "first": p.robust_first_trials, "max": p.robust_max_trials,
-                   "tolerance": p.robust_tolerance, "score": p.robust_score, "growth": GROWTH, "dtype": selection_dtype(cfg), "salt": SELECTION_SALT},
+        selection={"score": p.robust_score, "confidence": p.robust_confidence, "first": p.robust_first_trials,
+                   "max": p.robust_max_trials, "tolerance": p.robust_tolerance, "growth": GROWTH,
+                   "rounds": "lucb-chunk", "chunk": MAX_CHUNK, "dtype": selection_dtype(cfg), "salt": SELECTION_SALT},
         seed=[cfg.seed, cave_index, FAMILY_INDEX[family], task_index])
 
 
