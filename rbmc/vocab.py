@@ -137,3 +137,11 @@ class TensionStatus(enum.IntEnum):
     subspace of the solutions of the equality. `feasible` is True only if a strictly feasible
     point was found there (then it is one); `t` is then the best tension vector in that subspace,
     possibly not the optimum."""
+    NEAR_OPTIMAL = 6
+    """Feasible, phase 2 stopped short of the KKT tolerance (in float32 the iterate freezes at
+    rounding a little above it), but certified: the iterate is strictly inside the bounds (and
+    the torque ball), the equality holds to max |G_eq t - w_eq| <= eq (1 + max |w_eq|) (scaled
+    by max upper; eq = 1e-5 float32, 1e-12 float64), and weak duality with the final multipliers
+    bounds the objective's gap, optimum log_p - log_p <= 1e-3 (float32) / 1e-8 (float64)
+    (``rbmc.plan.tension.ipm.gap_bound``). A success: `t` is a feasible plan within that bound
+    of the optimum. (Float32 OPTIMAL plans themselves certify to ~4e-4 by the same bound.)"""

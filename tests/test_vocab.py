@@ -20,7 +20,7 @@ def test_codes_are_the_stored_ones():
     assert vocab.NOT_SIMULATED == -1 and vocab.NOT_SIMULATED not in set(map(int, vocab.PhysicsOutcome))
     assert [(s.name, int(s)) for s in vocab.TensionStatus] == [
         ("OPTIMAL", 0), ("INFEASIBLE", 1), ("OUT_OF_SPAN", 2), ("MAX_ITERATIONS", 3), ("UNDECIDED", 4),
-        ("DEGENERATE", 5)]
+        ("DEGENERATE", 5), ("NEAR_OPTIMAL", 6)]
     # the records' rbmc.labels metadata, byte for byte (runs without the robust planner: as before it)
     old = ('{"planner": ["naive", "optimal"], "morphology": ["cable", "boom"], '
            '"family": ["single_pose", "pick_and_place"]}')

@@ -191,11 +191,20 @@ def tensions_and_outcomes(morphology: str, groups: Groups, group_index, g: Geome
         outcome=outcome, failed_step=failed_step.astype(jnp.int8), failed_boom=failed_boom.astype(jnp.int8),
         margin=jnp.min(jnp.where(g.cone_ok, margin, jnp.minimum(margin, 0.0)), axis=-1),
         log_p=jnp.where(geometric_ok, log_p, -jnp.inf), p_success=jnp.where(geometric_ok, jnp.exp(log_p), 0.0),
-        tension=jnp.max(plan.t, axis=1), tension_status=jnp.max(plan.status, axis=-1).astype(jnp.int8),
+        tension=jnp.max(plan.t, axis=1), tension_status=worst_status(plan.status).astype(jnp.int8),
         cone_violation=~jnp.all(g.cone_ok, axis=-1),
         strength_slack=jnp.where(geometric_ok, -jnp.max(excess, axis=(1, 2)), jnp.nan),
         ambiguous=near,
     )
+
+
+def worst_status(status) -> jax.Array:
+    """Worst `TensionStatus` over the steps (last axis): the largest code, except that
+    NEAR_OPTIMAL (6, certified near-optimal, a success) ranks just above OPTIMAL (0), below
+    every other code."""
+    near = status == TensionStatus.NEAR_OPTIMAL
+    worst = jnp.max(jnp.where(near, TensionStatus.OPTIMAL, status), axis=-1)
+    return jnp.where((worst == TensionStatus.OPTIMAL) & jnp.any(near, axis=-1), TensionStatus.NEAR_OPTIMAL, worst)
 
 
 CONE_BAND = 1e-5  # cosine units: float32 directions from 10 m coordinates are good to ~1e-6
@@ -207,8 +216,8 @@ def ambiguous(band, g: Geometry, margin, excess, status, geometric_ok) -> jax.Ar
     a step's wrench margin |margin| (N, P) <= band, a checked cone |cone_slack| <= CONE_BAND, a
     planned tension within band of its sampled strength (|excess| (N, P, n) <= band,
     geometrically feasible trials only), or a phase 1 that ran out of iterations (status
-    UNDECIDED). Phase 2 stopping on its budget (MAX_ITERATIONS) is common for booms in float32
-    and leaves a feasible tension near the optimum: the strength band covers it. The evaluator
+    UNDECIDED). Phase 2 stopping short of its tolerance (MAX_ITERATIONS, or NEAR_OPTIMAL when
+    certified) leaves a feasible tension near the optimum: the strength band covers it. The evaluator
     re-checks these trials in float64 (``evaluation.refine_band``)."""
     on = band > 0
     b = band.astype(margin.dtype)

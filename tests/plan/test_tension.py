@@ -213,7 +213,10 @@ def test_objective_matches_reference(solved):
     assert capped.mean() < MAX_ITER_SHARE[boom]
     capped_err = np.abs(plan.log_p[capped] - lr[capped])
     assert np.all(capped_err < MAX_ITER_OBJ_TOL[boom]), f"worst {capped_err.max():.3g}"
-    assert np.all(np.isin(plan.status[plan.feasible], [TensionStatus.OPTIMAL,
+    # Certified plans (NEAR_OPTIMAL): within the certified 1e-8 of the reference's optimum.
+    near = both & (plan.status == TensionStatus.NEAR_OPTIMAL)
+    assert np.all(plan.log_p[near] - lr[near] >= -tol)
+    assert np.all(np.isin(plan.status[plan.feasible], [TensionStatus.OPTIMAL, TensionStatus.NEAR_OPTIMAL,
                                                        TensionStatus.MAX_ITERATIONS]))
 
 
@@ -225,7 +228,7 @@ def test_feasible_plans_satisfy_constraints(solved):
     if boom:
         wrench[:, 3:] += plan.tau[f]
         assert np.all(np.linalg.norm(plan.tau[f], axis=1) <= c["shoulder"][f] + CONSTRAINT_TOL)
-    opt = plan.status[f] == TensionStatus.OPTIMAL
+    opt = np.isin(plan.status[f], [TensionStatus.OPTIMAL, TensionStatus.NEAR_OPTIMAL])
     res = np.max(np.abs(wrench - w), axis=1)
     assert np.max(res[opt]) <= CONSTRAINT_TOL
     assert np.max(res, initial=0.0) <= CONSTRAINT_TOL_CAPPED
@@ -247,6 +250,12 @@ def test_float32_matches_float64(solved):
     assert np.mean(p32.feasible[clear]) >= F32_SHARE
     both = clear & p32.feasible
     assert np.mean(np.abs(p32.log_p[both] - plan.log_p[both]) <= F32_TOL) >= F32_SHARE
+    # float32 NEAR_OPTIMAL plans: within their certified 1e-3 (plus float32 rounding of the
+    # inputs and of log_p) of the float64 optimum.
+    near = both & (p32.status == TensionStatus.NEAR_OPTIMAL) & (plan.status == TensionStatus.OPTIMAL)
+    assert near.sum() > 0
+    assert np.all(plan.log_p[near] - p32.log_p[near] <= 1e-3 + 1e-4)
+    print("float32 statuses", np.bincount(p32.status, minlength=7), "of", len(p32.status))
     clearly_infeasible = plan.margin < -F32_MARGIN
     assert not np.any(p32.feasible[clearly_infeasible])
     for name, x in vars(p32).items():

@@ -48,13 +48,18 @@ class Tol(NamedTuple):
     span: float  # |A x0 - b| above this (relative): w outside the span of the attached booms
     rank: float  # |R_jj| below this (relative): rank-deficient equality rows
     floor: float  # Cholesky pivot floor, relative to the largest diagonal entry
+    cert: float  # NEAR_OPTIMAL: certified bound (`gap_bound`) on the log-probability gap
+    eq: float  # NEAR_OPTIMAL: max |A x - b| / (1 + max |b|) (scaled), the equality to rounding
 
 
 def tolerances(dtype) -> Tol:
     if dtype == jnp.float64:
-        return Tol(gap1=1e-11, gap2=1e-10, res=2e-9, span=1e-12, rank=1e-10, floor=1e-15)
-    # float32: resolution of a 30 N tension is ~4e-6 N; ask for what float32 can certify.
-    return Tol(gap1=5e-5, gap2=5e-5, res=2e-4, span=3e-3, rank=1e-5, floor=1e-7)
+        return Tol(gap1=1e-11, gap2=1e-10, res=2e-9, span=1e-12, rank=1e-10, floor=1e-15,
+                   cert=1e-8, eq=1e-12)
+    # float32: resolution of a 30 N tension is ~4e-6 N; ask for what float32 can certify. The
+    # NEAR_OPTIMAL bound 1e-3 is what float32 OPTIMAL plans themselves certify by `gap_bound`
+    # (measured on the benchmark's instances: up to 4e-4; their true gap to float64 <= 7e-5).
+    return Tol(gap1=5e-5, gap2=5e-5, res=2e-4, span=3e-3, rank=1e-5, floor=1e-7, cert=1e-3, eq=1e-5)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -245,30 +250,55 @@ def barrier_count(d: Problem, *, phase1: bool, boom: bool):
     return jnp.maximum(nu, 1.0)
 
 
+def _measures(d: Problem, st: State, T, *, phase1: bool, boom: bool, tol: Tol):
+    """(complementarity sum, scaled KKT measure: <= 1 means converged)."""
+    gap_tol = tol.gap1 if phase1 else tol.gap2
+    gf = _grad_f(d, T, phase1=phase1)
+    rd = jnp.max(jnp.abs(_dual_residual(d, st, T, phase1=phase1, boom=boom)), initial=0.0)
+    # Relative to the largest term of the sum (rounding of N^T (g - l_l + l_u) with large
+    # multipliers, e.g. nearly parallel active bounds of a sliver, is that large).
+    scale = jnp.maximum(jnp.max(jnp.abs(gf), initial=0.0),
+                        jnp.maximum(jnp.max(st.ll), jnp.max(st.lu)))
+    if boom:
+        scale = jnp.maximum(scale, st.lb * jnp.max(jnp.abs(T["gh"]), initial=0.0))
+    rd = rd / (1.0 + scale)
+    comp = _comp(d, st, T, phase1=phase1, boom=boom)
+    kkt = jnp.maximum(rd / tol.res, comp / gap_tol)
+    kkt = jnp.where(jnp.isfinite(kkt), kkt, jnp.inf)
+    return comp, kkt
+
+
+def running(st: State, max_iter: int):
+    """() bool: the instance still iterates (the loop condition of `interior_point`)."""
+    return (st.it < max_iter) & ~st.done
+
+
+def finish(d: Problem, st: State, *, phase1: bool, boom: bool, tol: Tol) -> State:
+    """Final KKT measure and convergence flag of a stopped iterate."""
+    T = terms(d, st.v, phase1=phase1, boom=boom)
+    _, kkt = _measures(d, st, T, phase1=phase1, boom=boom, tol=tol)
+    return st._replace(converged=kkt <= 1.0, kkt=kkt)
+
+
 def interior_point(d: Problem, st: State, *, phase1: bool, boom: bool, max_iter: int, tol: Tol) -> State:
-    """Mehrotra predictor-corrector from the strictly feasible `st` (see module doc)."""
+    """Mehrotra predictor-corrector from the strictly feasible `st` (see module doc): `step`
+    until converged, frozen or `max_iter` iterations, then `finish`."""
+    st = jax.lax.while_loop(lambda s: running(s, max_iter), lambda s: step(d, s, phase1=phase1, boom=boom, tol=tol), st)
+    return finish(d, st, phase1=phase1, boom=boom, tol=tol)
+
+
+def step(d: Problem, st: State, *, phase1: bool, boom: bool, tol: Tol) -> State:
+    """One predictor-corrector iteration of ONE instance (a converged or frozen one is left as it is,
+    apart from its flags)."""
     K = d.N.shape[1]
     dtype = d.u.dtype
     nu = barrier_count(d, phase1=phase1, boom=boom)
-    gap_tol = tol.gap1 if phase1 else tol.gap2
     attached = d.act > 0
 
     def measures(st, T):
-        gf = _grad_f(d, T, phase1=phase1)
-        rd = jnp.max(jnp.abs(_dual_residual(d, st, T, phase1=phase1, boom=boom)), initial=0.0)
-        # Relative to the largest term of the sum (rounding of N^T (g - l_l + l_u) with large
-        # multipliers, e.g. nearly parallel active bounds of a sliver, is that large).
-        scale = jnp.maximum(jnp.max(jnp.abs(gf), initial=0.0),
-                            jnp.maximum(jnp.max(st.ll), jnp.max(st.lu)))
-        if boom:
-            scale = jnp.maximum(scale, st.lb * jnp.max(jnp.abs(T["gh"]), initial=0.0))
-        rd = rd / (1.0 + scale)
-        comp = _comp(d, st, T, phase1=phase1, boom=boom)
-        kkt = jnp.maximum(rd / tol.res, comp / gap_tol)
-        kkt = jnp.where(jnp.isfinite(kkt), kkt, jnp.inf)
-        return comp, kkt
+        return _measures(d, st, T, phase1=phase1, boom=boom, tol=tol)
 
-    def step(st: State) -> State:
+    def _step(st: State) -> State:
         T = terms(d, st.v, phase1=phase1, boom=boom)
         comp, kkt = measures(st, T)
         conv = kkt <= 1.0
@@ -385,13 +415,48 @@ def interior_point(d: Problem, st: State, *, phase1: bool, boom: bool, max_iter:
             it=st.it + jnp.where(conv, 0, 1).astype(jnp.int32),
             done=~move, converged=conv, kkt=kkt)
 
-    def cond(st):
-        return (st.it < max_iter) & ~st.done
+    return _step(st)
 
-    st = jax.lax.while_loop(cond, step, st)
-    T = terms(d, st.v, phase1=phase1, boom=boom)
-    _, kkt = measures(st, T)
-    return st._replace(converged=kkt <= 1.0, kkt=kkt)
+
+def gap_bound(d: Problem, st: State, *, boom: bool):
+    """Certified bound on the phase-2 suboptimality f(x) - f* of the iterate st (f scaled by d.fs).
+
+    Weak duality with repaired multipliers: the dual residual r = N^T (grad f - ll + lu) -
+    lb grad h (reduced coordinates) is absorbed by Delta = N r (N^T N = I on the active slots),
+    ll' - lu' = ll - lu + Delta, each Delta_i taken first off the multiplier it lowers (never
+    below 0), the rest added to the other one. Then (x, ll', lu', lb) is dual feasible with zero
+    dual residual, so for every feasible x*, by convexity of f and concavity of h,
+        f(x) - f* <= ll'^T sl + lu'^T su + lb h.
+    Rounding of r (n eps times the largest term of its sum) is covered by adding that much
+    times |u|_2 (|z* - z|_2 = |x* - x|_2 <= |u|_2). Returns (bound (), interior () bool:
+    strictly feasible iterate, nonnegative multipliers); the bound is +inf where not interior.
+    """
+    dtype = d.u.dtype
+    eps = jnp.finfo(dtype).eps
+    T = terms(d, st.v, phase1=False, boom=boom)
+    sl, su = T["sl"], T["su"]
+    r = _dual_residual(d, st, T, phase1=False, boom=boom)
+    delta = d.act * (d.N @ r)
+    pos = jnp.maximum(delta, 0.0)  # raise ll - lu: lower lu first, then raise ll
+    neg = jnp.maximum(-delta, 0.0)  # lower ll - lu: lower ll first, then raise lu
+    lu_cut = jnp.minimum(st.lu, pos)
+    ll_cut = jnp.minimum(st.ll, neg)
+    ll2 = st.ll - ll_cut + (pos - lu_cut)
+    lu2 = st.lu - lu_cut + (neg - ll_cut)
+    comp = jnp.sum(d.act * (sl * ll2 + su * lu2)) + (T["h"] * st.lb if boom else 0.0)
+    scale = jnp.maximum(jnp.max(jnp.abs(T["gx"])), jnp.maximum(jnp.max(st.ll), jnp.max(st.lu)))
+    if boom:
+        scale = jnp.maximum(scale, st.lb * jnp.max(jnp.abs(T["gh"]), initial=0.0))
+    n = d.u.shape[0]
+    diam = jnp.sqrt(jnp.sum(d.act * d.u * d.u))
+    bound = comp + 4.0 * n * eps * scale * diam
+    attached = d.act > 0
+    interior = (jnp.all(jnp.where(attached, sl, 1.0) > 0) & jnp.all(jnp.where(attached, su, 1.0) > 0)
+                & jnp.all(st.ll >= 0) & jnp.all(st.lu >= 0))
+    if boom:
+        interior = interior & (T["h"] > 0) & (st.lb >= 0)
+    ok = interior & jnp.isfinite(bound)
+    return jnp.where(ok, bound, jnp.inf), ok
 
 
 def initial_duals(d: Problem, v, mu0, *, phase1: bool, boom: bool):

@@ -80,8 +80,8 @@ def _pad_columns(G, upper, mu, sigma, p: int):
             jnp.pad(sigma, (0, k), constant_values=1.0), n)
 
 
-def _solve_one(G, w, upper, mu, sigma, shoulder, *, boom: bool, max_iter: tuple[int, int],
-               phase2: bool = True):
+def _stage1(G, w, upper, mu, sigma, shoulder, *, boom: bool):
+    """Scaling, equality elimination and phase 1's start, for ONE instance: (ctx, d, st1)."""
     dtype = G.dtype
     tol = ipm.tolerances(dtype)
     p = 3 if boom else 6
@@ -131,14 +131,27 @@ def _solve_one(G, w, upper, mu, sigma, shoulder, *, boom: bool, max_iter: tuple[
     zi = jnp.zeros((), jnp.int32)
     f = jnp.zeros((), bool)
     st1 = ipm.State(v=v0, ll=ll, lu=lu, lc=lc, lb=lb, it=zi, done=f, converged=f, kkt=zero)
-    st1 = ipm.interior_point(d, st1, phase1=True, boom=boom, max_iter=max_iter[0], tol=tol)
+    ctx = dict(G=G, w=w, mu=mu, sigma=sigma, act=act, T=T, A=A, b=b, ns=ns, in_span=in_span,
+               degenerate=degenerate, tau0=tau0, n_out=jnp.zeros((n_out, 0), dtype))
+    return ctx, d, st1
+
+
+def _stage2(ctx, d, st1, *, boom: bool):
+    """Phase 1's result and phase 2's start, for ONE instance: (ctx, d2, st2)."""
+    dtype = d.u.dtype
+    tol = ipm.tolerances(dtype)
+    ns, T, in_span, tau0, act = ctx["ns"], ctx["T"], ctx["in_span"], ctx["tau0"], ctx["act"]
+    u = d.u
+    K = ns.N.shape[1]
+    zero = jnp.zeros((), dtype)
+    zi = jnp.zeros((), jnp.int32)
+    f = jnp.zeros((), bool)
     z1, m1 = st1.v[:K], st1.v[K]
     x1 = ns.x0 + ns.N @ z1
     feasible = in_span & (m1 > 0)
     margin = jnp.where(in_span, m1, jnp.minimum(m1, -ns.residual)) * T
 
-    if not phase2:
-        return feasible, margin
+    ctx = dict(ctx, x1=x1, feasible=feasible, margin=margin)
 
     # Phase 2 from phase 1's strictly interior point. Infeasible instances run on a trivially
     # feasible stand-in (box centre, zero torque) so that the batch never sees NaN; their result
@@ -157,8 +170,23 @@ def _solve_one(G, w, upper, mu, sigma, shoulder, *, boom: bool, max_iter: tuple[
     mu0 = 0.1 * (1.0 + jnp.max(jnp.abs(T2["gx"]))) * jnp.maximum(smean, jnp.finfo(dtype).eps)
     ll, lu, lc, lb = ipm.initial_duals(d2, z2, mu0, phase1=False, boom=boom)
     st2 = ipm.State(v=z2, ll=ll, lu=lu, lc=lc, lb=lb, it=zi, done=f, converged=f, kkt=zero)
-    st2 = ipm.interior_point(d2, st2, phase1=False, boom=boom, max_iter=max_iter[1], tol=tol)
+    return ctx, d2, st2
+
+
+def _stage3(ctx, d2, st1, st2, *, boom: bool) -> TensionPlan:
+    """The plan of ONE instance from its finished phases."""
+    dtype = d2.u.dtype
+    tol = ipm.tolerances(dtype)
+    ns, T, in_span, degenerate, act = ctx["ns"], ctx["T"], ctx["in_span"], ctx["degenerate"], ctx["act"]
+    G, w, mu, sigma, A, b = ctx["G"], ctx["w"], ctx["mu"], ctx["sigma"], ctx["A"], ctx["b"]
+    x1, feasible, margin = ctx["x1"], ctx["feasible"], ctx["margin"]
+    n_out = ctx["n_out"].shape[0]
     x2 = d2.x0 + ns.N @ st2.v
+    # Plans short of the KKT tolerance (float32 iterates freeze at rounding a little above it)
+    # are certified by weak duality when the equality holds to rounding: NEAR_OPTIMAL.
+    gap2, _ = ipm.gap_bound(d2, st2, boom=boom)
+    eq_res = jnp.max(jnp.abs(A @ x2 - b)) / (1.0 + jnp.max(jnp.abs(b)))
+    certified = (gap2 / d2.fs <= tol.cert) & (eq_res <= tol.eq)
 
     t = (jnp.where(feasible, x2, x1) * act * T)[:n_out]
     Gc, muc, sigc, actc = G[:, :n_out], mu[:n_out], sigma[:n_out], act[:n_out]
@@ -168,7 +196,9 @@ def _solve_one(G, w, upper, mu, sigma, shoulder, *, boom: bool, max_iter: tuple[
         ~in_span, TensionStatus.OUT_OF_SPAN,
         jnp.where(feasible,
                   jnp.where(degenerate, TensionStatus.DEGENERATE,
-                            jnp.where(st2.converged, TensionStatus.OPTIMAL, TensionStatus.MAX_ITERATIONS)),
+                            jnp.where(st2.converged, TensionStatus.OPTIMAL,
+                                      jnp.where(certified, TensionStatus.NEAR_OPTIMAL,
+                                                TensionStatus.MAX_ITERATIONS))),
                   jnp.where(degenerate, TensionStatus.DEGENERATE,
                             jnp.where(st1.converged, TensionStatus.INFEASIBLE, TensionStatus.UNDECIDED))),
     ).astype(jnp.int32)
@@ -176,6 +206,20 @@ def _solve_one(G, w, upper, mu, sigma, shoulder, *, boom: bool, max_iter: tuple[
     iters = st1.it + jnp.where(feasible, st2.it, 0)
     return TensionPlan(t=t, tau=tau_out, log_p=log_p, feasible=feasible, margin=margin,
                        status=status, kkt_residual=kkt, iterations=iters.astype(jnp.int32))
+
+
+def _solve_one(G, w, upper, mu, sigma, shoulder, *, boom: bool, max_iter: tuple[int, int],
+               phase2: bool = True):
+    """ONE instance, both phases (vmapped by the callers): a TensionPlan, or (feasible, margin)
+    with phase2=False."""
+    tol = ipm.tolerances(G.dtype)
+    ctx, d, st1 = _stage1(G, w, upper, mu, sigma, shoulder, boom=boom)
+    st1 = ipm.interior_point(d, st1, phase1=True, boom=boom, max_iter=max_iter[0], tol=tol)
+    ctx, d2, st2 = _stage2(ctx, d, st1, boom=boom)
+    if not phase2:
+        return ctx["feasible"], ctx["margin"]
+    st2 = ipm.interior_point(d2, st2, phase1=False, boom=boom, max_iter=max_iter[1], tol=tol)
+    return _stage3(ctx, d2, st1, st2, boom=boom)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -301,8 +345,83 @@ def _batched(fn, args, chunk_size):
     return jax.tree_util.tree_map(lambda x: x.reshape((nb * chunk_size,) + x.shape[2:])[:B], out)
 
 
+COMPACT_BUDGET = 6
+"""Iterations between two re-packings of the unfinished instances (`compact`)."""
+COMPACT_SHRINK = 8
+"""Each compaction stage holds 1/COMPACT_SHRINK of the previous stage's lanes ..."""
+COMPACT_STAGES = 4
+"""... in at most this many stages (each compiles its own copy of the iteration) ..."""
+COMPACT_MIN_LANES = 256
+"""... and never fewer lanes than this."""
+COMPACT_MIN_BATCH = 4096
+"""`compact="auto"` compacts batches of at least this many instances on accelerators."""
+
+
+def _stage_sizes(B: int) -> list[int]:
+    sizes = [B]
+    while len(sizes) < COMPACT_STAGES and sizes[-1] > COMPACT_MIN_LANES:
+        sizes.append(max(COMPACT_MIN_LANES, -(-sizes[-1] // COMPACT_SHRINK)))
+    return sizes
+
+
+def _compacted_loop(d, st, *, phase1: bool, boom: bool, tol, max_iter: int):
+    """`ipm.interior_point` over a batch (leading axis of d and st) with lane compaction.
+
+    Every instance takes exactly the iterations it takes in the vmapped while-loop (the same
+    masked `ipm.step`), but the batch is re-packed every COMPACT_BUDGET iterations: the
+    unfinished instances are gathered to the front and only the first W lanes iterate, W
+    shrinking stage by stage (`_stage_sizes`) once few enough instances are left. So the work
+    follows the number of unfinished instances, not the slowest instance times the batch.
+    """
+    B = st.it.shape[0]
+    tmap = jax.tree_util.tree_map
+
+    def masked(d1, s1):
+        new = ipm.step(d1, s1, phase1=phase1, boom=boom, tol=tol)
+        go = ipm.running(s1, max_iter)
+        return tmap(lambda a, b: jnp.where(go, a, b), new, s1)
+
+    step = jax.vmap(masked)
+    alive = jax.vmap(lambda s1: ipm.running(s1, max_iter))
+    sizes = _stage_sizes(B)
+    for j, W in enumerate(sizes):
+        rest = sizes[j + 1] if j + 1 < len(sizes) else 0
+
+        def body(st, W=W):
+            if W == B:
+                return jax.lax.fori_loop(0, COMPACT_BUDGET, lambda i, s: step(d, s), st)
+            idx = jnp.argsort(~alive(st), stable=True)[:W]  # unfinished first
+            dd, ss = tmap(lambda a: a[idx], d), tmap(lambda a: a[idx], st)
+            ss = jax.lax.fori_loop(0, COMPACT_BUDGET, lambda i, s: step(dd, s), ss)
+            return tmap(lambda a, b: a.at[idx].set(b), st, ss)
+
+        st = jax.lax.while_loop(lambda s, rest=rest: jnp.sum(alive(s)) > rest, body, st)
+    return jax.vmap(lambda d1, s1: ipm.finish(d1, s1, phase1=phase1, boom=boom, tol=tol))(d, st)
+
+
+def _solve_compacted(G, w, upper, mu, sigma, shoulder, *, boom: bool, max_iter: tuple[int, int],
+                     phase2: bool = True):
+    """`_solve_one` over a batch (leading axis), each phase's loop compacted."""
+    tol = ipm.tolerances(G.dtype)
+    ctx, d, st1 = jax.vmap(lambda *a: _stage1(*a, boom=boom))(G, w, upper, mu, sigma, shoulder)
+    st1 = _compacted_loop(d, st1, phase1=True, boom=boom, tol=tol, max_iter=max_iter[0])
+    ctx, d2, st2 = jax.vmap(lambda c, d1, s1: _stage2(c, d1, s1, boom=boom))(ctx, d, st1)
+    if not phase2:
+        return ctx["feasible"], ctx["margin"]
+    st2 = _compacted_loop(d2, st2, phase1=False, boom=boom, tol=tol, max_iter=max_iter[1])
+    return jax.vmap(lambda c, d1, s1, s2: _stage3(c, d1, s1, s2, boom=boom))(ctx, d2, st1, st2)
+
+
+def _use_compaction(compact, chunk_size, B: int) -> bool:
+    if compact == "auto":
+        return jax.default_backend() != "cpu" and chunk_size in ("auto", None) and B >= COMPACT_MIN_BATCH
+    if not isinstance(compact, bool):
+        raise InputError(f"compact: expected True, False or 'auto', got {compact!r}")
+    return compact
+
+
 def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: int = 40,
-                   max_iter_phase2: int = 60, chunk_size="auto") -> TensionPlan:
+                   max_iter_phase2: int = 60, chunk_size="auto", compact="auto") -> TensionPlan:
     """Tensions maximising P(no grasp fails) for a fixed stance: paper eq. 10-12, batched.
 
     Main arguments (batch axes `...` broadcast; all world frame, SI units):
@@ -328,6 +447,12 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
             Each instance is solved on its own, but XLA's rounding differs between block
             shapes, so results agree across chunkings to rounding (labels of instances at the
             convergence threshold may differ).
+        compact: lane compaction (`_compacted_loop`: unfinished instances are re-packed every
+            COMPACT_BUDGET iterations, so the loop's work follows the unfinished instances, not
+            the slowest one): True, False, or "auto" (default: on accelerators for whole-batch
+            solves of at least COMPACT_MIN_BATCH instances; never on the CPU, whose blocks of
+            `chunk_size` already stop at their own slowest instance). Every instance takes the
+            same iterations either way; results agree to rounding. Overrides `chunk_size`.
 
     Returns:
         `TensionPlan` with batch shape `...` (see its field docs). Infeasible instances are
@@ -340,15 +465,19 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
     """
     G, w, upper, mu, sigma, sh, boom, batch = _prepare(G, w, upper, mu, sigma, shoulder, True)
 
+    max_iter = (max_iter_phase1, max_iter_phase2)
+    if _use_compaction(compact, chunk_size, G.shape[0]):
+        plan = _solve_compacted(G, w, upper, mu, sigma, sh, boom=boom, max_iter=max_iter)
+        return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), plan)
+
     def one(G, w, upper, mu, sigma, sh):
-        return _solve_one(G, w, upper, mu, sigma, sh, boom=boom,
-                          max_iter=(max_iter_phase1, max_iter_phase2))
+        return _solve_one(G, w, upper, mu, sigma, sh, boom=boom, max_iter=max_iter)
 
     plan = _batched(one, (G, w, upper, mu, sigma, sh), chunk_size)
     return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), plan)
 
 
-def wrench_feasible(G, w, upper, shoulder=None, *, max_iter: int = 40, chunk_size="auto"):
+def wrench_feasible(G, w, upper, shoulder=None, *, max_iter: int = 40, chunk_size="auto", compact="auto"):
     """Phase 1 only: (feasible (...) bool, margin (...) N/Nm) for cables (shoulder None) or booms.
 
     margin is the largest uniform slack m, N, such that some t with G t + [0; tau] = w satisfies
@@ -359,11 +488,17 @@ def wrench_feasible(G, w, upper, shoulder=None, *, max_iter: int = 40, chunk_siz
     attached booms gives min(m, -|residual|_2) < 0. margin <= T. For booms the wrench space is
     the cable zonotope plus a torque ball (not a polytope), so this small convex solve replaces
     the closed-form zonotope test. shoulder = 0 is treated as sqrt(eps) * T (a cone needs an
-    interior).
+    interior). chunk_size and compact: as in `solve_tensions`.
     """
     G, w, upper, _, _, sh, boom, batch = _prepare(G, w, upper, None, None, shoulder, False)
     n = G.shape[-1]
     ones = jnp.ones((n,), G.dtype)
+
+    if _use_compaction(compact, chunk_size, G.shape[0]):
+        B = G.shape[0]
+        feasible, margin = _solve_compacted(G, w, upper, jnp.ones((B, n), G.dtype), jnp.ones((B, n), G.dtype), sh,
+                                            boom=boom, max_iter=(max_iter, 0), phase2=False)
+        return feasible.reshape(batch), margin.reshape(batch)
 
     def one(G, w, upper, sh):
         return _solve_one(G, w, upper, ones, ones, sh, boom=boom, max_iter=(max_iter, 0),
@@ -373,8 +508,8 @@ def wrench_feasible(G, w, upper, shoulder=None, *, max_iter: int = 40, chunk_siz
     return feasible.reshape(batch), margin.reshape(batch)
 
 
-def boom_wrench_feasible(G, w, upper, shoulder, *, max_iter: int = 40, chunk_size="auto"):
+def boom_wrench_feasible(G, w, upper, shoulder, *, max_iter: int = 40, chunk_size="auto", compact="auto"):
     """Geometric check for booms: `wrench_feasible` with the torque ball |tau| <= shoulder."""
     if shoulder is None:
         raise InputError("shoulder: required for booms (use wrench_feasible for cables)")
-    return wrench_feasible(G, w, upper, shoulder, max_iter=max_iter, chunk_size=chunk_size)
+    return wrench_feasible(G, w, upper, shoulder, max_iter=max_iter, chunk_size=chunk_size, compact=compact)

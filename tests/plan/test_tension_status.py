@@ -1,0 +1,88 @@
+"""The certified NEAR_OPTIMAL status of the tension planner, against independent optima.
+
+References: an analytic optimum (a symmetric instance whose optimum splits every wrench row
+evenly between two identical cables) and `solve_tensions_reference` (SLSQP) on random stances.
+Stalls are constructed by cutting phase 2's iteration budget, so that plans stop short of the
+KKT tolerance at every stage of convergence; the certificate must hold for each of them.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+jax.config.update("jax_enable_x64", True)
+
+from rbmc.mc.kernels import worst_status  # noqa: E402
+from rbmc.plan.tension import TensionStatus, log_ndtr, solve_tensions, solve_tensions_reference  # noqa: E402
+from rbmc.plan.tension.ipm import tolerances  # noqa: E402
+
+from tests.plan.test_tension import instances  # noqa: E402
+
+CERTIFIED = {jnp.float64: 1e-8, jnp.float32: 1e-3}  # the documented NEAR_OPTIMAL bounds
+F32_ROUNDING = 1e-5  # float32 rounding of the inputs and of log_p itself (log_p ~ -1)
+
+
+def test_documented_bounds_are_the_solver_tolerances():
+    for dt, bound in CERTIFIED.items():
+        assert tolerances(dt).cert == bound
+
+
+def _symmetric_instance():
+    """12 cables, G = [I6, I6]: t_i + t_{i+6} = w_i. Same mu, sigma everywhere, so by symmetry
+    and strict concavity the optimum is t_i = t_{i+6} = w_i / 2."""
+    G = np.concatenate([np.eye(6), np.eye(6)], axis=1)
+    w = np.array([20.0, 30.0, 12.0, 41.0, 7.0, 25.0])
+    t_opt = np.concatenate([w, w]) / 2
+    return G, w, float(np.sum(log_ndtr((28.0 - t_opt) / 5.0)))
+
+
+@pytest.mark.parametrize("dtype", [jnp.float64, jnp.float32])
+def test_truncated_phase2_on_an_analytic_optimum(dtype):
+    G, w, opt = _symmetric_instance()
+    seen = set()
+    # The budget is traced (one compiled program): it only enters the loop condition.
+    solve = jax.jit(lambda G, w, k: solve_tensions(G, w, 30.0, 28.0, 5.0, max_iter_phase2=k))
+    for k in range(1, 15):
+        plan = solve(jnp.asarray(G, dtype), jnp.asarray(w, dtype), k)
+        status = int(plan.status)
+        seen.add(status)
+        assert status in (TensionStatus.OPTIMAL, TensionStatus.NEAR_OPTIMAL, TensionStatus.MAX_ITERATIONS)
+        gap = opt - float(plan.log_p)
+        slack = F32_ROUNDING if dtype == jnp.float32 else 1e-12
+        if status in (TensionStatus.OPTIMAL, TensionStatus.NEAR_OPTIMAL):
+            assert gap <= CERTIFIED[dtype] + slack, (k, gap)
+        assert gap >= -slack  # never above the optimum
+    assert TensionStatus.NEAR_OPTIMAL in seen and TensionStatus.MAX_ITERATIONS in seen
+
+
+@pytest.mark.parametrize("boom", [False, True], ids=["cables", "booms"])
+def test_certificate_holds_for_budget_capped_plans(boom):
+    count = 60
+    c = instances(21 + boom, count, boom, n_detached_max=2)
+    refs = [solve_tensions_reference(c["G"][i], c["w"][i], c["upper"][i], c["mu"][i], c["sigma"][i],
+                                     c["shoulder"][i] if boom else None) for i in range(count)]
+    lr = np.array([r.log_p for r in refs])
+    ok = np.array([r.feasible and r.status == TensionStatus.OPTIMAL for r in refs])
+    n_near = 0
+    for dtype in (jnp.float64, jnp.float32):
+        args = [jnp.asarray(c[k], dtype) for k in ("G", "w", "upper", "mu", "sigma")]
+        sh = jnp.asarray(c["shoulder"], dtype) if boom else None
+        solve = jax.jit(lambda G, w, u, m, s, sh, k: solve_tensions(G, w, u, m, s, sh, max_iter_phase2=k))
+        for k in (2, 4, 6, 8, 11):
+            plan = jax.device_get(solve(*args, sh, k))
+            near = ok & (plan.status == TensionStatus.NEAR_OPTIMAL)
+            n_near += int(near.sum())
+            slack = F32_ROUNDING if dtype == jnp.float32 else 1e-12
+            # SLSQP may stop a little short of the optimum, which only loosens this check.
+            assert np.all(lr[near] - plan.log_p[near] <= CERTIFIED[dtype] + slack), (dtype, k)
+            assert np.all(plan.feasible[plan.status == TensionStatus.NEAR_OPTIMAL])
+    assert n_near >= 20
+
+
+def test_worst_status_ranks_near_optimal_just_above_optimal():
+    S = TensionStatus
+    steps = jnp.asarray([[S.OPTIMAL, S.OPTIMAL], [S.OPTIMAL, S.NEAR_OPTIMAL], [S.NEAR_OPTIMAL, S.MAX_ITERATIONS],
+                         [S.INFEASIBLE, S.NEAR_OPTIMAL], [S.NEAR_OPTIMAL, S.NEAR_OPTIMAL], [S.DEGENERATE, S.UNDECIDED]])
+    assert np.asarray(worst_status(steps)).tolist() == [S.OPTIMAL, S.NEAR_OPTIMAL, S.MAX_ITERATIONS, S.INFEASIBLE,
+                                                        S.NEAR_OPTIMAL, S.DEGENERATE]
