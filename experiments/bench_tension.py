@@ -1,7 +1,13 @@
 """Tension planner throughput: batched JAX solver vs the one-at-a-time cvxpy/scipy references.
 
     python experiments/bench_tension.py [--sizes 1000 10000 100000] [--dtypes float32 float64]
-        [--ref-count 200] [--chunk 100000] [--out results/bench/tension.json]
+        [--ref-count 200] [--chunk 100000] [--compact auto|on|off] [--before TREE]
+        [--out results/bench/tension.json]
+
+--before TREE (an rbmc source tree of an earlier revision, e.g. `git archive main rbmc | tar -x
+-C TREE`) measures that tree's planner too, in its own process on the same instances right after
+this tree's, and records both (`jax` and `before`) with each plan's agreement (`agreement`:
+statuses, objectives) in the one JSON. --ref-count 0 skips the one-at-a-time references.
 
 Device-agnostic (runs on whatever jax.devices()[0] is). Compile time is measured apart from run
 time (lower/compile, then block_until_ready on a second, timed call). Instances: random 8-boom
@@ -39,13 +45,17 @@ def make_instances(rng, count, n=8):
                 sigma=rng.uniform(2, 10, (count, n)), shoulder=np.full(count, 1.0 * n))
 
 
-def bench_jax(inst, dtype, size, chunk, boom):
+def bench_jax(inst, dtype, size, chunk, boom, compact="auto", keep=None):
+    """One (morphology, dtype, batch) row; `keep` (dict) receives the first 4096 plans' status and
+    log_p for the --before comparison. compact: "auto" / "on" / "off" (trees without the option:
+    only "auto")."""
     from rbmc.plan.tension import solve_tensions
 
     reps = int(np.ceil(size / len(inst["G"])))
     data = {k: np.concatenate([v] * reps)[:size].astype(dtype) for k, v in inst.items()}
     c = min(chunk, size)
-    fn = jax.jit(lambda G, w, u, m, s, sh: solve_tensions(G, w, u, m, s, sh if boom else None))
+    kw = {} if compact == "auto" else dict(compact=compact == "on")
+    fn = jax.jit(lambda G, w, u, m, s, sh: solve_tensions(G, w, u, m, s, sh if boom else None, **kw))
     args0 = [jax.device_put(data[k][:c]) for k in ("G", "w", "upper", "mu", "sigma", "shoulder")]
     t0 = time.perf_counter()
     compiled = fn.lower(*args0).compile()
@@ -60,8 +70,14 @@ def bench_jax(inst, dtype, size, chunk, boom):
     t_run = time.perf_counter() - t0
     solved = c * len(chunks)
     st = np.concatenate([np.asarray(o.status) for o in outs])
+    if keep is not None:
+        keep["status"] = st[:4096].tolist()
+        keep["log_p"] = np.asarray(outs[0].log_p)[:4096].astype(float).tolist()
     return dict(batch=size, chunk=c, compile_s=t_compile, run_s=t_run, solves_per_s=solved / t_run,
                 optimal_share=float(np.mean(st == 0)),
+                status_counts=np.bincount(st, minlength=7).tolist(),
+                max_iterations_share=float(np.mean(st == 3)),
+                median_iterations=float(np.median(np.concatenate([np.asarray(o.iterations) for o in outs]))),
                 max_iterations=int(max(int(np.asarray(o.iterations).max()) for o in outs)))
 
 
@@ -99,6 +115,44 @@ def bench_paper_baseline(inst, count):
     return dict(count=count, solver="CLARABEL", s_per_solve=dt / count, solves_per_s=count / dt)
 
 
+def _run_before(args, tree: str) -> dict:
+    """This script's rows for the planner of `tree`, in a child process (PYTHONPATH=tree)."""
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "before.json")
+        cmd = [sys.executable, os.path.abspath(__file__), "--sizes", *map(str, args.sizes), "--dtypes",
+               *args.dtypes, "--morphologies", *args.morphologies, "--chunk", str(args.chunk),
+               "--ref-count", "0", "--out", out, "--keep-plans"]
+        env = dict(os.environ, PYTHONPATH=os.path.abspath(tree))
+        p = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        print(p.stdout, end="", flush=True)
+        if p.returncode:
+            raise RuntimeError(f"before: exit {p.returncode}\n{p.stderr[-3000:]}")
+        with open(out) as f:
+            return json.load(f)
+
+
+def _agreement(now: dict, before: dict) -> dict:
+    """Per (morphology/dtype, batch): plans (first 4096) whose status differs, the differing
+    (before, now) status pairs, and max |log_p difference|."""
+    out = {}
+    for key, rows in now.items():
+        for r, b in zip(rows, before.get(key, [])):
+            if "plans" not in r or "plans" not in b:
+                continue
+            sa, sb = np.array(b["plans"]["status"]), np.array(r["plans"]["status"])
+            la, lb = np.array(b["plans"]["log_p"]), np.array(r["plans"]["log_p"])
+            diff = sa != sb
+            out[f"{key}/{r['batch']}"] = dict(
+                n=int(len(sa)), status_differs=int(diff.sum()),
+                pairs=sorted({f"{x}->{y}" for x, y in zip(sa[diff].tolist(), sb[diff].tolist())}),
+                max_abs_log_p_diff=float(np.max(np.abs(la - lb))))
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 10000, 100000])
@@ -107,7 +161,12 @@ def main(argv=None):
     ap.add_argument("--ref-count", type=int, default=200)
     ap.add_argument("--chunk", type=int, default=100000)
     ap.add_argument("--out", default="results/bench/tension.json")
+    ap.add_argument("--compact", choices=["auto", "on", "off"], default="auto",
+                    help="lane compaction of this tree's planner (solve_tensions(compact=...))")
+    ap.add_argument("--before", default=None, help="source tree of an earlier rbmc revision to measure too")
+    ap.add_argument("--keep-plans", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    load_start = os.getloadavg()
     if "float64" in args.dtypes:
         jax.config.update("jax_enable_x64", True)  # the benchmark's choice, not the library's
     rng = np.random.default_rng(0)
@@ -124,26 +183,53 @@ def main(argv=None):
         for dt in args.dtypes:
             rows = []
             for size in args.sizes:
-                r = bench_jax(inst, np.dtype(dt), size, args.chunk, boom)
+                keep = {} if (args.keep_plans or args.before) else None
+                r = bench_jax(inst, np.dtype(dt), size, args.chunk, boom, args.compact, keep)
+                if keep is not None:
+                    r["plans"] = keep
                 rows.append(r)
                 print(f"jax {morph:5s} {dt} batch {size:>8d}: compile {r['compile_s']:.1f} s, "
                       f"{r['solves_per_s']:.3g} solves/s ({r['optimal_share']:.3f} optimal)",
                       flush=True)
             result["jax"][f"{morph}/{dt}"] = rows
-        ref = bench_reference(inst, args.ref_count, boom)
-        result["reference"][morph] = ref
-        print(f"reference {morph}: {ref['s_per_solve'] * 1e3:.2f} ms/solve", flush=True)
-    result["paper_baseline"] = bench_paper_baseline(inst, args.ref_count)
-    print(f"paper baseline (cvxpy log_normcdf DPP, Clarabel): "
-          f"{result['paper_baseline']['s_per_solve'] * 1e3:.2f} ms/solve")
-    best = max(r["solves_per_s"] for rows in result["jax"].values() for r in rows)
-    result["headline"] = dict(best_jax_solves_per_s=best,
-                              speedup_vs_paper_baseline=best * result["paper_baseline"]["s_per_solve"])
-    print(f"headline: {best:.3g} solves/s, {result['headline']['speedup_vs_paper_baseline']:.0f}x "
-          "the paper-style cvxpy re-solve")
-    from rbmc.results.provenance import provenance
+        if args.ref_count > 0:
+            ref = bench_reference(inst, args.ref_count, boom)
+            result["reference"][morph] = ref
+            print(f"reference {morph}: {ref['s_per_solve'] * 1e3:.2f} ms/solve", flush=True)
+    result["compact"] = args.compact
+    if args.before:
+        print(f"== before: {args.before}", flush=True)
+        before = _run_before(args, args.before)
+        result["before"] = before["jax"]
+        result["before_tree"] = os.path.basename(os.path.abspath(args.before))
+        result["agreement"] = _agreement(result["jax"], before["jax"])
+        for key, rows in result["jax"].items():
+            for r, b in zip(rows, before["jax"].get(key, [])):
+                print(f"{key} batch {r['batch']:>8d}: {b['solves_per_s']:.3g} -> {r['solves_per_s']:.3g} solves/s "
+                      f"(x{r['solves_per_s'] / b['solves_per_s']:.2f})", flush=True)
+        for key, a in result["agreement"].items():
+            print(f"agreement {key}: {a['status_differs']}/{a['n']} statuses differ {a['pairs']}, "
+                  f"max |d log_p| {a['max_abs_log_p_diff']:.2g}", flush=True)
+    if args.ref_count > 0:
+        result["paper_baseline"] = bench_paper_baseline(inst, args.ref_count)
+        print(f"paper baseline (cvxpy log_normcdf DPP, Clarabel): "
+              f"{result['paper_baseline']['s_per_solve'] * 1e3:.2f} ms/solve")
+        best = max(r["solves_per_s"] for rows in result["jax"].values() for r in rows)
+        result["headline"] = dict(best_jax_solves_per_s=best,
+                                  speedup_vs_paper_baseline=best * result["paper_baseline"]["s_per_solve"])
+        print(f"headline: {best:.3g} solves/s, {result['headline']['speedup_vs_paper_baseline']:.0f}x "
+              "the paper-style cvxpy re-solve")
+    result["load_avg"] = dict(start=load_start, end=os.getloadavg())
+    if not args.keep_plans:  # the plans only serve the agreement above
+        for rows in list(result["jax"].values()) + list(result.get("before", {}).values()):
+            for r in rows:
+                r.pop("plans", None)
+    try:
+        from rbmc.results.provenance import provenance
 
-    result = {"provenance": provenance(), **result}
+        result = {"provenance": provenance(), **result}
+    except ImportError:  # an older tree (the --before child)
+        pass
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     with open(args.out, "w") as f:
         json.dump(result, f, indent=1)

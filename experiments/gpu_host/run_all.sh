@@ -19,7 +19,9 @@ if want wrench; then
   step 90 python3 experiments/bench_wrench.py --sizes 1e5 3e5 1e6 --dtypes float32 float64
   cp results/bench/wrench-*.json "$out/" 2>/dev/null
 fi
-want tension && step 200 python3 experiments/bench_tension.py --sizes 1000 10000 100000 1000000 --chunk 1000000 --ref-count 100 --out "$out/tension-gpu.json"
+# tension: this tree (lane compaction, auto on the GPU) against .before's planner in one run, if carried
+want tension && step 500 python3 experiments/bench_tension.py --sizes 1000 10000 100000 1000000 --chunk 1000000 --ref-count 100 \
+  "${before[@]}" --out "$out/tension-gpu.json"
 want mc && step 300 python3 experiments/bench_mc.py --trials-total 1e6 --cache-dir "$cache" "${before[@]}" \
   --set evaluation.chunk_size=262144 --out "$out/mc-gpu.json"
 want grid && step 300 python3 experiments/bench_grid.py --stances runs/grid/stance-cache "${before[@]}" \
