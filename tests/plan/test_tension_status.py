@@ -86,3 +86,28 @@ def test_worst_status_ranks_near_optimal_just_above_optimal():
                          [S.INFEASIBLE, S.NEAR_OPTIMAL], [S.NEAR_OPTIMAL, S.NEAR_OPTIMAL], [S.DEGENERATE, S.UNDECIDED]])
     assert np.asarray(worst_status(steps)).tolist() == [S.OPTIMAL, S.NEAR_OPTIMAL, S.MAX_ITERATIONS, S.INFEASIBLE,
                                                         S.NEAR_OPTIMAL, S.DEGENERATE]
+
+
+@pytest.mark.parametrize("boom", [False, True], ids=["cables", "booms"])
+def test_compaction_gives_the_uncompacted_plans(boom, monkeypatch):
+    # Small stages, so that a 600-instance batch is re-packed into 600, 75 and 16 lanes.
+    from rbmc.plan.tension import solver
+
+    monkeypatch.setattr(solver, "COMPACT_MIN_LANES", 16)
+    assert solver._stage_sizes(600) == [600, 75, 16]
+    c = instances(31 + boom, 600, boom, n_detached_max=2)
+    args = [jnp.asarray(c[k]) for k in ("G", "w", "upper", "mu", "sigma")]
+    sh = jnp.asarray(c["shoulder"]) if boom else None
+    plans = [jax.device_get(jax.jit(lambda G, w, u, m, s, sh: solve_tensions(
+        G, w, u, m, s, sh, chunk_size=None, compact=flag))(*args, sh)) for flag in (False, True)]
+    a, b = plans
+    np.testing.assert_array_equal(a.feasible, b.feasible)
+    f = a.feasible
+    assert np.max(np.abs(a.log_p[f] - b.log_p[f])) <= 1e-8
+    # Every instance takes the same iterations; only rounding (other lane counts, other XLA
+    # kernels) may move an instance across its convergence test, between the three phase-2 labels.
+    same = a.status == b.status
+    assert np.mean(same) >= 0.99
+    short = [TensionStatus.OPTIMAL, TensionStatus.NEAR_OPTIMAL, TensionStatus.MAX_ITERATIONS]
+    assert np.all(np.isin(a.status[~same], short) & np.isin(b.status[~same], short))
+    np.testing.assert_allclose(b.margin, a.margin, atol=1e-9)
