@@ -396,6 +396,56 @@ def fig7_table(r: Results) -> str:
     return "\n".join(lines) + "\n"
 
 
+# --- robust vs optimal (issue 19) -------------------------------------------------------------
+
+ROBUST = "results/paper/robust.json"
+FIG6_ROBUST = "results/paper/fig6-robust.json"
+
+
+def robust_table(r: Results) -> str:
+    """Held-out success and geometric failure %, optimal vs robust, per (variant, morphology,
+    task), with 95 % Wilson intervals; whether robust's interval lies above optimal's."""
+    m = r.mark(ROBUST)
+    lines = [f"| variant | morphology / task | optimal success % [95 % CI]{m} | robust success % [95 % CI] | "
+             "geometric failure %, optimal / robust | robust above optimal |", "|---|---|---|---|---|---|"]
+    for name, v in r.get(ROBUST, "variants").items():
+        for row in v["comparison"]:
+            o, b = row["optimal"], row["robust"]
+            lines.append(f"| {name} | {row['morphology']} {FIG7_FAMILY[row['family']]} | {_rate_ci(o)} | {_rate_ci(b)} | "
+                         f"{_p1(o['geometric_failure']['rate'])} / {_p1(b['geometric_failure']['rate'])} | "
+                         f"{'yes' if row['robust_above'] else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
+def robust_cost_table(r: Results) -> str:
+    """Seconds per robust stance (20 sites, K = top_k) per variant: top-K search, selection, total,
+    median and max, and the selection trials, with the machine each part ran on."""
+    m = r.mark(ROBUST)
+    lines = [f"| variant | stances | top-K search s, median / max{m} | selection s, median / max | "
+             "total s, median / max | selection trials, median / max | machine |", "|---|---|---|---|---|---|---|"]
+    top = r(ROBUST)
+    for name, v in r.get(ROBUST, "variants").items():
+        c = v["cost"]
+        mach = v.get("machine") or top.get("machine") or {}
+        where = f"{mach.get('device', '?')}, {mach.get('cpus', '?')} cores, load {mach.get('load_average', ['?'])[0]}"
+        cell = lambda k, f=sig: f"{f(c[k]['median'])} / {f(c[k]['max'])}" if c[k]["median"] is not None else "-"  # noqa: E731
+        lines.append(f"| {name} | {c['stances']} | {cell('candidates_s')} | {cell('selection_s')} | {cell('total_s')} | "
+                     f"{cell('trials', lambda x: str(int(x)))} | {where} |")
+    return "\n".join(lines) + "\n"
+
+
+def fig6_robust_table(r: Results) -> str:
+    """Cone-checked workspace volumes (m^3, mean over the caves) of naive, optimal, optimal and
+    robust with the pose-confidence cone margin, and in how many caves robust >= naive."""
+    m = r.mark(FIG6_ROBUST)
+    lines = [f"| morphology | naive{m} | optimal | optimal + margin | robust + margin | robust + margin >= naive |",
+             "|---|---|---|---|---|---|"]
+    for morph, s in r.get(FIG6_ROBUST, "summary").items():
+        lines.append(f"| {morph} | {s['naive_m3']:.0f} | {s['optimal_m3']:.0f} | {s['optimal_margin_m3']:.0f} | "
+                     f"{s['robust_margin_m3']:.0f} | {s['robust_at_least_naive']} of {s['caves']} caves |")
+    return "\n".join(lines) + "\n"
+
+
 def _group_name(key: str) -> str:
     """'cable/pick_and_place' -> 'cable pick-and-place'."""
     morph, family = key.split("/")
@@ -674,6 +724,9 @@ TABLES: dict[str, Callable[[Results], str]] = {
     "geometry": geometry_table,
     "reliability": reliability_table,
     "physics": physics_table,
+    "robust": robust_table,
+    "robust-cost": robust_cost_table,
+    "fig6-robust": fig6_robust_table,
 }
 
 

@@ -421,7 +421,7 @@ def _use_compaction(compact, chunk_size, B: int) -> bool:
 
 
 def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: int = 40,
-                   max_iter_phase2: int = 60, chunk_size="auto", compact="auto") -> TensionPlan:
+                   max_iter_phase2: int = 60, chunk_size="auto", compact=False) -> TensionPlan:
     """Tensions maximising P(no grasp fails) for a fixed stance: paper eq. 10-12, batched.
 
     Main arguments (batch axes `...` broadcast; all world frame, SI units):
@@ -449,9 +449,11 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
             convergence threshold may differ).
         compact: lane compaction (`_compacted_loop`: unfinished instances are re-packed every
             COMPACT_BUDGET iterations, so the loop's work follows the unfinished instances, not
-            the slowest one): True, False, or "auto" (default: on accelerators for whole-batch
-            solves of at least COMPACT_MIN_BATCH instances; never on the CPU, whose blocks of
-            `chunk_size` already stop at their own slowest instance). Every instance takes the
+            the slowest one): True, False (the default), or "auto" (on accelerators for
+            whole-batch solves of at least COMPACT_MIN_BATCH instances; never on the CPU, whose
+            blocks of `chunk_size` already stop at their own slowest instance). Off by default
+            until it is measured on a GPU: boom plans then agree with the uncompacted ones only
+            to rounding, which on the CPU moved some float32 tensions by up to 3.9 N. Every instance takes the
             same iterations either way; results agree to rounding. Overrides `chunk_size`.
 
     Returns:
@@ -477,7 +479,7 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
     return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), plan)
 
 
-def wrench_feasible(G, w, upper, shoulder=None, *, max_iter: int = 40, chunk_size="auto", compact="auto"):
+def wrench_feasible(G, w, upper, shoulder=None, *, max_iter: int = 40, chunk_size="auto", compact=False):
     """Phase 1 only: (feasible (...) bool, margin (...) N/Nm) for cables (shoulder None) or booms.
 
     margin is the largest uniform slack m, N, such that some t with G t + [0; tau] = w satisfies
@@ -508,7 +510,7 @@ def wrench_feasible(G, w, upper, shoulder=None, *, max_iter: int = 40, chunk_siz
     return feasible.reshape(batch), margin.reshape(batch)
 
 
-def boom_wrench_feasible(G, w, upper, shoulder, *, max_iter: int = 40, chunk_size="auto", compact="auto"):
+def boom_wrench_feasible(G, w, upper, shoulder, *, max_iter: int = 40, chunk_size="auto", compact=False):
     """Geometric check for booms: `wrench_feasible` with the torque ball |tau| <= shoulder."""
     if shoulder is None:
         raise InputError("shoulder: required for booms (use wrench_feasible for cables)")
