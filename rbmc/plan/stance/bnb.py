@@ -29,6 +29,15 @@ the bounds tighten where the search is. The search stops only when no item can b
 incumbent by more than ``eps`` (relative); on the time limit the bound reported is the best bound
 of the items still on the stack.
 
+LP phase (large instances only: more than ``lp_space`` assignments before site clashes; the
+benchmark's 50-site caves have ~1e11, the 30-site ones ~1e9, Fig. 7's 20-site ones ~1e7, so what
+smaller instances return is untouched by it). First, LP dives (``lpbound.dive``) over the starting
+pool, each polished by the local search, for incumbents: the local search alone is ~25 % below the
+optimum at 50 sites, where the depth-first search may take long to find better. Then the items on
+the stack at ``lp_depths`` are bounded by the LP over the pool (``lpbound.CutLP``; those at or below
+the target are dropped), and every item's bound caps its extensions' bounds, so that a time-limited
+search reports the LP's bound of its open subtrees instead of the one-cut bound (~2x looser there).
+
 Top-K (``top_k`` > 1 or ``top_gap``): the search keeps the ``top_k`` best distinct assignments
 found and prunes against the K-th best of them (or against best - top_gap |best| when that is
 higher), not against the best, so on completion every assignment missing from the list has a
@@ -47,6 +56,8 @@ import numpy as np
 
 from rbmc.plan.stance.cuts import exact_metric, stance_facets
 from rbmc.plan.stance.deadline import Deadline, TimeUp
+from rbmc.plan.stance.heuristic import local_search
+from rbmc.plan.stance.lpbound import CutLP, dive
 from rbmc.plan.stance.problem import StanceProblem
 from rbmc.plan.stance.solve import MIP_REL_GAP
 
@@ -150,7 +161,8 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
                      deadline: Deadline | None = None, eps: float = MIP_REL_GAP / 2,
                      stops=(2, 4, 6), warm_stops=(6,), h1: int = 12, hot_size: int = 96, warm: int = 256,
                      hot_every: int = 16, chunk: int = 64, max_elems: int = 1 << 22, pin: bool = True,
-                     top_k: int = 1, top_gap: float | None = None) -> BnbResult:
+                     top_k: int = 1, top_gap: float | None = None, lp_space: float = 1e10,
+                     lp_depths=(0, 2), dives: int = 16) -> BnbResult:
     """Exact search (module docstring). ``incumbents``: (pairs, metric) from the local search.
 
     stops: depths at which items are pushed on the stack; warm_stops: those of them where they are
@@ -163,7 +175,10 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
     level of an expansion and every filter block and leaf batch; on expiry the items in hand go
     back to the open set, so the reported bound stays valid.
     top_k (>= 1), top_gap (relative, >= 0, or None): the top-K list (module docstring); the
-    bound and gap reported stay those of the best assignment."""
+    bound and gap reported stay those of the best assignment.
+    lp_space: the LP phase (module docstring) runs when the number of assignments ignoring site
+    clashes (the product of the booms' candidate counts) exceeds it (0: always, inf: never);
+    lp_depths: the stack depths whose items it bounds by the LP; dives: LP dives for incumbents."""
     t0 = time.perf_counter()
     if deadline is None:
         deadline = Deadline(math.inf if time_limit is None else time_limit)
@@ -223,7 +238,9 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
     cands = [np.flatnonzero(boom_of == b) for b in order]
     csite = [site_of[c] for c in cands]
     stops = sorted({s for s in stops if 0 < s < nb} | {nb})
-    st = {"nodes": 0, "leaves": 0, "tuples": 0, "exp": 0}
+    st = {"nodes": 0, "leaves": 0, "tuples": 0, "exp": 0, "lp": 0, "lp_pruned": 0}
+    space = float(np.sum(np.log([c.size for c in cands])))
+    lp = CutLP(prob) if space > math.log(max(lp_space, 1.0)) or lp_space <= 0 else None
     hot = {"H": None, "hits": np.zeros(0), "q": -1}
 
     def target():
@@ -297,7 +314,7 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
     def use_warm(d):
         return warm and d < nb and pool.r.size + pool.pending > warm
 
-    def full_filter(ids, d, used=None, part=None):
+    def full_filter(ids, d, used=None, part=None, pb=None):
         """Filter items ids (N, d) against the warm set (all of the pool at the leaves, or while
         the pool is no larger than the warm set). ``part`` (P, root, d0): the items extend the
         rows root (N,) of P, the warm-set sums of their first d0 booms (from ``expand``)."""
@@ -323,6 +340,8 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
                     used[np.arange(ids.shape[0])[:, None], site_of[ids]] = True
                 vals += used_tail(used, hot["full_t2"], d)
         b = np.min(vals, axis=-1)
+        if pb is not None:
+            b = np.minimum(b, pb)
         keep = b > target()
         if np.any(~keep):
             am = np.argmin(vals[~keep], axis=-1)
@@ -336,9 +355,10 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
         o = np.argsort(-b, kind="stable")
         return ids[o], b[o]
 
-    def expand(ids, d, d2):
+    def expand(ids, d, d2, pb=None):
         """Extend partial assignments ids (N, d) over levels d..d2-1 with the hot filter (a small
-        first subset of h1 cuts, then the rest on the survivors), then the full pool filter at d2."""
+        first subset of h1 cuts, then the rest on the survivors), then the full pool filter at d2.
+        pb (N,) or None: the items' own bounds, which then cap their extensions' bounds."""
         H, lev, t2 = hot["H"], hot["lev"], hot["t2"]
         Vc, Mf, Dl = hot["fold"]
         N = ids.shape[0]
@@ -390,6 +410,8 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
                 if ti.size == 0:
                     return np.zeros((0, d2), np.int64), np.zeros(0)
             used = used[ti]
+            if pb is not None:
+                pb = pb[ti]
             if l + 1 < d2:
                 # place site e = cs[si] at level l: add its coefficients, drop level l+1's
                 # relaxation term (it is placed next) and the later levels' loss of site e
@@ -400,7 +422,9 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
             if part is not None:
                 part[1] = part[1][ti]
         if d2 == nb or d2 in warm_stops:
-            return full_filter(ids, d2, used, part)
+            return full_filter(ids, d2, used, part, pb)
+        if pb is not None:
+            v = np.minimum(v, pb)
         o = np.argsort(-v, kind="stable")  # the hot set's bound
         return ids[o], v[o]
 
@@ -420,6 +444,57 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
                 thr = lb
         pool.add_stance(f, ceiling=ceiling)
 
+    def score(pairs):
+        """Exact metric of a full assignment (pair per boom); its exit facets join the pool."""
+        f = stance_facets(prob, pairs)
+        metric = exact_metric(prob, pairs) if f.degenerate else float(np.min(f.extent))
+        pool.add_stance(f)
+        return metric
+
+    def lp_dives():
+        """Incumbents from LP dives, each polished by the local search (``lpbound.dive``)."""
+        nonlocal best, lb, found_by, thr
+        rng = np.random.default_rng(0)
+        seen = set()
+        for i in range(dives):
+            if deadline.expired("bnb"):
+                return
+            pool.flush()
+            lp.sync(pool.CT, pool.r)
+            start = dive(lp, rng if i else None)
+            if start is None or tuple(start) in seen:
+                continue
+            seen.add(tuple(start))
+            st["dives"] = st.get("dives", 0) + 1
+            score(start)
+            pairs, _, _ = local_search(prob, start, deadline=deadline)
+            if tuple(pairs) in seen and i:
+                continue
+            seen.add(tuple(pairs))
+            metric = score(pairs)
+            admit(pairs, metric)
+            if metric > lb:
+                best, lb, found_by = pairs, metric, "search"
+                if plain:
+                    thr = lb
+        pool.flush()
+
+    def lp_filter(ids, bnds):
+        """LP bounds of items ids (N, d): items at or below the target go, the others keep the
+        smaller of their bound and the LP's."""
+        pool.flush()
+        lp.sync(pool.CT, pool.r)
+        bnds = bnds.copy()
+        for i in range(ids.shape[0]):
+            deadline.check("bnb")
+            bnds[i] = min(bnds[i], lp.bound(ids[i]))
+            st["lp"] += 1
+        keep = bnds > target()
+        st["lp_pruned"] += int(np.count_nonzero(~keep))
+        return ids[keep], bnds[keep]
+
+    if lp is not None:
+        lp_dives()
     refresh_hot()
     stack = [(np.zeros((1, 0), np.int64), np.array([_INF]), 0)]
     timed_out = False
@@ -435,13 +510,22 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
         if ids.shape[0] > chunk:
             stack.append((ids[chunk:], bnds[chunk:], d))
             ids, bnds = ids[:chunk], bnds[:chunk]
+        if lp is not None and d in lp_depths:
+            try:
+                ids, bnds = lp_filter(ids, bnds)
+            except TimeUp:
+                stack.append((ids, bnds, d))
+                timed_out = True
+                break
+            if ids.shape[0] == 0:
+                continue
         st["exp"] += 1
         st["nodes"] += ids.shape[0]
         if st["exp"] % hot_every == 0 or pool.size - hot["q"] > 64:
             refresh_hot()
         d2 = next(s for s in stops if s > d)
         try:
-            nids, nb_ = expand(ids, d, d2)
+            nids, nb_ = expand(ids, d, d2, bnds if lp is not None else None)
         except TimeUp:  # the items in hand stay open with their bounds
             stack.append((ids, bnds, d))
             timed_out = True
