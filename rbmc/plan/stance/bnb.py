@@ -31,8 +31,8 @@ of the items still on the stack.
 
 LP phase (large instances only: more than ``lp_space`` assignments before site clashes; the
 benchmark's 50-site caves have ~1e11, the 30-site ones ~1e9, Fig. 7's 20-site ones ~1e7, so what
-smaller instances return is untouched by it). First, LP dives (``lpbound.dive``) over the starting
-pool, each polished by the local search, for incumbents: the local search alone is ~25 % below the
+smaller instances return is untouched by it). First, LP dives (``lpbound.dive``) over the growing
+pool, the best few polished by the local search, for incumbents: the local search alone is ~25 % below the
 optimum at 50 sites, where the depth-first search may take long to find better. Then the items on
 the stack at ``lp_depths`` are bounded by the LP over the pool (``lpbound.CutLP``; those at or below
 the target are dropped), and every item's bound caps its extensions' bounds, so that a time-limited
@@ -162,7 +162,7 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
                      stops=(2, 4, 6), warm_stops=(6,), h1: int = 12, hot_size: int = 96, warm: int = 256,
                      hot_every: int = 16, chunk: int = 64, max_elems: int = 1 << 22, pin: bool = True,
                      top_k: int = 1, top_gap: float | None = None, lp_space: float = 1e10,
-                     lp_depths=(0, 2), dives: int = 16) -> BnbResult:
+                     lp_depths=(0, 2), dives: int = 16, polish: int = 3) -> BnbResult:
     """Exact search (module docstring). ``incumbents``: (pairs, metric) from the local search.
 
     stops: depths at which items are pushed on the stack; warm_stops: those of them where they are
@@ -178,7 +178,8 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
     bound and gap reported stay those of the best assignment.
     lp_space: the LP phase (module docstring) runs when the number of assignments ignoring site
     clashes (the product of the booms' candidate counts) exceeds it (0: always, inf: never);
-    lp_depths: the stack depths whose items it bounds by the LP; dives: LP dives for incumbents."""
+    lp_depths: the stack depths whose items it bounds by the LP; dives, polish: LP dives for
+    incumbents, and how many of the best dives' stances the local search polishes."""
     t0 = time.perf_counter()
     if deadline is None:
         deadline = Deadline(math.inf if time_limit is None else time_limit)
@@ -340,9 +341,8 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
                     used[np.arange(ids.shape[0])[:, None], site_of[ids]] = True
                 vals += used_tail(used, hot["full_t2"], d)
         b = np.min(vals, axis=-1)
-        if pb is not None:
-            b = np.minimum(b, pb)
-        keep = b > target()
+        cap = b if pb is None else np.minimum(b, pb)
+        keep = cap > target()
         if np.any(~keep):
             am = np.argmin(vals[~keep], axis=-1)
             if W is not None:
@@ -351,9 +351,9 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
             if h.size < pool.r.size:
                 h = np.r_[h, np.zeros(pool.r.size - h.size)]
             hot["hits"] = h + np.bincount(am, minlength=h.size)
-        ids, b = ids[keep], b[keep]
-        o = np.argsort(-b, kind="stable")
-        return ids[o], b[o]
+        ids, b, cap = ids[keep], b[keep], cap[keep]
+        o = np.argsort(-b, kind="stable")  # the order by the items' own bounds, the bound capped
+        return ids[o], cap[o]
 
     def expand(ids, d, d2, pb=None):
         """Extend partial assignments ids (N, d) over levels d..d2-1 with the hot filter (a small
@@ -423,10 +423,8 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
                 part[1] = part[1][ti]
         if d2 == nb or d2 in warm_stops:
             return full_filter(ids, d2, used, part, pb)
-        if pb is not None:
-            v = np.minimum(v, pb)
-        o = np.argsort(-v, kind="stable")  # the hot set's bound
-        return ids[o], v[o]
+        o = np.argsort(-v, kind="stable")  # the hot set's bound (capped by the parents' when given)
+        return ids[o], (v if pb is None else np.minimum(v, pb))[o]
 
     def score_leaf(ids, ceiling):
         nonlocal best, lb, found_by, thr
@@ -452,26 +450,28 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
         return metric
 
     def lp_dives():
-        """Incumbents from LP dives, each polished by the local search (``lpbound.dive``)."""
+        """Incumbents from ``dives`` LP dives (``lpbound.dive``): each dive's stance is scored (its
+        exit facets join the pool, and the next dive's LP), the ``polish`` best are then polished
+        by the local search (the expensive part: ~0.1 s a climb at 50 sites and one pose)."""
         nonlocal best, lb, found_by, thr
         rng = np.random.default_rng(0)
-        seen = set()
+        found = {}
         for i in range(dives):
             if deadline.expired("bnb"):
                 return
             pool.flush()
             lp.sync(pool.CT, pool.r)
             start = dive(lp, rng if i else None)
-            if start is None or tuple(start) in seen:
+            if start is None or tuple(start) in found:
                 continue
-            seen.add(tuple(start))
-            st["dives"] = st.get("dives", 0) + 1
-            score(start)
+            found[tuple(start)] = (score(start), start)
+        st["dives"] = len(found)
+        for metric, start in sorted(found.values(), key=lambda ms: -ms[0])[:polish]:
+            if deadline.expired("bnb"):
+                break
             pairs, _, _ = local_search(prob, start, deadline=deadline)
-            if tuple(pairs) in seen and i:
-                continue
-            seen.add(tuple(pairs))
-            metric = score(pairs)
+            if tuple(pairs) != tuple(start):
+                metric = score(pairs)
             admit(pairs, metric)
             if metric > lb:
                 best, lb, found_by = pairs, metric, "search"
