@@ -30,10 +30,11 @@ incumbent by more than ``eps`` (relative); on the time limit the bound reported 
 of the items still on the stack.
 
 LP phase (large instances only: more than ``lp_space`` assignments before site clashes; the
-benchmark's 50-site caves have ~1e11, the 30-site ones ~1e9, Fig. 7's 20-site ones ~1e7, so what
+benchmark's 50-site caves have 1e10-1e11, the 30-site ones ~1e9, the 20-site ones ~1e7, so what
 smaller instances return is untouched by it). First, LP dives (``lpbound.dive``) over the growing
-pool, the best few polished by the local search, for incumbents: the local search alone is ~25 % below the
-optimum at 50 sites, where the depth-first search may take long to find better. Then the items on
+pool, the best polished by the local search (a fixed evaluation budget), for incumbents: the local
+search alone is ~25 % below the optimum at 50 sites, where the depth-first search may take long to
+find better. Then the items on
 the stack at ``lp_depths`` are bounded by the LP over the pool (``lpbound.CutLP``; those at or below
 the target are dropped), and every item's bound caps its extensions' bounds, so that a time-limited
 search reports the LP's bound of its open subtrees instead of the one-cut bound (~2x looser there).
@@ -162,7 +163,7 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
                      stops=(2, 4, 6), warm_stops=(6,), h1: int = 12, hot_size: int = 96, warm: int = 256,
                      hot_every: int = 16, chunk: int = 64, max_elems: int = 1 << 22, pin: bool = True,
                      top_k: int = 1, top_gap: float | None = None, lp_space: float = 1e10,
-                     lp_depths=(0, 2), dives: int = 16, polish: int = 3) -> BnbResult:
+                     lp_depths=(0, 2), dives: int = 16, polish: int = 20_000) -> BnbResult:
     """Exact search (module docstring). ``incumbents``: (pairs, metric) from the local search.
 
     stops: depths at which items are pushed on the stack; warm_stops: those of them where they are
@@ -178,8 +179,8 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
     bound and gap reported stay those of the best assignment.
     lp_space: the LP phase (module docstring) runs when the number of assignments ignoring site
     clashes (the product of the booms' candidate counts) exceeds it (0: always, inf: never);
-    lp_depths: the stack depths whose items it bounds by the LP; dives, polish: LP dives for
-    incumbents, and how many of the best dives' stances the local search polishes."""
+    lp_depths: the stack depths whose items it bounds by the LP; dives: LP dives for incumbents;
+    polish: the local search's budget for them, in stance evaluations times poses."""
     t0 = time.perf_counter()
     if deadline is None:
         deadline = Deadline(math.inf if time_limit is None else time_limit)
@@ -451,8 +452,9 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
 
     def lp_dives():
         """Incumbents from ``dives`` LP dives (``lpbound.dive``): each dive's stance is scored (its
-        exit facets join the pool, and the next dive's LP), the ``polish`` best are then polished
-        by the local search (the expensive part: ~0.1 s a climb at 50 sites and one pose)."""
+        exit facets join the pool, and the next dive's LP), then the best are polished by the local
+        search, best first, while its evaluations times the poses stay within ``polish`` (a
+        deterministic budget: ~16 climbs at 50 sites and one pose, ~4 at four poses)."""
         nonlocal best, lb, found_by, thr
         rng = np.random.default_rng(0)
         found = {}
@@ -466,10 +468,12 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
                 continue
             found[tuple(start)] = (score(start), start)
         st["dives"] = len(found)
-        for metric, start in sorted(found.values(), key=lambda ms: -ms[0])[:polish]:
-            if deadline.expired("bnb"):
+        spent = 0
+        for metric, start in sorted(found.values(), key=lambda ms: -ms[0]):
+            if deadline.expired("bnb") or spent >= polish:
                 break
-            pairs, _, _ = local_search(prob, start, deadline=deadline)
+            pairs, _, evals = local_search(prob, start, deadline=deadline)
+            spent += evals * prob.n_poses
             if tuple(pairs) != tuple(start):
                 metric = score(pairs)
             admit(pairs, metric)
