@@ -155,13 +155,23 @@ def resolve_workers(workers: int | str, n_jobs: int) -> int:
     return max(1, min(int(workers), n_jobs))
 
 
-def _worker_init() -> None:
+def _worker_init(compilation_cache: str | None = None) -> None:
+    """A planning worker's entry: CPU only, the parent's persistent compilation cache (its folder,
+    or None when the parent has none: the entry point's choice, made once), and exit with the
+    parent."""
     import jax
 
     # The planner's few array ops run on the CPU: on a GPU machine every worker would otherwise
     # start a CUDA backend and preallocate 75 % of the GPU's memory (JAX's default), which the
     # evaluating parent holds already. (A worker is a process of its own: this is its entry.)
     jax.config.update("jax_platforms", "cpu")
+    # The robust planner's selection compiles the evaluator's stage programs in every worker: with
+    # the parent's cache a worker loads what an earlier pool (an earlier run or variant) compiled.
+    if compilation_cache is not None:
+        from rbmc.mc.programs import enable_compilation_cache
+
+        os.environ["RBMC_JAX_CACHE"] = compilation_cache
+        enable_compilation_cache()
     # A parent killed outright (SIGKILL) never closes the pool: without this an idle worker would
     # wait for work forever, holding its memory. Once the parent is gone the worker's parent pid
     # changes (reparented), and the worker exits.
@@ -240,7 +250,10 @@ class StancePlanner:
         self._broken = False  # a worker died: the pool takes no more jobs, the rest is planned here
         if self.workers > 1:
             ctx = multiprocessing.get_context("spawn")
-            self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_worker_init)
+            import jax
+
+            self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_worker_init,
+                                                initargs=(jax.config.jax_compilation_cache_dir,))
             self._submit_all()
 
     def _read_cached(self) -> None:

@@ -130,3 +130,24 @@ def test_a_cave_that_cannot_be_built_fails_only_its_cell(tmp_path, monkeypatch):
         rec = read_parquet(str(tmp_path / "r/cells" / cell / "records.parquet"))
         assert rec["outcome"].size == 2 * 20 and np.any(rec["outcome"] != StaticOutcome.NOT_EVALUATED)
     assert not (tmp_path / "r/cells/cell-0001/checksums.json").exists()  # unsealed: a re-run redoes it
+
+
+def _worker_cache_setting() -> tuple:
+    import jax
+
+    return jax.config.jax_compilation_cache_dir, os.environ.get("RBMC_JAX_CACHE")
+
+
+def test_workers_follow_the_parents_persistent_compilation_cache(tmp_path, monkeypatch):
+    """A worker uses the parent's persistent compilation cache (so a robust plan's selection
+    loads what an earlier pool compiled), and none when the parent has none."""
+    import concurrent.futures as cf
+    import multiprocessing
+
+    monkeypatch.delenv("RBMC_JAX_CACHE", raising=False)
+    monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
+    ctx = multiprocessing.get_context("spawn")
+    for parent in (str(tmp_path / "jax-cache"), None):
+        with cf.ProcessPoolExecutor(1, mp_context=ctx, initializer=planning._worker_init, initargs=(parent,)) as pool:
+            folder, env = pool.submit(_worker_cache_setting).result()
+        assert folder == parent and env == parent

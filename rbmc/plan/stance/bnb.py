@@ -29,7 +29,7 @@ the bounds tighten where the search is. The search stops only when no item can b
 incumbent by more than ``eps`` (relative); on the time limit the bound reported is the best bound
 of the items still on the stack.
 
-LP phase (large instances only: more than ``lp_space`` assignments before site clashes; the
+LP phase (large one-pose instances only: more than ``lp_space`` assignments before site clashes; the
 benchmark's 50-site caves have 1e10-1e11, the 30-site ones ~1e9, the 20-site ones ~1e7, so what
 smaller instances return is untouched by it). First, LP dives (``lpbound.dive``) over the growing
 pool, the best polished by the local search (a fixed evaluation budget), for incumbents: the local
@@ -177,8 +177,9 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
     back to the open set, so the reported bound stays valid.
     top_k (>= 1), top_gap (relative, >= 0, or None): the top-K list (module docstring); the
     bound and gap reported stay those of the best assignment.
-    lp_space: the LP phase (module docstring) runs when the number of assignments ignoring site
-    clashes (the product of the booms' candidate counts) exceeds it (0: always, inf: never);
+    lp_space: the LP phase (module docstring) runs for a one-pose task when the number of
+    assignments ignoring site clashes (the product of the booms' candidate counts) exceeds it
+    (0: always, for any task; inf: never);
     lp_depths: the stack depths whose items it bounds by the LP; dives: LP dives for incumbents;
     polish: the local search's budget for them, in stance evaluations times poses."""
     t0 = time.perf_counter()
@@ -242,7 +243,10 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
     stops = sorted({s for s in stops if 0 < s < nb} | {nb})
     st = {"nodes": 0, "leaves": 0, "tuples": 0, "exp": 0, "lp": 0, "lp_pruned": 0}
     space = float(np.sum(np.log([c.size for c in cands])))
-    lp = CutLP(prob) if space > math.log(max(lp_space, 1.0)) or lp_space <= 0 else None
+    # automatic for one-pose tasks only: at 50-site pick-and-place the dives and LPs cost the search
+    # more tuples than their bound saves (measured); lp_space <= 0 forces it for any task
+    one_pose = prob.n_poses == 1
+    lp = CutLP(prob) if (one_pose and space > math.log(max(lp_space, 1.0))) or lp_space <= 0 else None
     hot = {"H": None, "hits": np.zeros(0), "q": -1}
 
     def target():
