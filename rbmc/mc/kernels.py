@@ -23,7 +23,8 @@ from rbmc.models.limit_surface import pull_angle, strength
 from rbmc.models.task import sample_task_instances, standard_normal
 from rbmc.plan.tension import TensionStatus, solve_tensions
 from rbmc.plan.tension.log_phi import log_ndtr
-from rbmc.wrench import cone_cosines, contains, facets, signed_distance, unit_wrenches
+from rbmc.wrench import cone_cosines, unit_wrenches
+from rbmc.wrench.check import check
 from rbmc.vocab import StaticOutcome
 
 
@@ -152,9 +153,10 @@ def geometry(morphology: str, groups: Groups, group_index, s: Samples) -> Geomet
     mu = jnp.where(constant, t_max, mu)
     sigma = jnp.where(constant, t_max / 5.0, sigma)
     if morphology == "cable":
-        f = facets(G * upper[:, None, None, :])
-        margin = signed_distance(f, s.wrenches)
-        inside = contains(f, s.wrenches)
+        # One pass per facet (rbmc.wrench.check): ``inside`` is contains(facets(.), w) exactly;
+        # ``margin`` is signed_distance(facets(.), w) to a few ulps (bitwise where re-checked).
+        zono = check(G * upper[:, None, None, :], s.wrenches)
+        margin, inside = zono.margin, zono.inside
     else:  # booms: decided by the tension planner's phase 1 in ``tensions``
         margin = jnp.zeros(cone_ok.shape, d.dtype)
         inside = jnp.ones(cone_ok.shape, bool)

@@ -5,6 +5,7 @@ shoulder-assisted boom margin, and the small SPD solve they share with the tensi
 The zonotope functions take ``xp`` (``jax.numpy`` by default, or ``numpy``): one implementation
 for the JAX kernels and the numpy stance search."""
 
+from rbmc.wrench.check import Check as Check, check as check
 from rbmc.wrench.geometry import cone_cosines as cone_cosines, unit_wrenches as unit_wrenches
 from rbmc.wrench.rays import (
     ExitFacets as ExitFacets,
