@@ -24,7 +24,7 @@ from rbmc.models.task import sample_task_instances, standard_normal
 from rbmc.plan.tension import TensionStatus, solve_tensions
 from rbmc.plan.tension.log_phi import log_ndtr
 from rbmc.wrench import cone_cosines, unit_wrenches
-from rbmc.wrench.check import check
+from rbmc.wrench.check import check as zonotope_check
 from rbmc.vocab import StaticOutcome
 
 
@@ -155,7 +155,7 @@ def geometry(morphology: str, groups: Groups, group_index, s: Samples) -> Geomet
     if morphology == "cable":
         # One pass per facet (rbmc.wrench.check): ``inside`` is contains(facets(.), w) exactly;
         # ``margin`` is signed_distance(facets(.), w) to a few ulps (bitwise where re-checked).
-        zono = check(G * upper[:, None, None, :], s.wrenches)
+        zono = zonotope_check(G * upper[:, None, None, :], s.wrenches)
         margin, inside = zono.margin, zono.inside
     else:  # booms: decided by the tension planner's phase 1 in ``tensions``
         margin = jnp.zeros(cone_ok.shape, d.dtype)
