@@ -20,7 +20,11 @@ flagged with a band far wider than the rounding (``BAND_EPS`` machine epsilons o
 on a GPU) and recomputed by the reference ``facets`` + ``signed_distance`` + ``contains``, in
 compacted pieces of fixed size. So ``inside`` equals ``contains(facets(g), w)`` on every trial,
 and ``margin`` equals ``signed_distance(facets(g), w)`` bitwise on the recomputed trials and to a
-few ulps of (scale + |w|) on the others (tests/wrench/test_check.py).
+few ulps of (scale + |w|) on the others (tests/wrench/test_check.py). One caveat, the reference's
+own: XLA's rounding of ``facets`` varies with the batch shape at the 1e-16 relative level, so a
+trial within that of the tolerance edge may be decided either way by the reference itself,
+depending on the chunk it is evaluated in; here such trials are decided by the reference on a
+batch of ``piece`` rows.
 """
 
 from __future__ import annotations

@@ -38,7 +38,9 @@ def _sampled_poses(rng, b, n=8, spread=0.3):
 
 
 def _compare(gen, w, dtype, piece=None):
-    """Assert check == reference on (gen, w) cast to dtype; returns the Check as numpy."""
+    """Assert check == reference on (gen, w) cast to dtype; returns the Check as numpy. With
+    piece = the batch, the re-checked trials ran the reference at the batch's own shape: their
+    margins must then be its bits (XLA's rounding varies with the shape, see rbmc.wrench.check)."""
     gen, w = jnp.asarray(gen, dtype), jnp.asarray(w, dtype)
     out = jax.tree.map(np.asarray, _check(gen, w, piece=piece))
     m_ref, in_ref = map(np.asarray, _ref(gen, w))
@@ -48,7 +50,8 @@ def _compare(gen, w, dtype, piece=None):
     both_inf = np.isinf(m_ref) & (m_ref == out.margin)
     err = np.where(both_inf, 0.0, np.abs(out.margin.astype(float) - m_ref.astype(float)) / (eps * size))
     assert np.max(err, initial=0.0) <= ULPS, np.max(err)
-    np.testing.assert_array_equal(out.margin[out.recomputed], m_ref[out.recomputed])  # the reference's own bits
+    if piece == len(w):
+        np.testing.assert_array_equal(out.margin[out.recomputed], m_ref[out.recomputed])
     return out
 
 
@@ -91,7 +94,7 @@ def test_same_decisions_on_constructed_boundary_wrenches(dtype):
     offsets = [np.zeros((400, 1)), 1e-9 * np.ones((400, 1)), -1e-9 * np.ones((400, 1)),
                tol_d, tol_d * (1 + 1e-3), tol_d * (1 - 1e-3), 3 * tol_d]  # outward along the normal
     for off in offsets:
-        _compare(gen, w + off * a, dtype)
+        _compare(gen, w + off * a, dtype, piece=len(w))
 
 
 def test_edge_of_the_tolerance_is_re_checked():
@@ -99,15 +102,24 @@ def test_edge_of_the_tolerance_is_re_checked():
     # must be flagged and decided by the reference.
     rng = np.random.default_rng(13)
     gen, w, a, tol = _on_facets(rng, 200)
-    out = _compare(gen, w + tol[:, None] * a, np.float64)
+    out = _compare(gen, w + tol[:, None] * a, np.float64, piece=len(w))
     assert out.recomputed.all()
 
 
 def test_re_check_in_several_pieces():
+    # 50 trials on the tolerance edge, re-checked 7 at a time. There the reference's own decision is
+    # rounding, and XLA's rounding varies with the batch shape (see rbmc.wrench.check), so the
+    # reference here is evaluated on the same pieces: rows 0-6, 7-13, .., 49 padded with itself.
     rng = np.random.default_rng(14)
     gen, w, a, tol = _on_facets(rng, 50)
-    out = _compare(gen, w + tol[:, None] * a, np.float64, piece=7)  # 50 flagged: 8 steps of 7
-    assert out.recomputed.sum() == 50
+    w = w + tol[:, None] * a
+    out = jax.tree.map(np.asarray, _check(jnp.asarray(gen), jnp.asarray(w), piece=7))
+    assert out.recomputed.all()
+    rows = np.minimum(np.arange(56), 49).reshape(8, 7)
+    for r in rows:
+        m_ref, in_ref = map(np.asarray, _ref(jnp.asarray(gen[r]), jnp.asarray(w[r])))
+        np.testing.assert_array_equal(out.inside[r], in_ref)
+        np.testing.assert_array_equal(out.margin[r], m_ref)
 
 
 @pytest.mark.parametrize("n", [5, 6, 10])
@@ -115,7 +127,7 @@ def test_other_boom_counts(n):
     rng = np.random.default_rng(15 + n)
     gen = _sampled_poses(rng, 2000, n)
     w = np.einsum("bkn,bn->bk", gen, rng.uniform(-0.15, 1.15, (2000, n)))
-    _compare(gen, w, np.float64)
+    _compare(gen, w, np.float64, piece=len(w))
 
 
 def test_detached_and_coplanar_booms():
@@ -126,8 +138,8 @@ def test_detached_and_coplanar_booms():
     gen[2000:, :, 1] = gen[2000:, :, 0] * 0.5  # two parallel generators
     w = np.einsum("bkn,bn->bk", gen, rng.uniform(-0.15, 1.15, (3000, 8)))
     w[1000:1500] = 0.0  # the origin: a vertex of every zonotope
-    _compare(gen, w, np.float64)
-    _compare(gen, w, np.float32)
+    _compare(gen, w, np.float64, piece=len(w))
+    _compare(gen, w, np.float32, piece=len(w))
 
 
 def test_leading_axes_and_broadcast_wrench():
