@@ -1,10 +1,19 @@
-"""Geometric checks per second: the exact zonotope membership test (facets from all 5-subsets,
-support function, signed distance) for a batch of random 8-boom stances at random poses.
+"""Geometric checks per second: the exact zonotope membership test for a batch of random 8-boom
+stances at random poses, two implementations side by side on the same batch in one run:
+
+  - facets: ``rbmc.wrench.facets`` + ``signed_distance`` + ``contains`` (every level of minors, all
+    56 normals, supports and slacks materialised; the Monte-Carlo kernels' test before issue 21);
+  - check: ``rbmc.wrench.check`` (one pass per 5-subset, the same minors, running minimum; trials
+    near a decision re-checked by the facets path).
 
     python experiments/bench_wrench.py [--sizes 1e4 1e5 1e6] [--dtypes float32 float64]
+                                       [--impls facets check] [--out PATH]
 
-Writes results/bench/wrench[-<device>].json. One check = one (stance, pose, wrench) membership test
-with its margin, the unit of the Monte-Carlo geometric stage."""
+Writes results/bench/wrench[-<device>].json (or --out). One check = one (stance, pose, wrench)
+membership test with its margin, the unit of the Monte-Carlo geometric stage. Each "check" row
+also records its agreement with the "facets" row of the same batch: decisions_equal (inside
+flags identical), max_margin_diff_eps (max |margin difference| in machine epsilons of
+scale + |w|) and recomputed_fraction (trials re-checked by the facets path)."""
 
 from __future__ import annotations
 
@@ -19,54 +28,97 @@ import jax.numpy as jnp
 import numpy as np
 
 from rbmc.results.provenance import provenance
-from rbmc.wrench import facets, signed_distance, unit_wrenches
 from rbmc.models import cube_corners
+from rbmc.wrench import contains, facets, signed_distance, unit_wrenches
+from rbmc.wrench.check import check as fused_check
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def check(att, sites, pos, quat, upper, w):
+def _generators(att, sites, pos, quat, upper):
     g, _, _ = unit_wrenches(att, sites, pos, quat)
-    return signed_distance(facets(g * upper[..., None, :]), w)
+    return g * upper[..., None, :]
+
+
+def facets_check(att, sites, pos, quat, upper, w):
+    """The reference: (margin, inside, recomputed = False)."""
+    f = facets(_generators(att, sites, pos, quat, upper))
+    return signed_distance(f, w), contains(f, w), jnp.zeros(w.shape[:-1], bool)
+
+
+def one_pass_check(att, sites, pos, quat, upper, w):
+    return tuple(fused_check(_generators(att, sites, pos, quat, upper), w))
+
+
+IMPLS = {"facets": facets_check, "check": one_pass_check}
+
+
+def _inputs(rng, b, dt):
+    th = rng.uniform(0, 2 * np.pi, (b, 8))
+    sites = np.stack([rng.uniform(-15, 15, (b, 8)), 10 * np.sin(th), -10 * np.cos(th)], -1)
+    q = rng.normal(size=(b, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    return [jnp.asarray(cube_corners(), dt), jnp.asarray(sites, dt), jnp.asarray(rng.normal(0, 0.5, (b, 3)), dt),
+            jnp.asarray(q, dt), jnp.asarray(rng.uniform(10, 30, (b, 8)), dt),
+            jnp.asarray(np.tile([0, 0, 37.1, 0, 0, 0], (b, 1)), dt)]
+
+
+def _time(compiled, args, repeats):
+    out = jax.block_until_ready(compiled(*args))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        times.append(time.perf_counter() - t0)
+    return min(times), [np.asarray(x) for x in out]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=float, nargs="+", default=[1e4, 1e5])
-    ap.add_argument("--dtypes", nargs="+", default=["float32", "float64"])
+    ap.add_argument("--dtypes", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
+    ap.add_argument("--impls", nargs="+", default=list(IMPLS), choices=list(IMPLS))
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--out", help="output JSON (default results/bench/wrench[-<device>].json)")
     args = ap.parse_args()
     if "float64" in args.dtypes:
         jax.config.update("jax_enable_x64", True)
     rng = np.random.default_rng(0)
     rows = []
-    fn = jax.jit(check)
     for name in args.dtypes:
         dt = jnp.dtype(name)
         for size in args.sizes:
             b = int(size)
-            th = rng.uniform(0, 2 * np.pi, (b, 8))
-            sites = np.stack([rng.uniform(-15, 15, (b, 8)), 10 * np.sin(th), -10 * np.cos(th)], -1)
-            q = rng.normal(size=(b, 4))
-            q /= np.linalg.norm(q, axis=1, keepdims=True)
-            args_ = [jnp.asarray(cube_corners(), dt), jnp.asarray(sites, dt), jnp.asarray(rng.normal(0, 0.5, (b, 3)), dt),
-                     jnp.asarray(q, dt), jnp.asarray(rng.uniform(10, 30, (b, 8)), dt),
-                     jnp.asarray(np.tile([0, 0, 37.1, 0, 0, 0], (b, 1)), dt)]
-            t0 = time.perf_counter()
-            compiled = fn.lower(*args_).compile()
-            compile_s = time.perf_counter() - t0
-            jax.block_until_ready(compiled(*args_))
-            times = []
-            for _ in range(args.repeats):
+            args_ = _inputs(rng, b, dt)
+            size_ = None
+            ref = None
+            for impl in args.impls:
                 t0 = time.perf_counter()
-                jax.block_until_ready(compiled(*args_))
-                times.append(time.perf_counter() - t0)
-            best = min(times)
-            rows.append({"dtype": name, "batch": b, "compile_s": compile_s, "run_s": best, "checks_per_s": b / best})
-            print(f"{name} batch {b}: {b / best:.3g} checks/s (compile {compile_s:.1f} s)")
+                compiled = jax.jit(IMPLS[impl]).lower(*args_).compile()
+                compile_s = time.perf_counter() - t0
+                best, (margin, inside, recomputed) = _time(compiled, args_, args.repeats)
+                row = {"impl": impl, "dtype": name, "batch": b, "compile_s": compile_s, "run_s": best,
+                       "checks_per_s": b / best, "inside_fraction": float(inside.mean()),
+                       "recomputed_fraction": float(recomputed.mean())}
+                if ref is None:
+                    ref = (impl, margin, inside)
+                    gen = np.asarray(jax.jit(_generators)(*args_[:5]), np.float64)
+                    size_ = np.sum(np.linalg.norm(gen, axis=-2), -1) + np.linalg.norm(np.asarray(args_[5], float), axis=-1)
+                else:
+                    diff = np.abs(margin.astype(np.float64) - ref[1].astype(np.float64))
+                    diff = np.where(margin == ref[1], 0.0, diff)  # equal infinities
+                    row.update({"compared_with": ref[0], "decisions_equal": bool(np.array_equal(inside, ref[2])),
+                                "max_margin_diff_eps": float(np.max(diff / (np.finfo(dt).eps * size_))),
+                                "margin_bitwise_fraction": float(np.mean(margin == ref[1]))})
+                rows.append(row)
+                extra = "" if "decisions_equal" not in row else (
+                    f"; vs {ref[0]}: decisions equal {row['decisions_equal']}, max margin diff"
+                    f" {row['max_margin_diff_eps']:.2g} eps, recomputed {row['recomputed_fraction']:.2%}")
+                print(f"{impl:6s} {name} batch {b}: {b / best:.3g} checks/s (compile {compile_s:.1f} s){extra}", flush=True)
     dev = jax.devices()[0]
-    out = os.path.join(ROOT, "results", "bench",
-                       "wrench.json" if dev.platform == "cpu" else f"wrench-{dev.device_kind.replace(' ', '_')}.json")
+    out = args.out or os.path.join(ROOT, "results", "bench",
+                                   "wrench.json" if dev.platform == "cpu" else f"wrench-{dev.device_kind.replace(' ', '_')}.json")
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     with open(out, "w") as f:
         json.dump({"benchmark": "wrench_geometric_checks", "provenance": provenance(), "rows": rows, "device": dev.device_kind,
                    "backend": jax.default_backend(), "jax": jax.__version__,
