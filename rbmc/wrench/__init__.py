@@ -1,5 +1,6 @@
 """Wrench geometry: boom unit wrenches at a pose, the exact facet description of the L-inf wrench
-space (eq. 1), membership, signed distance, ray extents and the paper's stance metric, the
+space (eq. 1), membership, signed distance (and ``check``: the same test in one pass per facet,
+for the Monte-Carlo kernels), ray extents and the paper's stance metric, the
 shoulder-assisted boom margin, and the small SPD solve they share with the tension planner.
 
 The zonotope functions take ``xp`` (``jax.numpy`` by default, or ``numpy``): one implementation
