@@ -103,7 +103,8 @@ def main() -> None:
                 if ref is None:
                     ref = (impl, margin, inside)
                     gen = np.asarray(jax.jit(_generators)(*args_[:5]), np.float64)
-                    size_ = np.sum(np.linalg.norm(gen, axis=-2), -1) + np.linalg.norm(np.asarray(args_[5], float), axis=-1)
+                    w64 = np.asarray(args_[5], np.float64)
+                    size_ = np.sum(np.linalg.norm(gen, axis=-2), -1) + np.linalg.norm(w64, axis=-1)
                 else:
                     diff = np.abs(margin.astype(np.float64) - ref[1].astype(np.float64))
                     diff = np.where(margin == ref[1], 0.0, diff)  # equal infinities
@@ -114,10 +115,11 @@ def main() -> None:
                 extra = "" if "decisions_equal" not in row else (
                     f"; vs {ref[0]}: decisions equal {row['decisions_equal']}, max margin diff"
                     f" {row['max_margin_diff_eps']:.2g} eps, recomputed {row['recomputed_fraction']:.2%}")
-                print(f"{impl:6s} {name} batch {b}: {b / best:.3g} checks/s (compile {compile_s:.1f} s){extra}", flush=True)
+                print(f"{impl:6s} {name} batch {b}: {b / best:.3g} checks/s (compile {compile_s:.1f} s){extra}",
+                      flush=True)
     dev = jax.devices()[0]
-    out = args.out or os.path.join(ROOT, "results", "bench",
-                                   "wrench.json" if dev.platform == "cpu" else f"wrench-{dev.device_kind.replace(' ', '_')}.json")
+    tag = "" if dev.platform == "cpu" else "-" + dev.device_kind.replace(" ", "_")
+    out = args.out or os.path.join(ROOT, "results", "bench", f"wrench{tag}.json")
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     with open(out, "w") as f:
         json.dump({"benchmark": "wrench_geometric_checks", "provenance": provenance(), "rows": rows, "device": dev.device_kind,

@@ -40,7 +40,9 @@ def test_cable_geometry_matches_reference_at_sampled_poses(dtype):
     s = kernels.Samples(positions=rng.normal(0, 0.3, (n_trials, steps, 3)), quats=q,
                         wrenches=np.zeros((n_trials, steps, 6)),
                         z=rng.normal(size=(n_trials, 8)))
-    cast = lambda t: jax.tree.map(lambda x: jnp.asarray(x, dtype) if np.asarray(x).dtype == np.float64 else x, t)  # noqa: E731
+    def cast(tree):  # float arrays to dtype, index and flag arrays as they are
+        return jax.tree.map(lambda x: jnp.asarray(x, dtype) if np.asarray(x).dtype == np.float64 else x, tree)
+
     groups, s = cast(groups), cast(s)
     stage = jax.jit(lambda gr, i, smp: kernels.geometry("cable", gr, i, smp))
     # wrenches G diag(upper) t at the sampled pose itself, t partly outside [0, 1]: both outcomes
