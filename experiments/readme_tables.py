@@ -399,7 +399,9 @@ def fig7_table(r: Results) -> str:
 # --- robust vs optimal (issue 19) -------------------------------------------------------------
 
 ROBUST = "results/paper/robust.json"
-FIG6_ROBUST = "results/paper/fig6-robust.json"
+#: A top-K list that took less than this was read from the stance cache (a K = 64 search of a
+#: 20-site cave takes more than 10 s on these 2 cores).
+CACHED_CANDIDATES_S = 1.0
 
 
 def robust_table(r: Results) -> str:
@@ -421,28 +423,19 @@ def robust_cost_table(r: Results) -> str:
     """Seconds per robust stance (20 sites, K = top_k) per variant: top-K search, selection, total,
     median and max, and the selection trials, with the machine each part ran on."""
     m = r.mark(ROBUST)
-    lines = [f"| variant | stances | top-K search s, median / max{m} | selection s, median / max | "
-             "total s, median / max | selection trials, median / max | machine |", "|---|---|---|---|---|---|---|"]
+    lines = [f"| variant | stances (top-K lists from the cache) | top-K search s, median / max{m} | "
+             "selection s, median / max | total s, median / max | selection trials, median / max | machine |",
+             "|---|---|---|---|---|---|---|"]
     top = r(ROBUST)
     for name, v in r.get(ROBUST, "variants").items():
         c = v["cost"]
         mach = v.get("machine") or top.get("machine") or {}
         where = f"{mach.get('device', '?')}, {mach.get('cpus', '?')} cores, load {mach.get('load_average', ['?'])[0]}"
         cell = lambda k, f=sig: f"{f(c[k]['median'])} / {f(c[k]['max'])}" if c[k]["median"] is not None else "-"  # noqa: E731
-        lines.append(f"| {name} | {c['stances']} | {cell('candidates_s')} | {cell('selection_s')} | {cell('total_s')} | "
+        cached = sum(1 for x in v["robust_stances"] if x["candidates_time_s"] is not None
+                     and x["candidates_time_s"] < CACHED_CANDIDATES_S)
+        lines.append(f"| {name} | {c['stances']} ({cached}) | {cell('candidates_s')} | {cell('selection_s')} | {cell('total_s')} | "
                      f"{cell('trials', lambda x: str(int(x)))} | {where} |")
-    return "\n".join(lines) + "\n"
-
-
-def fig6_robust_table(r: Results) -> str:
-    """Cone-checked workspace volumes (m^3, mean over the caves) of naive, optimal, optimal and
-    robust with the pose-confidence cone margin, and in how many caves robust >= naive."""
-    m = r.mark(FIG6_ROBUST)
-    lines = [f"| morphology | naive{m} | optimal | optimal + margin | robust + margin | robust + margin >= naive |",
-             "|---|---|---|---|---|---|"]
-    for morph, s in r.get(FIG6_ROBUST, "summary").items():
-        lines.append(f"| {morph} | {s['naive_m3']:.0f} | {s['optimal_m3']:.0f} | {s['optimal_margin_m3']:.0f} | "
-                     f"{s['robust_margin_m3']:.0f} | {s['robust_at_least_naive']} of {s['caves']} caves |")
     return "\n".join(lines) + "\n"
 
 
@@ -726,7 +719,6 @@ TABLES: dict[str, Callable[[Results], str]] = {
     "physics": physics_table,
     "robust": robust_table,
     "robust-cost": robust_cost_table,
-    "fig6-robust": fig6_robust_table,
 }
 
 
