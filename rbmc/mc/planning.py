@@ -49,11 +49,14 @@ class PlannedCell:
 
 
 def plan_cave(cfg: Config, cave, cave_index: int, cache_dir: str | None,
-              progress: Progress | None = None, cache_only: bool = False) -> tuple[dict, dict] | None:
+              progress: Progress | None = None, cache_only: bool = False,
+              defer_selection: bool = False) -> tuple[dict, dict] | None:
     """Plan every (family, task, planner) stance of one cave. Returns (tasks, plans) keyed by
     (cave, family) and (cave, family, task, planner). A solve that raises becomes a plan of status
     "error" (never cached), whose trials are not evaluated. ``cache_only``: read the plans from
-    the cache, None if one is missing (nothing is planned)."""
+    the cache, None if one is missing (nothing is planned). ``defer_selection``: a robust stance
+    is left as a ``DeferredSelection`` holding its top-K candidates (a CPU worker's job for a
+    parent on an accelerator, which runs the selection: ``resolve_deferred``)."""
     robot = build_robot(cfg, "cable")
     p = cfg.planning
     progress = progress or NullProgress()
@@ -66,7 +69,16 @@ def plan_cave(cfg: Config, cave, cave_index: int, cache_dir: str | None,
                 args = dict(formulation=p.formulation, quality=p.quality, confidence=p.confidence, solver=p.solver,
                             time_limit=p.time_limit, **(margin_args(cfg) if planner == "optimal" else {}))
                 cache = cache_dir if p.cache else None
-                if planner == "robust":  # top-K optimal stances scored by simulation (rbmc.mc.robust)
+                if planner == "robust" and defer_selection and not cache_only:
+                    from rbmc.mc.robust import candidate_args
+
+                    try:
+                        base = plan_stance(robot, cave, task, "optimal", cache_dir=cache, **candidate_args(cfg))
+                        plan = DeferredSelection(base, time.perf_counter() - t0)
+                    except Exception as e:
+                        plan = _error_plan(robot.n_booms, planner, p, e, t0)
+                    progress.advance(1)
+                elif planner == "robust":  # top-K optimal stances scored by simulation (rbmc.mc.robust)
                     from rbmc.mc.robust import plan_robust
 
                     try:
@@ -91,6 +103,34 @@ def plan_cave(cfg: Config, cave, cave_index: int, cache_dir: str | None,
                     progress.advance(1)
                 plans[cave_index, family, ti, planner] = plan
     return tasks, plans
+
+
+@dataclasses.dataclass
+class DeferredSelection:
+    """A robust stance whose selection is still to run: its top-K optimal plan (``candidates``)
+    and the seconds that search took (``search_s``, in the process that made it)."""
+
+    candidates: StancePlan
+    search_s: float
+
+
+def resolve_deferred(cfg: Config, cave, cave_index: int, tasks: dict, plans: dict, cache_dir: str | None) -> None:
+    """Run, in this process, the selection of every ``DeferredSelection`` in ``plans`` (in place):
+    each becomes the robust StancePlan that ``plan_cave`` would have made (the same candidates,
+    trials and choice), or an "error" plan if the selection raises."""
+    from rbmc.mc.robust import plan_robust
+
+    robot = build_robot(cfg, "cable")
+    for key, plan in list(plans.items()):
+        if not isinstance(plan, DeferredSelection):
+            continue
+        _, family, ti, planner = key
+        t0 = time.perf_counter()
+        try:
+            plans[key] = plan_robust(cfg, robot, cave, tasks[cave_index, family][ti], cave_index, family, ti,
+                                     cache_dir, candidates=plan.candidates, search_s=plan.search_s)
+        except Exception as e:
+            plans[key] = _error_plan(robot.n_booms, planner, cfg.planning, e, t0)
 
 
 def n_stances(cfg: Config) -> int:
@@ -205,11 +245,12 @@ def _main_module_hidden():
             setattr(main, k, v)
 
 
-def _pool_job(cfg: Config, cave_index: int, cache_dir: str | None) -> tuple[dict, dict, float]:
+def _pool_job(cfg: Config, cave_index: int, cache_dir: str | None,
+              defer_selection: bool = False) -> tuple[dict, dict, float]:
     """A worker's job: plan one cave of one cell. Returns (tasks, plans, seconds)."""
     t0 = time.perf_counter()
     cave = build_caves(cfg)[cave_index]
-    tasks, plans = plan_cave(cfg, cave, cave_index, cache_dir)
+    tasks, plans = plan_cave(cfg, cave, cave_index, cache_dir, defer_selection=defer_selection)
     return tasks, plans, time.perf_counter() - t0
 
 
@@ -221,10 +262,16 @@ class StancePlanner:
     int; 1: plan in this process, lazily, cell by cell as ``ready`` is called); progress: the
     "planning" stage over every stance of every cell. ``ready()`` blocks until at least one cell
     is planned and returns every cell planned by then, in the order given, as [(key, PlannedCell
-    or the exception that stopped it)]; [] once all cells were returned."""
+    or the exception that stopped it)]; [] once all cells were returned.
+
+    The workers run on the CPU. A robust stance's selection (simulation, rbmc.mc.robust) runs in
+    the worker too, unless ``select_here``: then the worker makes the top-K candidates and this
+    process runs the selection when the cave comes back (``resolve_deferred``). Default (None):
+    select here when JAX's default backend is not the CPU (an accelerator's selection is many
+    times faster than a CPU worker's), in the workers otherwise. Plans are the same either way."""
 
     def __init__(self, cells: list[tuple[object, Config]], cache_dir: str | None, workers: int | str = "auto",
-                 progress: Progress | None = None):
+                 progress: Progress | None = None, select_here: bool | None = None):
         self.started = time.perf_counter()
         self.cells = list(cells)
         self.cache_dir = cache_dir
@@ -248,9 +295,11 @@ class StancePlanner:
         self._deferred: dict[str, list[tuple[int, int]]] = {}  # digest -> jobs waiting for its first plan
         self._digest_of: dict[tuple[int, int], str] = {}
         self._broken = False  # a worker died: the pool takes no more jobs, the rest is planned here
+        import jax
+
+        self.select_here = jax.default_backend() != "cpu" if select_here is None else bool(select_here)
         if self.workers > 1:
             ctx = multiprocessing.get_context("spawn")
-            import jax
 
             self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_worker_init,
                                                 initargs=(jax.config.jax_compilation_cache_dir,))
@@ -299,7 +348,8 @@ class StancePlanner:
         if not self._broken:
             try:
                 with _main_module_hidden():  # a submit may start a worker
-                    self._futures[self._pool.submit(_pool_job, cfg, ci, self._cache_for(cfg))] = (i, ci)
+                    self._futures[self._pool.submit(_pool_job, cfg, ci, self._cache_for(cfg),
+                                                    self.select_here)] = (i, ci)
                 return
             except BrokenProcessPool:  # a worker died: the pool takes no more jobs
                 self._broken = True
@@ -327,7 +377,13 @@ class StancePlanner:
         self._store(i, ci, part)
 
     def _store(self, i: int, ci: int, part: tuple[dict, dict, float]) -> None:
-        """Keep a planned cave and submit the jobs that waited for its plans (they read the cache)."""
+        """Keep a planned cave (running here the robust selections its worker deferred) and submit
+        the jobs that waited for its plans (they read the cache)."""
+        if any(isinstance(p, DeferredSelection) for p in part[1].values()):
+            t0 = time.perf_counter()
+            cfg = self.cells[i][1]
+            resolve_deferred(cfg, self._caves[i][ci], ci, part[0], part[1], self._cache_for(cfg))
+            part = (part[0], part[1], part[2] + time.perf_counter() - t0)
         self._parts[i][ci] = part
         self.progress.advance(len(part[1]))
         digest = self._digest_of.pop((i, ci), None)

@@ -187,13 +187,19 @@ def _stance(c: dict, t_max: float) -> SimpleNamespace:
 
 
 def plan_robust(cfg: Config, robot, cave, task, cave_index: int, family: str, task_index: int,
-                cache_dir: str | None, cache_only: bool = False) -> StancePlan | None:
+                cache_dir: str | None, cache_only: bool = False, candidates: StancePlan | None = None,
+                search_s: float = 0.0) -> StancePlan | None:
     """The robust stance of one nominal task of a cell (module docstring). ``robot``: the cable
     robot the stances are planned with; ``cache_dir``: the stance cache (None: none);
-    ``cache_only``: read from the cache, None when missing (nothing planned or simulated)."""
-    t0 = time.perf_counter()
+    ``cache_only``: read from the cache, None when missing (nothing planned or simulated);
+    ``candidates``: the top-K optimal plan when it was made already (e.g. by a CPU planning
+    worker, the selection running here on an accelerator), with ``search_s`` the seconds it took
+    there (counted in the plan's candidates time and solve time)."""
+    t0 = time.perf_counter() - search_s
     args = candidate_args(cfg)
-    if cache_only:
+    if candidates is not None:
+        base = candidates
+    elif cache_only:
         base = cached_stance(robot, cave, task, "optimal", cache_dir=cache_dir, **args) if cache_dir else None
         if base is None:
             return None

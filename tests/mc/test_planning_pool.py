@@ -151,3 +151,32 @@ def test_workers_follow_the_parents_persistent_compilation_cache(tmp_path, monke
         with cf.ProcessPoolExecutor(1, mp_context=ctx, initializer=planning._worker_init, initargs=(parent,)) as pool:
             folder, env = pool.submit(_worker_cache_setting).result()
         assert folder == parent and env == parent
+
+
+def test_robust_selection_deferred_to_the_parent_gives_the_workers_plans():
+    """On an accelerator the workers make a robust stance's top-K candidates and the parent runs
+    its selection (``select_here``); forced here on the CPU, the plans (and each selection's
+    trials and choice) equal those of planning in-process (the workers' own selection is the
+    pool path of the test above)."""
+    cfg = load_config(None, TINY + ["caves.count=2", "planning.planners=['optimal', 'robust']", "planning.top_k=4",
+                                    "planning.robust_max_trials=128"])
+    cells = [(0, cfg)]
+
+    def plans(workers, select_here):
+        with StancePlanner(cells, None, workers, select_here=select_here) as planner:
+            assert planner.select_here is select_here
+            (_, cell), = planner.ready()
+        assert not isinstance(cell, BaseException), cell
+        return cell.plans
+
+    here, alone = plans(2, True), plans(1, False)
+    assert here.keys() == alone.keys() and len(here) == 2 * 2  # caves x planners
+    for k in here:
+        assert not isinstance(here[k], planning.DeferredSelection)
+        assert _comparable(here[k]) == _comparable(alone[k]), k
+    robust = [k for k in here if k[-1] == "robust"]
+    for k in robust:
+        for key in ("chosen", "trials", "successes", "trials_per_candidate"):
+            assert here[k].details[key] == alone[k].details[key], (k, key)
+        assert here[k].details["candidates_time_s"] > 0
+    assert any(len(here[k].details["metrics"]) == 4 for k in robust)
