@@ -9,7 +9,8 @@ shoulder bound, cone angle, cone check, strength model, refine band, attachment 
 every task its own noise (``Tasks``). The only static arguments are the morphology (it selects
 which program is built) and, for sampling, the boom count and dtype; with the array shapes they
 are the whole signature of a compiled stage, so one program serves every cell of a sweep and the
-trials of many cells can share one chunk (``rbmc.mc.batch``).
+trials of many cells can share one chunk (``rbmc.mc.batch``). The backend picks how the cables'
+zonotope test is computed (``cable_membership``), never what it decides.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from rbmc.models.task import sample_task_instances, standard_normal
 from rbmc.plan.tension import TensionStatus, solve_tensions
 from rbmc.plan.tension.log_phi import log_ndtr
 from rbmc.wrench import cone_cosines, contains, facets, signed_distance, unit_wrenches
+from rbmc.wrench.check import check
 from rbmc.vocab import StaticOutcome
 
 
@@ -152,13 +154,37 @@ def geometry(morphology: str, groups: Groups, group_index, s: Samples) -> Geomet
     mu = jnp.where(constant, t_max, mu)
     sigma = jnp.where(constant, t_max / 5.0, sigma)
     if morphology == "cable":
-        f = facets(G * upper[:, None, None, :])
-        margin = signed_distance(f, s.wrenches)
-        inside = contains(f, s.wrenches)
+        margin, inside = cable_membership(G * upper[:, None, None, :], s.wrenches)
     else:  # booms: decided by the tension planner's phase 1 in ``tensions``
         margin = jnp.zeros(cone_ok.shape, d.dtype)
         inside = jnp.ones(cone_ok.shape, bool)
     return Geometry(G, upper, mu, sigma, cone_ok, cone_slack, margin, inside)
+
+
+#: The cables' zonotope test for ``impl=None`` (``cable_membership``): None picks by backend; a
+#: test or benchmark may set "facets" or "check" (then clear ``rbmc.mc.programs.PROGRAMS``:
+#: compiled stages keep the choice they were traced with).
+CABLE_IMPL: str | None = None
+
+
+def cable_membership(generators, w, impl: str | None = None):
+    """The exact zonotope test of the cables' geometric check: (margin, inside) of w (..., 6) and
+    Z = generators (..., 6, n) @ [0, 1]^n, as ``signed_distance`` / ``contains`` of ``facets``.
+
+    impl (static): "facets" (every facet materialised) or "check" (``rbmc.wrench.check``: one
+    pass per 5-subset, the same decisions, margins to a few ulps, near-threshold trials decided
+    by the facets path); None: "check" on an accelerator, "facets" on the CPU. The choice is by
+    measurement: on one H100 the check is 14x (float32) and 7.6x (float64) faster at batch 1e6
+    (results/bench/wrench-h100.json); on the CPU it is faster to run too, but each program
+    compiles ~10 s longer, which a sweep's short CPU cells pay more than they save."""
+    impl = impl or CABLE_IMPL or ("facets" if jax.default_backend() == "cpu" else "check")
+    if impl == "check":
+        c = check(generators, w)
+        return c.margin, c.inside
+    if impl != "facets":
+        raise ValueError(f"cable_membership: impl must be 'facets' or 'check', got {impl!r}")
+    f = facets(generators)
+    return signed_distance(f, w), contains(f, w)
 
 
 def tensions_and_outcomes(morphology: str, groups: Groups, group_index, g: Geometry, s: Samples) -> Records:

@@ -214,3 +214,29 @@ def test_limit_surface_quality_caps_every_evaluated_tension(tmp_path):
         assert sel.sum() > 50 and np.all(t <= upper + 1e-7), (s["planner"], s["family"], np.max(t - upper))
         at_cap += int(np.sum(np.any((t > upper - 1e-3) & (upper < cfg.robot.t_max - 1), axis=1)))
     assert at_cap > 100
+
+
+def test_cable_check_implementations_decide_alike(tmp_path, monkeypatch):
+    """The cables' geometric check by ``rbmc.wrench.check`` (an accelerator's default) and by the
+    materialised facets (the CPU's) give the same outcome on every trial of a run, and margins to
+    a few ulps (kernels.cable_membership). In float32, where the re-check band matters most
+    (tests/wrench/test_check.py covers float64 on larger batches)."""
+    from rbmc.mc import kernels
+    from rbmc.mc.programs import PROGRAMS
+
+    extra = ["robot.morphologies=['cable']", "planning.planners=['naive', 'optimal']", "evaluation.dtype=float32",
+             "tasks.families=['pick_and_place']", "tasks.wrench_std=[4.0,4.0,4.0,1.0,1.0,1.0]"]
+    records = {}
+    for impl in ("facets", "check"):
+        PROGRAMS.clear()
+        monkeypatch.setattr(kernels, "CABLE_IMPL", impl)
+        _, d = _run(tmp_path, impl, extra)
+        records[impl] = read_parquet(str(d / "cells/cell-0000/records.parquet"))
+    PROGRAMS.clear()
+    a, b = records["facets"], records["check"]
+    for k in ("outcome", "failed_step", "failed_boom", "cone_violation"):
+        np.testing.assert_array_equal(a[k], b[k])
+    outcomes = set(np.unique(a["outcome"]))
+    assert {0, 1} <= outcomes, outcomes  # successes and geometric failures: the test decides something
+    eps = np.finfo(np.float32).eps
+    np.testing.assert_allclose(a["margin"], b["margin"], rtol=0, atol=1e4 * eps * (1 + np.abs(a["margin"]).max()))
