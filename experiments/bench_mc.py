@@ -83,10 +83,11 @@ def _spawn(argv, env, label) -> dict:
 
 
 def _before(args, tree: str, env: dict) -> dict:
-    """The earlier revision's own bench_mc.py, cached stances, cold compilation cache."""
+    """The earlier revision's own bench_mc.py (its cold and warm runs; cached stances, an empty
+    compilation cache of its own): {"cold": row, "warm": row}."""
     out = tempfile.mktemp(suffix=".json")
     argv = [sys.executable, os.path.join(tree, "experiments", "bench_mc.py"), "--config", args.config,
-            "--cache-dir", args.cache_dir, "--skip-uncached", "--out", out]
+            "--cache-dir", args.cache_dir, "--out", out]
     argv += [x for o in args.overrides for x in ("--set", o)]
     if args.trials_total:
         argv += ["--trials-total", str(args.trials_total)]
@@ -96,12 +97,14 @@ def _before(args, tree: str, env: dict) -> dict:
     if p.returncode != 0:
         raise RuntimeError(f"before: exit {p.returncode}\n{p.stderr[-3000:]}")
     with open(out) as f:
-        row = json.load(f)["runs"]["cached"]
-    row["process_s"] = took
-    row["compile_share"] = row["timings_s"]["compile"] / row["wall_s"]
-    print(f"before: {row['n_trials']} trials, {row['wall_s']:.1f} s (compile {row['timings_s']['compile']:.1f} s), "
-          f"process {took:.1f} s", flush=True)
-    return row
+        runs = json.load(f)["runs"]
+    rows = {k: runs[k] for k in ("cold", "warm")}
+    for k, row in rows.items():
+        print(f"before {k}: {row['n_trials']} trials, {row['wall_s']:.1f} s (compile "
+              f"{row['timings_s']['compile']:.1f} s, {row['trials_per_s_kernels']:.3g} trials/s in the kernels)",
+              flush=True)
+    rows["script_s"] = took
+    return rows
 
 
 def main() -> None:
@@ -138,7 +141,7 @@ def main() -> None:
     runs["warm"] = _spawn(base, env, "warm")
     if args.before:
         env["RBMC_JAX_CACHE"] = os.path.join(jit_root, "before")
-        runs["before_cold"] = _before(args, os.path.abspath(args.before), env)
+        runs["before"] = _before(args, os.path.abspath(args.before), env)
     shutil.rmtree(jit_root, ignore_errors=True)
     if own_cache:
         shutil.rmtree(args.cache_dir, ignore_errors=True)

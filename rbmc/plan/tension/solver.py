@@ -421,7 +421,7 @@ def _use_compaction(compact, chunk_size, B: int) -> bool:
 
 
 def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: int = 40,
-                   max_iter_phase2: int = 60, chunk_size="auto", compact=False) -> TensionPlan:
+                   max_iter_phase2: int = 60, chunk_size="auto", compact="auto") -> TensionPlan:
     """Tensions maximising P(no grasp fails) for a fixed stance: paper eq. 10-12, batched.
 
     Main arguments (batch axes `...` broadcast; all world frame, SI units):
@@ -449,12 +449,15 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
             convergence threshold may differ).
         compact: lane compaction (`_compacted_loop`: unfinished instances are re-packed every
             COMPACT_BUDGET iterations, so the loop's work follows the unfinished instances, not
-            the slowest one): True, False (the default), or "auto" (on accelerators for
+            the slowest one): True, False, or "auto" (the default: on accelerators for
             whole-batch solves of at least COMPACT_MIN_BATCH instances; never on the CPU, whose
-            blocks of `chunk_size` already stop at their own slowest instance). Off by default
-            until it is measured on a GPU: boom plans then agree with the uncompacted ones only
-            to rounding, which on the CPU moved some float32 tensions by up to 3.9 N. Every instance takes the
-            same iterations either way; results agree to rounding. Overrides `chunk_size`.
+            blocks of `chunk_size` already stop at their own slowest instance). Measured on one
+            H100, float32, batch 1e6 (results/bench/tension-compact-h100.json against
+            tension-h100.json): 8.8e6 vs 6.4e6 solves/s for cables (the same statuses), 6.6e6
+            vs 3.4e6 for booms. Every instance takes the same iterations either way; results
+            agree to rounding (float32 boom tensions moved by up to 3.9 N on the CPU, on the
+            ill-conditioned instances that end NEAR_OPTIMAL or MAX_ITERATIONS either way).
+            Overrides `chunk_size`.
 
     Returns:
         `TensionPlan` with batch shape `...` (see its field docs). Infeasible instances are
