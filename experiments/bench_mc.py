@@ -92,7 +92,11 @@ def _before(args, tree: str, env: dict) -> dict:
     if args.trials_total:
         argv += ["--trials-total", str(args.trials_total)]
     t = time.perf_counter()
-    p = subprocess.run(argv, cwd=tree, env={**env, "PYTHONPATH": tree}, capture_output=True, text=True)
+    # that tree first on the path, in place of this one (other entries, e.g. an offline host's
+    # site folder, kept)
+    path = [tree] + [x for x in env.get("PYTHONPATH", "").split(os.pathsep) if x and os.path.abspath(x) != ROOT]
+    p = subprocess.run(argv, cwd=tree, env={**env, "PYTHONPATH": os.pathsep.join(path)}, capture_output=True,
+                       text=True)
     took = time.perf_counter() - t
     if p.returncode != 0:
         raise RuntimeError(f"before: exit {p.returncode}\n{p.stderr[-3000:]}")
