@@ -186,34 +186,43 @@ def stance_table(r: Results) -> str:
 # --- tension ----------------------------------------------------------------------------------
 
 TENSION_CPU = "results/bench/tension.json"
-TENSION_GPU = "results/bench/tension-h100.json"
+TENSION_GPU = "results/bench/tension-h100.json"  # lane compaction on (the default on accelerators)
+TENSION_GPU_PLAIN = "results/bench/tension-h100-uncompacted.json"  # compaction off, in one run with the earlier tree
 
 
 def _tension_rows(r: Results, rel: str, key: str) -> dict[int, float]:
-    return {row["batch"]: row["solves_per_s"] for row in r.get(rel, "jax", key)}
+    return {row["batch"]: row["solves_per_s"] for row in r(rel).get("jax", {}).get(key, [])}
 
 
 def tension_table(r: Results) -> str:
+    """Solves/s per (morphology, dtype) and batch: the CPU file's sizes, then the H100's (compacted,
+    the default there; and uncompacted, as before issue 21's compaction); '-' where not measured."""
     cpu_sizes = [row["batch"] for row in r.get(TENSION_CPU, "jax", "cable/float32")]
-    gpu_sizes = [row["batch"] for row in r.get(TENSION_GPU, "jax", "cable/float32")]
-    mc, mg = r.mark(TENSION_CPU), r.mark(TENSION_GPU)
-    head = [f"CPU {sci(cpu_sizes[0]).replace('1.0e', '1e')}{mc}"] + [sci(s).replace("1.0e", "1e") for s in cpu_sizes[1:]]
-    head += [f"H100 {sci(gpu_sizes[0]).replace('1.0e', '1e')}{mg}"] + [sci(s).replace("1.0e", "1e") for s in gpu_sizes[1:]]
+    gpu_sizes = sorted({row["batch"] for rel in (TENSION_GPU, TENSION_GPU_PLAIN)
+                        for row in r.get(rel, "jax", "cable/float32")})
+    mc, mg, mp = r.mark(TENSION_CPU), r.mark(TENSION_GPU), r.mark(TENSION_GPU_PLAIN)
+    e = lambda s: sci(s).replace("1.0e", "1e")  # noqa: E731
+    head = [f"CPU {e(cpu_sizes[0])}{mc}"] + [e(s) for s in cpu_sizes[1:]]
+    head += [f"H100 {e(gpu_sizes[0])}"] + [e(s) for s in gpu_sizes[1:]]
     lines = ["| | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
+    cell = lambda rows, s: sci(rows[s]) if s in rows else "-"  # noqa: E731
     for morph in ("cable", "boom"):
         for dt in ("float32", "float64"):
             key = f"{morph}/{dt}"
             c, g = _tension_rows(r, TENSION_CPU, key), _tension_rows(r, TENSION_GPU, key)
-            cells = [sci(c[s]) for s in cpu_sizes] + [sci(g[s]) for s in gpu_sizes]
-            lines.append(f"| {morph}s {dt} | " + " | ".join(cells) + " |")
+            cells = [cell(c, s) for s in cpu_sizes] + [cell(g, s) for s in gpu_sizes]
+            lines.append(f"| {morph}s {dt}{mg if dt == 'float32' else ''} | " + " | ".join(cells) + " |")
+            if dt == "float32":
+                g = _tension_rows(r, TENSION_GPU_PLAIN, key)
+                cells = ["-" for _ in cpu_sizes] + [cell(g, s) for s in gpu_sizes]
+                lines.append(f"| {morph}s {dt}, H100 uncompacted{mp} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
-def tension_not_optimal(r: Results, morph: str) -> str:
-    """Share of float32 benchmark plans not labelled OPTIMAL, CPU and H100, as '3.3-4.3 %'."""
-    shares = [1 - row["optimal_share"] for rel in (TENSION_CPU, TENSION_GPU)
-              for row in r.get(rel, "jax", f"{morph}/float32")]
-    return span(shares, lambda x: f"{100 * x:.1f}", " %")
+def tension_max_iterations(r: Results, rel: str, morph: str) -> str:
+    """Share of float32 benchmark plans ending MAX_ITERATIONS in one file, as '1.8-2.0 %'."""
+    return span([row["max_iterations_share"] for row in r.get(rel, "jax", f"{morph}/float32")],
+                lambda x: f"{100 * x:.1f}", " %")
 
 
 # --- the performance table ----------------------------------------------------------------------
@@ -251,6 +260,20 @@ def _mc_run(x: dict) -> str:
     return f"{sig(x['wall_s'])} s (compile {sig(t['compile'])} s, kernels {sig(kernels)} s)"
 
 
+def _wrench_rows(r: Results, impl: str, dtype: str) -> list[dict]:
+    return sorted((x for x in r.get(WRENCH_GPU, "rows") if x.get("impl", "facets") == impl and x["dtype"] == dtype),
+                  key=lambda x: x["batch"])
+
+
+def wrench_gpu_text(r: Results) -> str:
+    """The H100's geometric checks at the largest batch: the one-pass check (float32, float64), the
+    facets path, and whether the check's decisions equal the facets'."""
+    c32, c64, f32 = (_wrench_rows(r, *k)[-1] for k in (("check", "float32"), ("check", "float64"), ("facets", "float32")))
+    same = lambda x: "same decisions" if x["decisions_equal"] else "decisions differ"  # noqa: E731
+    return (f"one-pass check {sci(c32['checks_per_s'])}/s float32 ({same(c32)}), {sci(c64['checks_per_s'])}/s float64 "
+            f"({same(c64)}); facets {sci(f32['checks_per_s'])}/s float32 (batch {sci(c32['batch']).replace('1.0e', '1e')})")
+
+
 def performance_table(r: Results) -> str:
     a, b = (lambda k: r.get(STANCE_ALONE, "summary", k)), (lambda k: r.get(STANCE_BOTH, "summary", k))
     ms, mb = r.mark(STANCE_ALONE), r.mark(STANCE_BOTH)
@@ -278,10 +301,9 @@ def performance_table(r: Results) -> str:
                  f"{span(cpu, sci)}{r.mark(TENSION_CPU)}",
                  f"{sci(gpu32['boom'])} booms, {sci(gpu32['cable'])} cables (float32){r.mark(TENSION_GPU)}"))
     wc = max(r.get(WRENCH_CPU, "rows"), key=lambda x: x["checks_per_s"])
-    wg = max((x for x in r.get(WRENCH_GPU, "rows") if x["dtype"] == "float32"), key=lambda x: x["checks_per_s"])
-    rows.append(("geometric check (cable zonotope per trial)", "one LP per trial", "> 1e8/s GPU",
+    rows.append(("geometric check (cable zonotope per trial)", "one LP per trial", "> 5e7/s GPU at batch 1e6, exact",
                  f"{sci(wc['checks_per_s'])}/s ({wc['dtype']}, loaded){r.mark(WRENCH_CPU)}",
-                 f"{sci(wg['checks_per_s'])}/s (batch {sci(wg['batch']).replace('1.0e', '1e')}){r.mark(WRENCH_GPU)}"))
+                 wrench_gpu_text(r) + r.mark(WRENCH_GPU)))
     sc = [x["body_steps_per_s"] for x in r.get(SIM_CPU, "rows") if x["kind"] == "planner"]
     sg = max((x for x in r.get(SIM_GPU, "rows") if x["kind"] == "planner"), key=lambda x: x["body_steps_per_s"])
     rows.append(("MJX rollout with tension control, body-steps/s", "none", "> 1e7 body-steps/s",
@@ -307,9 +329,13 @@ def performance_table(r: Results) -> str:
     g = r.get(MC_GPU, "runs")
     if "cold" in g:
         n = g["cold"]["n_trials"]
-        gpu = (f"cold {_mc_run(g['cold'])}; warm {_mc_run(g['warm'])}"
+        gpu = (f"cold {_mc_run(g['cold'])}; warm {_mc_run(g['warm'])}; kernels "
+               f"{sci(g['cold']['trials_per_s_kernels'])} trials/s"
                + (f"; earlier revision, cold: {_mc_run(g['before_cold'])}" if "before_cold" in g else "")
-               + f"; kernels {sci(g['cold']['trials_per_s_kernels'])} trials/s{r.mark(MC_GPU)}")
+               + (f"; the previous revision in the same run (facets, uncompacted tensions): cold "
+                  f"{_mc_run(g['before']['cold'])}, warm {_mc_run(g['before']['warm'])}, kernels "
+                  f"{sci(g['before']['cold']['trials_per_s_kernels'])} trials/s" if "before" in g else "")
+               + r.mark(MC_GPU))
     else:
         n = g["cached"]["n_trials"]
         gpu = (f"{sig(g['cached']['wall_s'], 3)} s (compile {sig(g['cached']['timings_s']['compile'])} s; kernels "
@@ -419,6 +445,9 @@ def robust_table(r: Results) -> str:
     return "\n".join(lines) + "\n"
 
 
+ROBUST_BENCH = ("results/bench/robust-cpu.json", "results/bench/robust-h100.json")
+
+
 def robust_cost_table(r: Results) -> str:
     """Seconds per robust stance (20 sites, K = top_k) per variant: top-K search, selection, total,
     median and max, and the selection trials, with the machine each part ran on."""
@@ -436,6 +465,19 @@ def robust_cost_table(r: Results) -> str:
                      and x["candidates_time_s"] < CACHED_CANDIDATES_S)
         lines.append(f"| {name} | {c['stances']} ({cached}) | {cell('candidates_s')} | {cell('selection_s')} | {cell('total_s')} | "
                      f"{cell('trials', lambda x: str(int(x)))} | {where} |")
+    for rel in ROBUST_BENCH:
+        if not os.path.exists(os.path.join(r.root, rel)):
+            continue
+        rows = r.get(rel, "rows")
+        d, mach = r.get(rel, "device"), r.get(rel, "machine")
+        med_max = lambda k: f"{sig(statistics.median(x[k] for x in rows))} / {sig(max(x[k] for x in rows))}"  # noqa: E731
+        trials = [int(x["trials"]) for x in rows]
+        where = (f"{d['kind']}, {mach['cpus']} cores, load {mach['load_avg_1_5_15_before'][0]:.1f}; one process: "
+                 f"the first selection {sig(r.get(rel, 'first_selection_s'))} s (compiles), later "
+                 f"{sig(r.get(rel, 'selection_s_after_first', 'median'))} s median")
+        lines.append(f"| paper, `{os.path.basename(rel)}`{r.mark(rel)} | {len(rows)} (0) | {med_max('candidates_s')} | "
+                     f"{med_max('selection_s')} | {med_max('total_s')} | {int(statistics.median(trials))} / {max(trials)} | "
+                     f"{where} |")
     return "\n".join(lines) + "\n"
 
 
@@ -764,8 +806,20 @@ QUOTES = [
     Quote("at 500 sites a 5 s limit ended after {} s and a 30 s limit after {} s (stopped in {})", TIME_LIMIT,
           lambda r: (f"{_time_limit_row(r, 500, 5.0)['solve_time_s']:.1f}", f"{_time_limit_row(r, 500, 30.0)['solve_time_s']:.1f}",
                      _time_limit_row(r, 500, 30.0)["stopped_in"])),
-    Quote("float32 leaves {} of cable and {} of boom benchmark plans", TENSION_CPU,
-          lambda r: (tension_not_optimal(r, "cable"), tension_not_optimal(r, "boom"))),
+    Quote("`MAX_ITERATIONS` ends {} of cable and {} of boom float32 benchmark plans on the H100 ({} / {} "
+          "uncompacted; target < 1 %)", TENSION_GPU,
+          lambda r: (tension_max_iterations(r, TENSION_GPU, "cable"), tension_max_iterations(r, TENSION_GPU, "boom"),
+                     tension_max_iterations(r, TENSION_GPU_PLAIN, "cable"),
+                     tension_max_iterations(r, TENSION_GPU_PLAIN, "boom"))),
+    Quote("at batch 1e6, {} -> {} solves/s for cables and {} -> {} for booms (`tension-h100-uncompacted.json` -> "
+          "`tension-h100.json`, two calls on one H100), with {} s compile per program uncompacted and {} s compacted",
+          TENSION_GPU,
+          lambda r: (*(sci(_tension_rows(r, rel, f"{m}/float32")[1000000]) for m in ("cable", "boom")
+                       for rel in (TENSION_GPU_PLAIN, TENSION_GPU)),
+                     span([row["compile_s"] for k in ("cable/float32", "boom/float32")
+                           for row in r.get(TENSION_GPU_PLAIN, "jax", k)]),
+                     span([row["compile_s"] for k in ("cable/float32", "boom/float32")
+                           for row in r.get(TENSION_GPU, "jax", k)]))),
     Quote("In the same run the reference takes {} ms per cable solve and {} ms per boom solve", TENSION_CPU,
           lambda r: (sig(r.get(TENSION_CPU, "reference", "cable", "s_per_solve") * 1e3),
                      sig(r.get(TENSION_CPU, "reference", "boom", "s_per_solve") * 1e3, 3))),
@@ -778,15 +832,26 @@ QUOTES = [
                                x["batch"] for x in r.get(TENSION_GPU, "jax", f"{m}/float32"))]))),
     Quote("and {}x on the H100 (against the same re-solve on the GPU host's CPU)", TENSION_GPU,
           lambda r: f"{r.get(TENSION_GPU, 'headline', 'speedup_vs_paper_baseline'):,.0f}"),
-    Quote("memory-bound: {}/s at batch {} falling to {}/s at {}", WRENCH_GPU,
-          lambda r: (lambda rows: (sci(rows[0]["checks_per_s"]), sci(rows[0]["batch"]).replace("1.0e", "1e"),
-                                   sci(rows[-1]["checks_per_s"]), sci(rows[-1]["batch"]).replace("1.0e", "1e")))(
-              sorted((x for x in r.get(WRENCH_GPU, "rows") if x["dtype"] == "float32"), key=lambda x: x["batch"]))),
-    Quote("dominated by compilation ({} of {} s: four programs, cables/booms x 1/4 poses; the kernels alone run {} "
-          "trials/s)", MC_GPU,
-          lambda r: (sig(r.get(MC_GPU, "runs", "cached", "timings_s", "compile")),
-                     sig(r.get(MC_GPU, "runs", "cached", "wall_s"), 3),
-                     sci(r.get(MC_GPU, "runs", "cached", "trials_per_s_kernels")))),
+    Quote("check compiles ~10 s longer per program) runs {}/s in float32 and {}/s in float64 at batch 1e6 against "
+          "the facets path's {}/s", WRENCH_GPU,
+          lambda r: (sci(_wrench_rows(r, "check", "float32")[-1]["checks_per_s"]),
+                     sci(_wrench_rows(r, "check", "float64")[-1]["checks_per_s"]),
+                     sci(_wrench_rows(r, "facets", "float32")[-1]["checks_per_s"]))),
+    Quote("The GPU Monte-Carlo kernels run {} trials/s ({} for the previous revision in the same run), short of the "
+          "5e6/s target: of their seconds, the float64 re-check of near-boundary trials takes {} s and the tension "
+          "planner {} s.", MC_GPU,
+          lambda r: (sci(r.get(MC_GPU, "runs", "cold", "trials_per_s_kernels")),
+                     sci(r.get(MC_GPU, "runs", "before", "cold", "trials_per_s_kernels")),
+                     sig(r.get(MC_GPU, "runs", "cold", "timings_s", "refine")),
+                     sig(r.get(MC_GPU, "runs", "cold", "timings_s", "tensions")))),
+    Quote("Compile dominates short GPU runs: cold, {} of {} s compile ({} of {} s for the previous revision", MC_GPU,
+          lambda r: (sig(r.get(MC_GPU, "runs", "cold", "timings_s", "compile"), 3),
+                     sig(r.get(MC_GPU, "runs", "cold", "wall_s"), 3),
+                     sig(r.get(MC_GPU, "runs", "before", "cold", "timings_s", "compile"), 3),
+                     sig(r.get(MC_GPU, "runs", "before", "cold", "wall_s"), 3))),
+    Quote("warm, {} of {} s load programs from the persistent cache.", MC_GPU,
+          lambda r: (sig(r.get(MC_GPU, "runs", "warm", "timings_s", "compile"), 3),
+                     sig(r.get(MC_GPU, "runs", "warm", "wall_s"), 3))),
     Quote("float32 alone, {} of {} trials differ on the H100 ({} %, above the 0.01 % goal), every one within {} N of "
           "a boundary", AGREE_GPU,
           lambda r: (str(r.get(AGREE_GPU, "n_disagree")), f"{r.get(AGREE_GPU, 'n_trials'):,}",

@@ -18,6 +18,11 @@ the cost summary (median / max seconds per robust stance) with the machine it ra
                                  [--variants paper unit-quality cone-checked] [--set k=v ...]
                                  [--results results/paper/robust.json]
     python experiments/robust.py --merge PART.json ... [--results results/paper/robust.json]
+    python experiments/robust.py --figure [--results results/paper/robust.json]
+
+The figure (results/paper/robust.png, beside the JSON; drawn from the JSON alone, also after a run
+or a merge): per variant, each cell's held-out success of both planners with its 95 % interval,
+and where in the metric's order the chosen stance stood among its candidates.
 
 The JSON is rewritten after every variant (a run cut short keeps the finished ones). ``--merge``
 joins the variants of several such files (e.g. variants run in separate device calls) into one,
@@ -137,6 +142,52 @@ def markdown(variants: dict) -> str:
     return "\n".join(lines)
 
 
+def figure(doc: dict, path: str) -> None:
+    """results/paper/robust.png from a robust.json document (module docstring)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    names = list(doc["variants"])
+    fig, axes = plt.subplots(2, len(names), figsize=(4.6 * len(names), 7.2), squeeze=False)
+    short = {"single_pose": "hold", "pick_and_place": "pick-place"}
+    for j, name in enumerate(names):
+        v = doc["variants"][name]
+        ax = axes[0, j]
+        rows = v["comparison"]
+        x = np.arange(len(rows))
+        for k, (planner, colour) in enumerate((("optimal", "tab:blue"), ("robust", "tab:orange"))):
+            rate = np.array([100 * r[planner]["rate"] for r in rows])
+            ci = np.array([[100 * r[planner]["ci95"][0], 100 * r[planner]["ci95"][1]] for r in rows])
+            ax.bar(x + (k - 0.5) * 0.38, rate, 0.38, color=colour, label=planner,
+                   yerr=[rate - ci[:, 0], ci[:, 1] - rate], capsize=3)
+        ax.set_xticks(x, [f"{r['morphology']}\n{short[r['family']]}" for r in rows])
+        low = min(min(r["optimal"]["rate"], r["robust"]["rate"]) for r in rows)
+        ax.set_ylim(max(0.0, 100 * low - 10), 100.5)
+        ax.set_title(f"{name}: held-out success %")
+        ax.legend(loc="lower left", fontsize=8)
+        ax = axes[1, j]
+        chosen = [s["chosen"] for s in v["robust_stances"] if s.get("chosen") is not None]
+        k = max((s["candidates"] for s in v["robust_stances"]), default=1)
+        ax.hist(chosen, bins=np.arange(0, k + 2) - 0.5, color="tab:orange")
+        ax.set_xlabel(f"chosen stance's rank by the metric (0 = optimum, of {k})")
+        ax.yaxis.get_major_locator().set_params(integer=True)
+        ax.set_ylabel("robust stances")
+        ax.set_title(f"{name}: {sum(c == 0 for c in chosen)} of {len(chosen)} chose the optimum")
+    prov = doc.get("provenance", {})
+    fig.suptitle(f"Robust vs optimal stances on Fig. 7's caves (rbmc {prov.get('rbmc')} at "
+                 f"{str(prov.get('commit'))[:7]}; evaluation trials held out from selection)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _figure_path(results: str) -> str:
+    return os.path.splitext(results)[0] + ".png"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default=os.path.join(ROOT, "configs", "paper", "fig7.toml"))
@@ -145,10 +196,16 @@ def main() -> None:
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--results", default=os.path.join(ROOT, "results", "paper", "robust.json"))
     ap.add_argument("--merge", nargs="+", default=None, metavar="PART", help="join these robust.json parts")
+    ap.add_argument("--figure", action="store_true", help="only draw the figure from --results")
     args = ap.parse_args()
+    if args.figure:
+        figure(read_json(args.results), _figure_path(args.results))
+        print(f"wrote {_figure_path(args.results)}")
+        return
     if args.merge:
         doc = merge(args.merge)
         write_json(args.results, doc)
+        figure(doc, _figure_path(args.results))
         print(markdown(doc["variants"]))
         return
     enable_compilation_cache()
@@ -173,6 +230,7 @@ def main() -> None:
                "resolved_config": cfg.model_dump(mode="json"), "variants": variants}
         write_json(args.results, doc)
         log(f"{name}: done, cost {variants[name]['cost']}")
+    figure(doc, _figure_path(args.results))
     log(markdown(variants))
 
 
