@@ -43,18 +43,23 @@ def test_every_table_has_exactly_one_block_and_every_quote_a_source():
 def test_a_changed_table_number_is_caught():
     i = README.index("<!-- generated: tension-throughput -->")
     row = README.index("| booms float64 |", i)
-    bad = README[:row] + README[row:].replace("9.6e3", "1.1e4", 1)
+    first = README[row:].split("|")[2].strip()  # the row's first number (CPU, smallest batch)
+    bad = README[:row] + README[row:].replace(first, "7.7e7", 1)
     found = rt.problems(bad, rt.Results())
-    assert len(found) == 1 and "'tension-throughput' differs" in found[0] and "+| booms float64 | 9.6e3" in found[0]
+    assert len(found) == 1 and "'tension-throughput' differs" in found[0] and f"+| booms float64 | {first}" in found[0]
     assert rt.render(bad, rt.Results()) == README  # --write restores it
 
 
 def test_a_changed_quoted_number_is_caught():
-    quote = "float32 leaves 3.3-4.3 % of cable"
-    assert quote in README
-    found = rt.problems(README.replace(quote, "float32 leaves 4-6 % of cable"), rt.Results())
-    assert found == ["README.md does not say 'float32 leaves 3.3-4.3 % of cable and 5.8-6.7 % of boom benchmark "
-                     "plans' (results/bench/tension.json); the quoted number must match"]
+    r = rt.Results()
+    flat = " ".join(README.split())
+    q = next(q for q in rt.QUOTES if q.expected(r) in README)  # one written on one line
+    want = q.expected(r)
+    digit = next(ch for ch in want if ch.isdigit())
+    changed = want.replace(digit, "9" if digit != "9" else "8", 1)
+    assert want in flat and changed != want
+    found = rt.problems(README.replace(want, changed), r)
+    assert found == [f"README.md does not say {want!r} ({q.source}); the quoted number must match"]
 
 
 def test_a_missing_block_is_caught():
@@ -69,11 +74,11 @@ def test_a_changed_json_number_and_a_missing_key_are_caught(tmp_path):
     shutil.copytree(os.path.join(ROOT, "results"), root / "results")
     path = root / "results" / "bench" / "tension.json"
     data = json.loads(path.read_text())
-    data["jax"]["boom/float64"][0]["solves_per_s"] = 1.1e4
+    data["jax"]["boom/float64"][0]["solves_per_s"] = 7.7e7
     path.write_text(json.dumps(data))
     found = rt.problems(README, rt.Results(str(root)))
     assert any("'tension-throughput' differs" in p for p in found)
-    assert any("'performance' differs" in p and "1.0e4-6.7e4" in p for p in found)
+    assert any("'performance' differs" in p and "-7.7e7" in p for p in found)
     del data["reference"]
     path.write_text(json.dumps(data))
     found = rt.problems(README, rt.Results(str(root)))
@@ -84,7 +89,9 @@ def test_stale_sources_are_marked(tmp_path):
     root = tmp_path / "repo"
     shutil.copytree(os.path.join(ROOT, "results"), root / "results")
     shutil.copy(os.path.join(ROOT, "README.md"), root / "README.md")
-    assert rt.Results(str(root)).mark("results/bench/tension.json") == ""  # archival: still valid
+    r = rt.Results(str(root))
+    for rel, entry in r.archival.items():  # archival files: valid ones unmarked, historical ones marked
+        assert r.mark(rel) == ("" if entry["kind"] == "valid" else rt.HISTORICAL), rel
     path = root / "results" / "bench" / "sim.json"
     data = json.loads(path.read_text())
     assert rt.Results(str(root)).mark("results/bench/sim.json") == ""  # current
