@@ -15,7 +15,10 @@ the task's pose uncertainty, rbmc.plan.stance.margins.pose_margins; the largest 
 (evaluation.cone_check = true), per cave and morphology; JSON to --results (no figure):
 
     python experiments/fig6.py --robust [--caves N] [--top-k K] [--max-trials T] \
-        [--results results/paper/fig6-robust.json]
+        [--results results/paper/fig6-robust.json] [--set planning.cone_margin=0.35 ...]
+
+``--set`` adds overrides to the margin study only (e.g. a fixed cone margin, rad, beside the
+pose-confidence one: each pair keeps the larger).
 """
 
 from __future__ import annotations
@@ -120,7 +123,7 @@ def robust_main(args) -> int:
     max_trials = p.robust_max_trials if args.max_trials is None else args.max_trials
     sets = common + ["planning.planners=['optimal', 'robust']", f"planning.pose_confidence={args.pose_confidence!r}",
                      "evaluation.cone_check=true", f"planning.top_k={top_k}", f"planning.robust_max_trials={max_trials}",
-                     f"planning.robust_first_trials={min(p.robust_first_trials, max_trials)}"]
+                     f"planning.robust_first_trials={min(p.robust_first_trials, max_trials)}"] + args.overrides
     margin = _one_variant(load_study(args.config, sets), args.variant)
     print(f"per-pair cone margins up to {delta:.4f} rad ({np.degrees(delta):.2f} deg) at pose confidence "
           f"{args.pose_confidence}")
@@ -129,7 +132,8 @@ def robust_main(args) -> int:
     marg = run_study(margin, robust_planner=plan_robust)
     wall = time.perf_counter() - t0
     rows = _robust_rows(plain, marg, base.robot.morphologies)
-    out = {"config": args.config, "variant": args.variant,
+    out = {"config": args.config, "variant": args.variant, "margin_overrides": args.overrides,
+           "cone_margin_rad": margin.planning.cone_margin,
            "variant_filters": margin.workspace.variants[0].model_dump(mode="json"),
            "largest_pair_cone_margin_rad": delta, "pose_confidence": args.pose_confidence,
            "planning": {"top_k": top_k, "robust_max_trials": max_trials,
@@ -200,6 +204,8 @@ def main(argv=None):
                     help="--robust: planning.robust_max_trials (default: the config's)")
     ap.add_argument("--pose-confidence", type=float, default=0.95,
                     help="--robust: confidence of the pose bound behind the cone margin, in (0, 1)")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="--robust: more config overrides of the margin study (e.g. planning.cone_margin=0.35, rad)")
     args = ap.parse_args(argv)
     if args.robust:
         return robust_main(args)
