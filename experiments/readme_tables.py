@@ -358,6 +358,33 @@ def performance_table(r: Results) -> str:
 
 # --- Fig. 6 -----------------------------------------------------------------------------------
 
+FIG6_ROBUST = ("results/paper/fig6-robust.json", "results/paper/fig6-robust-margin20.json",
+               "results/paper/fig6-robust-margin34.json")
+
+
+def fig6_robust_table(r: Results) -> str:
+    """fig6.py --robust: the cone-checked Fig. 6 workspace (mean m^3 over the caves) of the naive,
+    optimal, optimal + margin and robust + margin stances, per morphology, one row per margin
+    setting (the pose-confidence margin, and each fixed planning.cone_margin beside it), with the
+    caves where robust + margin >= naive."""
+    lines = ["| cone margin of the margin stances | morphology | naive | optimal | optimal + margin | robust + margin | "
+             "caves with robust + margin >= naive |", "|---|---|---|---|---|---|---|"]
+    for rel in FIG6_ROBUST:
+        if not os.path.exists(os.path.join(r.root, rel)):
+            continue
+        d = r(rel)
+        fixed = d.get("cone_margin_rad") or 0.0
+        pose = math.degrees(d["largest_pair_cone_margin_rad"])
+        what = (f"pose confidence {d['pose_confidence']:g} (per pair, up to {pose:.1f} deg)"
+                + (f" and {math.degrees(fixed):.0f} deg fixed" if fixed else ""))
+        for morph, x in d["summary"].items():
+            lines.append(f"| {what}{r.mark(rel)} (`{os.path.basename(rel)}`) | {morph} | {x['naive_m3']:.0f} | "
+                         f"{x['optimal_m3']:.0f} | {x['optimal_margin_m3']:.0f} | {x['robust_margin_m3']:.0f} | "
+                         f"{x['robust_at_least_naive']} of {x['caves']} |")
+    return "\n".join(lines) + "\n"
+
+
+
 FIG6 = "results/paper/fig6.json"
 FIG6_ROWS = {"paper": "paper (wrench only, body centre in cave)", "cones": "+ cones at displaced pose, body in cave",
              "full": "+ 20 m reach"}
@@ -749,6 +776,7 @@ TABLES: dict[str, Callable[[Results], str]] = {
     "tension-throughput": tension_table,
     "stance": stance_table,
     "fig6": fig6_table,
+    "fig6-robust": fig6_robust_table,
     "fig7": fig7_table,
     "fig7-claims": fig7_claims_table,
     "quickstart-timings": quickstart_table,

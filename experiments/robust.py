@@ -3,7 +3,8 @@
 For each model variant of experiments/fig7.py (paper, unit-quality, cone-checked), and
 "cone-margin" (cone-checked, with the stance optimisation's cone margin from the task's pose
 uncertainty, planning.pose_confidence = 0.99, for the optimal planner and the robust planner's
-candidates alike), one ``rbmc run``
+candidates alike) and "cone-margin-20" (as cone-margin, with a fixed 20-degree cone margin
+beside it), one ``rbmc run``
 of configs/paper/fig7.toml with ``planning.planners = ["optimal", "robust"]``: the robust planner
 (rbmc.mc.robust) picks among the top-K optimal stances by successive halving on its own selection
 trials, and the evaluator scores both planners' stances on the cell's evaluation trials, a stream
@@ -54,7 +55,12 @@ PLANNERS = ["optimal", "robust"]
 VARIANTS = {**FIG7_VARIANTS, "cone-margin": (
     ["evaluation.cone_check=true", "planning.pose_confidence=0.99"],
     "cone-checked, and both planners keep every boom inside its cone at all of a trial's sampled poses with "
-    "probability >= 0.99 (planning.pose_confidence: a per-pair cone margin from the task's pose uncertainty)")}
+    "probability >= 0.99 (planning.pose_confidence: a per-pair cone margin from the task's pose uncertainty)"),
+    "cone-margin-20": (
+        ["evaluation.cone_check=true", "planning.pose_confidence=0.99", "planning.cone_margin=0.35"],
+        "as cone-margin, and every boom at least 0.35 rad (20 degrees) inside its cone at the nominal pose "
+        "(planning.cone_margin: the margin that makes the cone-checked Fig. 6 workspace at least the naive stance's, "
+        "README Fig. 6 section)")}
 MORPHOLOGIES, FAMILIES = ("cable", "boom"), ("single_pose", "pick_and_place")
 
 

@@ -452,12 +452,11 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
             the slowest one): True, False, or "auto" (the default: on accelerators for
             whole-batch solves of at least COMPACT_MIN_BATCH instances; never on the CPU, whose
             blocks of `chunk_size` already stop at their own slowest instance). Measured on one
-            H100, float32, batch 1e6 (results/bench/tension-compact-h100.json against
-            tension-h100.json): 8.8e6 vs 6.4e6 solves/s for cables (the same statuses), 6.6e6
-            vs 3.4e6 for booms. Every instance takes the same iterations either way; results
-            agree to rounding (float32 boom tensions moved by up to 3.9 N on the CPU, on the
-            ill-conditioned instances that end NEAR_OPTIMAL or MAX_ITERATIONS either way).
-            Overrides `chunk_size`.
+            H100, float32, batch 1e6 (results/bench/tension-h100.json, compacted, against
+            tension-h100-uncompacted.json): 8.8e6 vs 6.4e6 solves/s for cables (the same status
+            counts), 6.6e6 vs 3.4e6 for booms. Every instance takes the same iterations either
+            way; results agree to rounding (on the CPU some float32 boom tensions moved by up to
+            3.9 N). Overrides `chunk_size`.
 
     Returns:
         `TensionPlan` with batch shape `...` (see its field docs). Infeasible instances are
