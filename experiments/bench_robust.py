@@ -12,7 +12,9 @@ scored together as the robust planner does), every robust stance is planned --re
 - ``total_s`` = the whole ``plan_robust`` call (candidates and selection, nothing cached).
 
 Writes median / max of each, the trials spent, the device, the load average before and after,
-rbmc version and commit to results/bench/robust-<platform>.json (or --out).
+the persistent compilation cache's hits and misses (the first selection is cold only with an
+empty cache: run with RBMC_JAX_CACHE=<a new folder>), rbmc version and commit to
+results/bench/robust-<platform>.json (or --out).
 
     python experiments/bench_robust.py [--caves 3] [--repeat 1] [--set planning.top_k=64 ...]
 """
@@ -29,7 +31,7 @@ import time
 import jax
 
 from rbmc.config import load_config
-from rbmc.mc.programs import PROGRAMS, enable_compilation_cache
+from rbmc.mc.programs import PROGRAMS, enable_compilation_cache, persistent_cache_counts
 from rbmc.mc.robust import plan_robust
 from rbmc.results import provenance, write_json
 from rbmc.scenario import build_caves, build_robot, build_tasks
@@ -84,6 +86,7 @@ def main() -> None:
         "machine": {"node": platform.node(), "cpus": os.cpu_count(), "load_avg_1_5_15_before": load_before,
                     "load_avg_1_5_15_after": list(os.getloadavg()), "note": args.note},
         "wall_s": time.perf_counter() - t_all, "programs_compiled": len(PROGRAMS),
+        "compilation_cache": {"folder": jax.config.jax_compilation_cache_dir, **persistent_cache_counts()},
         "first_selection_s": sel[0]["selection_s"] if sel else None,
         "selection_s_after_first": _stats([r["selection_s"] for r in sel[1:]]) if len(sel) > 1 else None,
         "candidates_s": _stats([r["candidates_s"] for r in sel]) if sel else None,
