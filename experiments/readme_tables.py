@@ -834,9 +834,10 @@ QUOTES = [
     Quote("at 500 sites a 5 s limit ended after {} s and a 30 s limit after {} s (stopped in {})", TIME_LIMIT,
           lambda r: (f"{_time_limit_row(r, 500, 5.0)['solve_time_s']:.1f}", f"{_time_limit_row(r, 500, 30.0)['solve_time_s']:.1f}",
                      _time_limit_row(r, 500, 30.0)["stopped_in"])),
-    Quote("`MAX_ITERATIONS` ends {} of cable and {} of boom float32 benchmark plans on the H100 ({} / {} "
-          "uncompacted; target < 1 %)", TENSION_GPU,
-          lambda r: (tension_max_iterations(r, TENSION_GPU, "cable"), tension_max_iterations(r, TENSION_GPU, "boom"),
+    Quote("`MAX_ITERATIONS` ends {} of cable and {} of boom float32 benchmark plans on the CPU (target < 1 %), "
+          "{} and {} on the H100 ({} / {} uncompacted)", TENSION_GPU,
+          lambda r: (tension_max_iterations(r, TENSION_CPU, "cable"), tension_max_iterations(r, TENSION_CPU, "boom"),
+                     tension_max_iterations(r, TENSION_GPU, "cable"), tension_max_iterations(r, TENSION_GPU, "boom"),
                      tension_max_iterations(r, TENSION_GPU_PLAIN, "cable"),
                      tension_max_iterations(r, TENSION_GPU_PLAIN, "boom"))),
     Quote("at batch 1e6, {} -> {} solves/s for cables and {} -> {} for booms (`tension-h100-uncompacted.json` -> "
@@ -851,6 +852,8 @@ QUOTES = [
     Quote("In the same run the reference takes {} ms per cable solve and {} ms per boom solve", TENSION_CPU,
           lambda r: (sig(r.get(TENSION_CPU, "reference", "cable", "s_per_solve") * 1e3),
                      sig(r.get(TENSION_CPU, "reference", "boom", "s_per_solve") * 1e3, 3))),
+    Quote("re-solve (DPP, Clarabel) {} ms (the paper: 1.4 ms with ECOS)", TENSION_CPU,
+          lambda r: sig(r.get(TENSION_CPU, "paper_baseline", "s_per_solve") * 1e3)),
     Quote("the batched planner is {}x that on 2 CPU cores", TENSION_CPU,
           lambda r: f"{r.get(TENSION_CPU, 'headline', 'speedup_vs_paper_baseline'):.0f}"),
     Quote("> 1e5/s on 2 cores: {}x short; > 1e7/s on an H100: {}x short for float32", TENSION_CPU,
