@@ -182,9 +182,12 @@ def figure(doc: dict, path: str) -> None:
         ax.yaxis.get_major_locator().set_params(integer=True)
         ax.set_ylabel("robust stances")
         ax.set_title(f"{name}: {sum(c == 0 for c in chosen)} of {len(chosen)} chose the optimum")
-    prov = doc.get("provenance", {})
-    fig.suptitle(f"Robust vs optimal stances on Fig. 7's caves (rbmc {prov.get('rbmc')} at "
-                 f"{str(prov.get('commit'))[:7]}; evaluation trials held out from selection)")
+    made = {}  # commit -> the variants it made (merged documents keep each part's provenance)
+    for name in names:
+        prov = doc["variants"][name].get("provenance") or doc.get("provenance", {})
+        made.setdefault(f"rbmc {prov.get('rbmc')} at {str(prov.get('commit'))[:7]}", []).append(name)
+    where = "; ".join(f"{k} ({', '.join(v)})" if len(made) > 1 else k for k, v in made.items())
+    fig.suptitle(f"Robust vs optimal stances on Fig. 7's caves, evaluation trials held out from selection ({where})")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
