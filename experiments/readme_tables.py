@@ -904,6 +904,20 @@ QUOTES = [
     Quote("The search as measured then took {} s median on the five 30-site hold caves against {} s for", "results/bench/stance-search.json",
           lambda r: (sig(r.get("results/bench/stance-search.json", "summary", "current", "median_s"), 3),
                      sig(r.get("results/bench/stance-search.json", "summary", "baseline", "median_s"), 3))),
+    Quote("30-site single-pose, < 3 s: met when the planner runs alone (median {} s, {}/5 proven)", STANCE_ALONE,
+          lambda r: (sig(r.get(STANCE_ALONE, "summary", "hold/30/fast", "median_s"), 3),
+                     str(r.get(STANCE_ALONE, "summary", "hold/30/fast", "statuses").get("optimal", 0)))),
+    Quote("20-site 4-pose pick-and-place, < 10 s: met ({} s).", STANCE_ALONE,
+          lambda r: sig(r.get(STANCE_ALONE, "summary", "pick_and_place/20/fast", "median_s"))),
+    Quote("50 sites, < 30 s: met for pick-and-place on {} of 5 caves ({} s); not met for the hold ({} of 5)", STANCE_ALONE,
+          lambda r: (lambda rows: (str(sum(x["status"] == "optimal" for x in rows("pick_and_place"))),
+                                   span([x["solve_time_s"] for x in rows("pick_and_place") if x["status"] == "optimal"]),
+                                   str(sum(x["status"] == "optimal" for x in rows("hold")))))(
+              lambda task: [x for x in r.get(STANCE_ALONE, "rows") if x["n_sites"] == 50 and x["task"] == task
+                            and x["method"] == "optimal"])),
+    Quote("(gap <= {}, against <= {} for the fast search's bound after 30 s, its LP phase included)", STANCE_ALONE,
+          lambda r: (sig(r.get(STANCE_BOTH, "summary", "hold/50/paper", "max_gap")),
+                     sig(r.get(STANCE_ALONE, "summary", "hold/50/fast", "max_gap")))),
     Quote("Strict xfails left in tests/: {}.", "tests/ (xfail markers)",
           _strict_xfails),
 ]
