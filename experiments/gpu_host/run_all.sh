@@ -1,13 +1,13 @@
 #!/usr/bin/env bash
 # Every GPU measurement of issue 9 (one or two device calls). Usage, on the GPU host:
-#   STEPS="geometry wrench tension mc grid agree physics workspace sim tests" bash experiments/gpu_host/run_all.sh OUT_DIR [STANCE_CACHE]
+#   STEPS="geometry wrench tension mc grid agree physics workspace sim robust tests" bash experiments/gpu_host/run_all.sh OUT_DIR [STANCE_CACHE]
 # "mc" runs the 1e6-trial Fig. 7 cold and warm (and an earlier revision's tree in .before/, if
 # carried, cold); "grid" the 100-cell sweep of configs/bench/grid.toml (stances in
 # runs/grid/stance-cache); "tests" runs the numerical cross-checks of the test suite on the GPU.
 # Each step is time-boxed and writes its JSON into OUT_DIR even if a later step fails.
 set -u
 out="${1:?OUT_DIR}"; cache="${2:-runs/fig7/stance-cache}"
-steps=" ${STEPS:-geometry wrench tension mc grid agree physics workspace sim tests} "
+steps=" ${STEPS:-geometry wrench tension mc grid agree physics workspace sim robust tests} "
 before=(); [ -d .before/rbmc ] && before=(--before .before)
 source experiments/gpu_host/install_wheels.sh .whl
 export RBMC_JAX_CACHE=/tmp/rbmc-jax-cache XLA_PYTHON_CLIENT_PREALLOCATE=false
@@ -16,7 +16,7 @@ step() { local t="$1"; shift; echo "== $* ($(date +%T))"; timeout "$t" "$@" 2>&1
 want() { [[ "$steps" == *" $1 "* ]]; }
 want geometry && step 150 python3 experiments/bench_geometry.py ${GEOMETRY_ARGS:-} --out "$out/geometry-gpu.json"
 if want wrench; then
-  step 90 python3 experiments/bench_wrench.py --sizes 1e5 3e5 1e6 --dtypes float32 float64
+  step 90 python3 experiments/bench_wrench.py --sizes 1e5 1e6 --dtypes float32 float64 --impls facets check
   cp results/bench/wrench-*.json "$out/" 2>/dev/null
 fi
 # tension: this tree (lane compaction, auto on the GPU) against .before's planner in one run, if carried
@@ -34,6 +34,9 @@ want physics && step 240 python3 experiments/physics_study.py --caves 10 --trial
   --stances results/paper/physics_stances.json --note "one GPU (device lease), float32" --out "$out/physics.json"
 want workspace && step 90 python3 experiments/bench_workspace.py --out "$out/workspace-gpu.json"
 want sim && step 150 python3 experiments/bench_sim.py ${SIM_ARGS:-} --out "$out/sim-gpu.json"
+# robust: the cost of one robust stance (issue 19), cold compilation cache of its own
+want robust && RBMC_JAX_CACHE=/tmp/rbmc-jax-cache-robust step 200 python3 experiments/bench_robust.py --caves 3 \
+  --note "one GPU (device lease)" --out "$out/robust-gpu.json"
 want tests && step "${TESTS_TIMEOUT:-200}" python3 -m pytest -q -p no:cacheprovider --junitxml "$out/tests-gpu.xml" \
   ${TESTS:-tests/plan/test_tension.py tests/wrench tests/reliability/test_numerics.py}
 ls -la "$out"
