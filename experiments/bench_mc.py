@@ -59,7 +59,8 @@ def child(args) -> None:
     wall = time.perf_counter() - t0
     t = res.timings
     n = int(res.records["outcome"].size)
-    kernels = t["sampling"] + t["geometry"] + t["tensions"] + t["transfer"]
+    # the chunk loops' wall time (compile excluded); trees before it had one thread: the stage sum
+    kernels = t["evaluating"] if "evaluating" in t else t["sampling"] + t["geometry"] + t["tensions"] + t["transfer"]
     print("RESULT " + json.dumps({
         "wall_s": wall, "imports_s": t_imports, "n_trials": n, "timings_s": t, "trials_per_s_end_to_end": n / wall,
         "trials_per_s_kernels": n / max(kernels, 1e-12), "compile_share": t["compile"] / wall,

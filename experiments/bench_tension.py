@@ -1,8 +1,11 @@
 """Tension planner throughput: batched JAX solver vs the one-at-a-time cvxpy/scipy references.
 
     python experiments/bench_tension.py [--sizes 1000 10000 100000] [--dtypes float32 float64]
-        [--ref-count 200] [--chunk 100000] [--compact auto|on|off] [--before TREE]
+        [--ref-count 200] [--chunk 100000] [--compact auto|on|off] [--threads T] [--before TREE]
         [--out results/bench/tension.json]
+
+--threads T: T host threads run the compiled planner side by side, each on its own chunks of
+batch / T (default: as the evaluator does, the usable cores on a CPU, one on an accelerator).
 
 --before TREE (an rbmc source tree of an earlier revision, e.g. `git archive main rbmc | tar -x
 -C TREE`) measures that tree's planner too, in its own process on the same instances right after
@@ -45,15 +48,18 @@ def make_instances(rng, count, n=8):
                 sigma=rng.uniform(2, 10, (count, n)), shoulder=np.full(count, 1.0 * n))
 
 
-def bench_jax(inst, dtype, size, chunk, boom, compact="auto", keep=None):
+def bench_jax(inst, dtype, size, chunk, boom, compact="auto", keep=None, threads=1):
     """One (morphology, dtype, batch) row; `keep` (dict) receives the first 4096 plans' status and
     log_p for the --before comparison. compact: "auto" / "on" / "off" (trees without the option:
-    only "auto")."""
+    only "auto"). threads: host threads, each running the compiled planner on its own chunks
+    (the chunk is then size / threads), as the evaluator runs its chunks on a CPU."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from rbmc.plan.tension import solve_tensions
 
     reps = int(np.ceil(size / len(inst["G"])))
     data = {k: np.concatenate([v] * reps)[:size].astype(dtype) for k, v in inst.items()}
-    c = min(chunk, size)
+    c = min(chunk, -(-size // threads))
     kw = {} if compact == "auto" else dict(compact=compact == "on")
     fn = jax.jit(lambda G, w, u, m, s, sh: solve_tensions(G, w, u, m, s, sh if boom else None, **kw))
     args0 = [jax.device_put(data[k][:c]) for k in ("G", "w", "upper", "mu", "sigma", "shoulder")]
@@ -65,15 +71,19 @@ def bench_jax(inst, dtype, size, chunk, boom, compact="auto", keep=None):
                                                           "shoulder")]
               for i in range(0, size - c + 1, c)]
     t0 = time.perf_counter()
-    outs = [compiled(*a) for a in chunks]
+    if threads > 1:
+        with ThreadPoolExecutor(threads) as pool:
+            outs = list(pool.map(lambda a: jax.block_until_ready(compiled(*a)), chunks))
+    else:
+        outs = [compiled(*a) for a in chunks]
     jax.block_until_ready(outs)
     t_run = time.perf_counter() - t0
     solved = c * len(chunks)
     st = np.concatenate([np.asarray(o.status) for o in outs])
     if keep is not None:
         keep["status"] = st[:4096].tolist()
-        keep["log_p"] = np.asarray(outs[0].log_p)[:4096].astype(float).tolist()
-    return dict(batch=size, chunk=c, compile_s=t_compile, run_s=t_run, solves_per_s=solved / t_run,
+        keep["log_p"] = np.concatenate([np.asarray(o.log_p) for o in outs])[:4096].astype(float).tolist()
+    return dict(batch=size, chunk=c, threads=threads, compile_s=t_compile, run_s=t_run, solves_per_s=solved / t_run,
                 optimal_share=float(np.mean(st == 0)),
                 status_counts=np.bincount(st, minlength=7).tolist(),
                 max_iterations_share=float(np.mean(st == 3)),
@@ -164,6 +174,9 @@ def main(argv=None):
     ap.add_argument("--compact", choices=["auto", "on", "off"], default="auto",
                     help="lane compaction of this tree's planner (solve_tensions(compact=...))")
     ap.add_argument("--before", default=None, help="source tree of an earlier rbmc revision to measure too")
+    ap.add_argument("--threads", type=int, default=0,
+                    help="host threads running chunks side by side (0: as the evaluator, "
+                         "rbmc.mc.devices.host_threads: the usable cores on a CPU, 1 on an accelerator)")
     ap.add_argument("--keep-plans", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     load_start = os.getloadavg()
@@ -172,6 +185,12 @@ def main(argv=None):
     rng = np.random.default_rng(0)
     inst = make_instances(rng, 4096)
     dev = jax.devices()[0]
+    if args.threads < 1:
+        try:
+            from rbmc.mc.devices import host_threads
+            args.threads = host_threads(dev.platform)
+        except ImportError:  # a --before tree from before host threads: one
+            args.threads = 1
     result = dict(
         machine=dict(platform=platform.platform(), processor=platform.processor(),
                      cpu_count=os.cpu_count(), python=platform.python_version()),
@@ -184,7 +203,7 @@ def main(argv=None):
             rows = []
             for size in args.sizes:
                 keep = {} if (args.keep_plans or args.before) else None
-                r = bench_jax(inst, np.dtype(dt), size, args.chunk, boom, args.compact, keep)
+                r = bench_jax(inst, np.dtype(dt), size, args.chunk, boom, args.compact, keep, args.threads)
                 if keep is not None:
                     r["plans"] = keep
                 rows.append(r)

@@ -24,7 +24,7 @@ class ConfigError(InputError):
 #: Keys that cannot be sweep axes: they name or place the run, or only change how it executes
 #: (chunking, progress, sharding, caching), never its numbers, so every cell would be identical.
 NOT_SWEEPABLE = ("name", "output", "evaluation.chunk_size", "evaluation.progress",
-                 "evaluation.shard", "physics.chunk_size", "planning.cache")
+                 "evaluation.shard", "evaluation.host_threads", "physics.chunk_size", "planning.cache")
 
 
 #: One wording for the strict type errors of the schema (booleans and strings are not numbers).

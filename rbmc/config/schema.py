@@ -179,6 +179,10 @@ class Evaluation(_Table):
     cone_check: Bool = True
     progress: Bool = True
     shard: Bool = True  # split trial chunks across all local devices
+    # host threads feeding trial chunks to the CPU (one compiled program runs per thread, so the
+    # cores work on different chunks); 0: every core this process may use on a CPU backend, one
+    # on an accelerator (whose single stream gains nothing from more)
+    host_threads: Annotated[Int, In(0, 256)] = 0
     batch_cells: Bool = True  # evaluate the trials of sweep cells that are ready together in shared chunks
     # float32 runs only: trials decided within this many N (Nm) of a boundary (wrench margin,
     # tension vs strength), near a cone edge, or whose phase 1 ran out of iterations are

@@ -25,7 +25,10 @@ from rbmc.vocab import FAMILY_INDEX, MORPHOLOGIES, PLANNERS, StaticOutcome
 
 
 EVALUABLE = ("optimal", "time_limit", "gap_limit", "feasible")  # plan statuses that carry a stance
-STAGE_TIMES = ("compile", "sampling", "geometry", "tensions", "transfer", "refine")
+#: Seconds per stage. sampling, geometry, tensions and transfer are summed over the host threads
+#: that run chunks side by side (``Placement.threads``); "evaluating" is the wall time of the
+#: chunk loops (every block's chunks, brought to the host) less the compile seconds inside them.
+STAGE_TIMES = ("compile", "sampling", "geometry", "tensions", "transfer", "evaluating", "refine")
 REFINE_CHUNK = 1024  # trials re-checked together in float64: one shape, whatever the count
 
 

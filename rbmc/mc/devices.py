@@ -1,9 +1,11 @@
 """Placing trial chunks on the local devices: one device, or the batch axis sharded over all of
-them with ``jax.sharding`` (Mesh + NamedSharding), so the same code runs on 1 or 8 GPUs."""
+them with ``jax.sharding`` (Mesh + NamedSharding), so the same code runs on 1 or 8 GPUs; on a
+CPU, ``threads`` host threads run chunks side by side (XLA runs one CPU program on one core)."""
 
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import jax
 import numpy as np
@@ -14,18 +16,22 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 class Placement:
     mesh: Mesh | None
     device: jax.Device | None = None
+    #: chunks in flight at once, each run by its own host thread (1: one after the other)
+    threads: int = 1
 
     def __post_init__(self):
         if self.device is None:
             object.__setattr__(self, "device", jax.local_devices()[0] if self.mesh is None else None)
 
     @classmethod
-    def create(cls, shard: bool = True, platform: str | None = None) -> "Placement":
-        """All local devices of ``platform`` (default: the default backend's)."""
+    def create(cls, shard: bool = True, platform: str | None = None, threads: int = 0) -> "Placement":
+        """All local devices of ``platform`` (default: the default backend's). ``threads``: host
+        threads running chunks side by side; 0 picks ``host_threads()`` for the platform."""
         devices = jax.local_devices(backend=platform)
+        threads = threads or host_threads(devices[0].platform)
         if shard and len(devices) > 1:
-            return cls(Mesh(np.array(devices), ("trials",)))
-        return cls(None, devices[0])
+            return cls(Mesh(np.array(devices), ("trials",)), threads=threads)
+        return cls(None, devices[0], threads)
 
     @property
     def n_devices(self) -> int:
@@ -48,4 +54,17 @@ class Placement:
 
     def describe(self) -> str:
         dev = self.device if self.mesh is None else self.mesh.devices.flat[0]
-        return f"{self.n_devices} x {dev.device_kind} ({dev.platform})"
+        threads = f", {self.threads} host threads" if self.threads > 1 else ""
+        return f"{self.n_devices} x {dev.device_kind} ({dev.platform}{threads})"
+
+
+def host_threads(platform: str) -> int:
+    """Chunks to run side by side by default: on a CPU backend, the cores this process may use
+    (a compiled CPU program's element loops run on one core, so one chunk keeps one core busy);
+    on an accelerator one, whose device already runs each chunk's program across the chip."""
+    if platform != "cpu":
+        return 1
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)

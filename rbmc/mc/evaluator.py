@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from typing import Callable
+from concurrent.futures import ThreadPoolExecutor
+from typing import Callable, Iterator
 
 import jax
 import jax.numpy as jnp
@@ -88,7 +89,7 @@ def evaluate_planned(cells: list[PlannedCell], *, progress: Progress | None = No
     if len({batch_signature(c.cfg) for c in cells}) != 1:
         raise ValueError("evaluate_planned: cells of different batch signatures (dtype, n_booms, chunking)")
     dtype_name = resolve_dtype(cells[0].cfg)
-    placement = placement or Placement.create(cells[0].cfg.evaluation.shard)
+    placement = placement or Placement.create(cells[0].cfg.evaluation.shard, threads=cells[0].cfg.evaluation.host_threads)
     batch = Batch(cells, dtype_name, placement, PROGRAMS if programs is None else programs,
                   progress or NullProgress(), capacity or capacity_of(cells))
     with jax.enable_x64(dtype_name == "float64"):
@@ -97,10 +98,12 @@ def evaluate_planned(cells: list[PlannedCell], *, progress: Progress | None = No
                 continue
             data = batch.arrays(block, batch.dtype, refine=batch.refine)  # stacked tasks and stances
             size = batch.chunk_size(block, data)
-            for i, chunk in enumerate(batch.chunks(block.group_of, block.trial_of, size)):
-                out = batch.stages(block, data, chunk, batch.timings, announce=i == 0)  # sample, geometry, tensions
+            chunks = batch.chunks(block.group_of, block.trial_of, size)
+            t0, compile0 = time.perf_counter(), batch.timings["compile"]
+            for chunk, out in _run_chunks(batch, block, data, chunks, batch.timings, x64=dtype_name == "float64"):
                 block.add(chunk, out, batch.timings)
                 batch.progress.advance(chunk.n)
+            batch.timings["evaluating"] += time.perf_counter() - t0 - (batch.timings["compile"] - compile0)
             records = block.records()
             if batch.refine:
                 _refine(batch, block, records)  # float64 re-check of the trials near a boundary
@@ -126,11 +129,12 @@ def _refine(batch: Batch, block: Block, rec: dict[str, np.ndarray]) -> None:
         return
     batch.progress.stage("refining", int(idx.size), "float64 re-check near a boundary")
     t0 = time.perf_counter()
-    part = dict.fromkeys(("compile", "sampling", "geometry", "tensions", "transfer"), 0.0)
+    part = dict.fromkeys(("compile", "sampling", "geometry", "tensions", "transfer", "evaluating"), 0.0)
     with jax.enable_x64(True):
         data = batch.arrays(block, jnp.float64, refine=False)
-        for chunk in batch.chunks(block.group_of[idx], rec["trial"][idx], batch.placement.round(REFINE_CHUNK)):
-            out = batch.stages(block, data, chunk, part, where=f"{block.where} refine")
+        chunks = batch.chunks(block.group_of[idx], rec["trial"][idx], batch.placement.round(REFINE_CHUNK))
+        for chunk, out in _run_chunks(batch, block, data, chunks, part, x64=True, where=f"{block.where} refine",
+                                      announce=False):
             rows = idx[chunk.start:chunk.start + chunk.n]
             for k, v in out._asdict().items():
                 if k != "ambiguous":
@@ -139,6 +143,46 @@ def _refine(batch: Batch, block: Block, rec: dict[str, np.ndarray]) -> None:
             batch.progress.advance(chunk.n)
     batch.timings["compile"] += part["compile"]
     batch.timings["refine"] += time.perf_counter() - t0 - part["compile"]
+
+
+def _run_chunks(batch: Batch, block: Block, data: Data, chunks, timings: dict, *, x64: bool,
+                where: str | None = None, announce: bool = True) -> Iterator[tuple]:
+    """(chunk, its records on the device) for each chunk, in order, each through
+    ``batch.stages`` (sample, geometry, tensions). The first chunk runs alone (it compiles the
+    programs, and with ``announce`` reports how they were obtained); the others run on
+    ``batch.placement.threads`` host threads, at most that many in flight, so a CPU's cores
+    work on different chunks. Each chunk's stage seconds are added to ``timings`` as it is
+    handed back, so with several threads they are thread-seconds (summed over the threads)."""
+    threads = batch.placement.threads
+    chunks = iter(chunks)
+    first = next(chunks, None)
+    if first is None:
+        return
+    yield first, batch.stages(block, data, first, timings, announce=announce, where=where)
+
+    def run(chunk):
+        own = dict.fromkeys(timings, 0.0)
+        with jax.enable_x64(x64):  # the x64 switch is per thread
+            return chunk, batch.stages(block, data, chunk, own, where=where), own
+
+    def merge(done):
+        chunk, out, own = done
+        for k, v in own.items():
+            timings[k] += v
+        return chunk, out
+
+    if threads <= 1:
+        for chunk in chunks:
+            yield merge(run(chunk))
+        return
+    with ThreadPoolExecutor(threads, thread_name_prefix="rbmc-chunk") as pool:
+        pending = []
+        for chunk in chunks:
+            pending.append(pool.submit(run, chunk))
+            if len(pending) >= threads:
+                yield merge(pending.pop(0).result())
+        for fut in pending:
+            yield merge(fut.result())
 
 
 def _split_by_cell(batch: Batch, block: Block, data: Data, rec: dict[str, np.ndarray]) -> None:

@@ -1,6 +1,8 @@
 """Determinism: the same config gives the same summary.json bytes whether the trial chunks are
-sharded over 4 (host) devices or not, and whatever the chunk size (40 trials in chunks of 32 or 12,
-padded); the per-trial decisions are identical and the float columns agree to 1e-12."""
+sharded over 4 (host) devices or not, whatever the chunk size (40 trials in chunks of 32 or 12,
+padded), and whether one host thread runs the chunks or three side by side (chunks of 4, so
+that several are in flight at once); the per-trial decisions are identical and the float
+columns agree to 1e-12."""
 
 import os
 import subprocess
@@ -26,7 +28,9 @@ SCRIPT = textwrap.dedent("""
     base, out = json.loads(sys.argv[1]), sys.argv[2]
     for name, extra in [("unsharded", ["evaluation.shard=false", "evaluation.chunk_size=32"]),
                         ("sharded", ["evaluation.shard=true", "evaluation.chunk_size=32"]),
-                        ("sharded-12", ["evaluation.shard=true", "evaluation.chunk_size=12"])]:
+                        ("sharded-12", ["evaluation.shard=true", "evaluation.chunk_size=12"]),
+                        ("threads-3", ["evaluation.shard=false", "evaluation.chunk_size=4",
+                                       "evaluation.host_threads=3"])]:
         top = run(load_config(None, base + extra), f"{out}/{name}", log=lambda *_: None)
         assert top["complete"], top
 """)
@@ -42,7 +46,8 @@ def test_sharded_unsharded_and_chunk_sizes_give_identical_bytes(tmp_path):
     rec_ref = read_parquet(str(tmp_path / "unsharded/cells/cell-0000/records.parquet"))
     assert json.loads((tmp_path / "sharded/cells/cell-0000/timings.json").read_text())["device"].startswith("4 x")
     assert json.loads((tmp_path / "unsharded/cells/cell-0000/timings.json").read_text())["device"].startswith("1 x")
-    for name in ("sharded", "sharded-12"):
+    assert "3 host threads" in json.loads((tmp_path / "threads-3/cells/cell-0000/timings.json").read_text())["device"]
+    for name in ("sharded", "sharded-12", "threads-3"):
         assert (tmp_path / name / "summary.json").read_bytes() == ref, name
         rec = read_parquet(str(tmp_path / name / "cells/cell-0000/records.parquet"))
         assert rec.keys() == rec_ref.keys()
