@@ -133,8 +133,12 @@ def test_tensions_finite_flagged_and_match_the_reference(dtype, boom, batch, str
     status = np.asarray(plan.status)
     assert np.all(np.isfinite(t)) and np.all(np.isfinite(log_p)) and np.all(np.isfinite(margin))
     assert np.all(feas == (margin > 0))
-    # 5 = DEGENERATE: rank-deficient attached geometry (e.g. coincident booms), w in its span.
-    assert np.all(np.isin(status[feas], [0, 3, 5])) and np.all(np.isin(status[~feas], [1, 2, 4, 5]))
+    # 5 = DEGENERATE: rank-deficient attached geometry (e.g. coincident booms), w in its span;
+    # 6 = NEAR_OPTIMAL: stopped a little above the KKT tolerance, log_p certified within
+    # ``tolerances(dtype).cert`` of the optimum by weak duality. Which feasible plans end 0 or 6
+    # depends on the CPU's rounding (this case gave a 6 on an AMD EPYC without AVX-512 and 0s
+    # on the AVX-512 machine before it), so both are accepted and both are checked below.
+    assert np.all(np.isin(status[feas], [0, 3, 5, 6])) and np.all(np.isin(status[~feas], [1, 2, 4, 5]))
     COUNT["undecided"] = COUNT.get("undecided", 0) + int(np.sum(status == 4))
     tol = 1e-6 if dtype == "float64" else 2e-3
     for b in range(B):
@@ -169,7 +173,7 @@ def test_tensions_finite_flagged_and_match_the_reference(dtype, boom, batch, str
             assert res <= bound, (b, kinds, status[b], res, bound)
             if boom:
                 assert np.linalg.norm(w[b][3:] - G[b][3:] @ t[b]) <= 8.0 * (1 + 1e2 * tol)
-            if ref.feasible and decided and status[b] == 0:
+            if ref.feasible and decided and status[b] in (0, 6):
                 # The interior point is at least as good as SLSQP up to its stopping rule (OPTIMAL:
                 # complementarity <= gap2, log-probability units; dual residual <= res relative to
                 # 1 + |grad f|, over the scaled box of diameter sqrt(n), with |grad f| ~ 1 + |log_p|)
@@ -178,7 +182,9 @@ def test_tensions_finite_flagged_and_match_the_reference(dtype, boom, batch, str
                 st_tol = ipm.tolerances(jnp.dtype(dtype))
                 eps = np.finfo(dtype).eps
                 slack = st_tol.gap2 + (np.sqrt(N) * st_tol.res + N * eps) * (1 + abs(ref.log_p))
-                assert log_p[b] >= ref.log_p - slack, (b, log_p[b], ref.log_p, slack)
+                if status[b] == 6:  # NEAR_OPTIMAL: its certificate in place of the stopping rule
+                    slack = st_tol.cert + N * eps * (1 + abs(ref.log_p))
+                assert log_p[b] >= ref.log_p - slack, (b, status[b], log_p[b], ref.log_p, slack)
 
 
 # Formerly a strict xfail: with bounds of 1e3-1e6 N the float32 cross products of five generators
