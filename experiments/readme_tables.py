@@ -190,8 +190,10 @@ TENSION_GPU = "results/bench/tension-h100.json"  # lane compaction on (the defau
 TENSION_GPU_PLAIN = "results/bench/tension-h100-uncompacted.json"  # compaction off, in one run with the earlier tree
 
 
-def _tension_rows(r: Results, rel: str, key: str) -> dict[int, float]:
-    return {row["batch"]: row["solves_per_s"] for row in r(rel).get("jax", {}).get(key, [])}
+def _tension_rows(r: Results, rel: str, key: str, part: str = "jax") -> dict[int, float]:
+    """Solves/s per batch of one (morphology/dtype) in one file; part "before": the earlier tree
+    measured in the same run (bench_tension --before)."""
+    return {row["batch"]: row["solves_per_s"] for row in r(rel).get(part, {}).get(key, [])}
 
 
 def tension_table(r: Results) -> str:
@@ -212,11 +214,35 @@ def tension_table(r: Results) -> str:
             c, g = _tension_rows(r, TENSION_CPU, key), _tension_rows(r, TENSION_GPU, key)
             cells = [cell(c, s) for s in cpu_sizes] + [cell(g, s) for s in gpu_sizes]
             lines.append(f"| {morph}s {dt}{mg if dt == 'float32' else ''} | " + " | ".join(cells) + " |")
+            b = _tension_rows(r, TENSION_CPU, key, "before")
+            if b:  # the previous revision in the same CPU run
+                cells = [cell(b, s) for s in cpu_sizes] + ["-" for _ in gpu_sizes]
+                lines.append(f"| {morph}s {dt}, CPU previous revision | " + " | ".join(cells) + " |")
             if dt == "float32":
                 g = _tension_rows(r, TENSION_GPU_PLAIN, key)
                 cells = ["-" for _ in cpu_sizes] + [cell(g, s) for s in gpu_sizes]
                 lines.append(f"| {morph}s {dt}, H100 uncompacted{mp} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def tension_cpu_targets(r: Results) -> tuple:
+    """The CPU rows against the 1e5/s target, the threads' gain over the previous revision (same
+    run), the plans' agreement, and the H100's float32 shortfall at its largest batch."""
+    rows = r.get(TENSION_CPU, "jax")
+    met = [x for x in rows["cable/float32"] if x["solves_per_s"] > 1e5]
+    e = lambda v: sci(v).replace("1.0e", "1e")  # noqa: E731
+    met_text = (f"float32 cables at batch {' and '.join(e(x['batch']) for x in met)} "
+                f"({' and '.join(sci(x['solves_per_s']) for x in met)} solves/s)")
+    f64 = [x["solves_per_s"] for x in rows["cable/float64"]]
+    booms = [x["solves_per_s"] for k in ("boom/float32", "boom/float64") for x in rows[k]]
+    before = r.get(TENSION_CPU, "before")
+    gain = [x["solves_per_s"] / b["solves_per_s"] for k in rows for x, b in zip(rows[k], before[k])]
+    agree = r.get(TENSION_CPU, "agreement").values()
+    assert all(a["max_abs_log_p_diff"] == 0 for a in agree), "README says log_p equal"
+    gpu = [1e7 / x["solves_per_s"] for m in ("cable", "boom") for x in r.get(TENSION_GPU, "jax", f"{m}/float32")
+           if x["batch"] == max(y["batch"] for y in r.get(TENSION_GPU, "jax", f"{m}/float32"))]
+    return (met_text, span(f64, sci), span(booms, sci), span([1e5 / v for v in booms]), span(gain),
+            sum(a["status_differs"] for a in agree), sum(a["n"] for a in agree), span(gpu))
 
 
 def tension_max_iterations(r: Results, rel: str, morph: str) -> str:
@@ -256,7 +282,9 @@ def _stage(t: dict, *names: str) -> str:
 def _mc_run(x: dict) -> str:
     """A bench_mc run: wall time, with its compile and kernel seconds (each measured)."""
     t = x["timings_s"]
-    kernels = sum(t.get(k, 0.0) for k in ("sampling", "geometry", "tensions", "transfer", "refine"))
+    # the chunk loops' wall time where recorded (host threads overlap the stage seconds), else the stages
+    stages = ("evaluating", "refine") if "evaluating" in t else ("sampling", "geometry", "tensions", "transfer", "refine")
+    kernels = sum(t.get(k, 0.0) for k in stages)
     return f"{sig(x['wall_s'])} s (compile {sig(t['compile'])} s, kernels {sig(kernels)} s)"
 
 
@@ -856,11 +884,10 @@ QUOTES = [
           lambda r: sig(r.get(TENSION_CPU, "paper_baseline", "s_per_solve") * 1e3)),
     Quote("the batched planner is {}x that on 2 CPU cores", TENSION_CPU,
           lambda r: f"{r.get(TENSION_CPU, 'headline', 'speedup_vs_paper_baseline'):.0f}"),
-    Quote("> 1e5/s on 2 cores: {}x short; > 1e7/s on an H100: {}x short for float32", TENSION_CPU,
-          lambda r: (span([1e5 / row["solves_per_s"] for rows in r.get(TENSION_CPU, "jax").values() for row in rows]),
-                     span([1e7 / row["solves_per_s"] for m in ("cable", "boom")
-                           for row in r.get(TENSION_GPU, "jax", f"{m}/float32") if row["batch"] == max(
-                               x["batch"] for x in r.get(TENSION_GPU, "jax", f"{m}/float32"))]))),
+    Quote("on 2 cores, > 1e5/s is met by {}, not by float64 cables ({}) or booms ({}, {}x short); the two host "
+          "threads give {}x the previous revision's one thread in the same run, with the same plans ({} of {} "
+          "compared statuses differ, log_p equal). On an H100, > 1e7/s is {}x short for float32", TENSION_CPU,
+          tension_cpu_targets),
     Quote("and {}x on the H100 (against the same re-solve on the GPU host's CPU)", TENSION_GPU,
           lambda r: f"{r.get(TENSION_GPU, 'headline', 'speedup_vs_paper_baseline'):,.0f}"),
     Quote("check compiles ~10 s longer per program) runs {}/s in float32 and {}/s in float64 at batch 1e6 against "

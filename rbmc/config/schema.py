@@ -173,7 +173,8 @@ _PLANNING_OPTIONAL = ("top_k", "robust_confidence", "robust_first_trials", "robu
 
 
 class Evaluation(_Table):
-    chunk_size: Annotated[Int, In(0, 10_000_000, lo_open=True)] = 65536
+    # trial poses per chunk; 0: 65536 on an accelerator, 8192 on a CPU (rbmc.mc.devices.AUTO_CHUNK)
+    chunk_size: Annotated[Int, In(0, 10_000_000)] = 0
     dtype: Literal["auto", "float32", "float64"] = "auto"  # auto: float64 on CPU, float32 on GPU
     strength: Literal["limit-surface", "constant"] = "limit-surface"  # constant: mean t_max, stdev t_max/5
     cone_check: Bool = True

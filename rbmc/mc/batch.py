@@ -195,8 +195,10 @@ class Batch:
             yield Chunk(self.placement.shard(g), self.placement.shard(t), g, t, start, n)
 
     def chunk_size(self, block: Block, data: Data) -> int:
-        """Trials per chunk: ``evaluation.chunk_size`` poses, a multiple of the device count."""
-        return self.placement.round(max(1, self.cells[block.members[0]].cfg.evaluation.chunk_size // data.n_steps))
+        """Trials per chunk: ``evaluation.chunk_size`` poses (0: the platform's default), a multiple
+        of the device count."""
+        poses = self.placement.chunk_poses(self.cells[block.members[0]].cfg.evaluation.chunk_size)
+        return self.placement.round(max(1, poses // data.n_steps))
 
     def stages(self, block: Block, data: Data, chunk: Chunk, timings: dict, announce: bool = False,
                where: str | None = None) -> kernels.Records:
