@@ -351,6 +351,8 @@ def performance_table(r: Results) -> str:
                  f"plans cached, empty compilation cache: {_mc_run(mc['cold'])}; second process: "
                  f"{_mc_run(mc['warm'])}"
                  + (f"; the earlier revision, cold: {_mc_run(mc['before_cold'])}" if "before_cold" in mc else "")
+                 + (f"; the previous revision in the same run, cold: {_mc_run(mc['before']['cold'])}, warm: "
+                    f"{_mc_run(mc['before']['warm'])}" if "before" in mc else "")
                  + (f"; planning included: {sig(mc['uncached']['wall_s'])} s" if "uncached" in mc else "")
                  + f" (`mc.json`){r.mark(MC_CPU)}; a first `rbmc run`, empty compilation cache: {fr['wall_s']:.0f} s "
                  f"(`first-run.json`){r.mark(FIRST_RUN)}", "-"))
@@ -877,6 +879,14 @@ QUOTES = [
                            for row in r.get(TENSION_GPU_PLAIN, "jax", k)]),
                      span([row["compile_s"] for k in ("cable/float32", "boom/float32")
                            for row in r.get(TENSION_GPU, "jax", k)]))),
+    Quote("the chunk loops took {} s against {} s for the previous revision (one thread, one chunk of 65536 poses "
+          "per block); the whole evaluation {} s against {} s with a warm compilation cache, {} s against {} s cold",
+          MC_CPU,
+          lambda r: (sig(r.get(MC_CPU, "runs", "warm", "timings_s", "evaluating")),
+                     sig(sum(r.get(MC_CPU, "runs", "before", "warm", "timings_s", k)
+                             for k in ("sampling", "geometry", "tensions", "transfer"))),
+                     sig(r.get(MC_CPU, "runs", "warm", "wall_s")), sig(r.get(MC_CPU, "runs", "before", "warm", "wall_s")),
+                     sig(r.get(MC_CPU, "runs", "cold", "wall_s")), sig(r.get(MC_CPU, "runs", "before", "cold", "wall_s")))),
     Quote("In the same run the reference takes {} ms per cable solve and {} ms per boom solve", TENSION_CPU,
           lambda r: (sig(r.get(TENSION_CPU, "reference", "cable", "s_per_solve") * 1e3),
                      sig(r.get(TENSION_CPU, "reference", "boom", "s_per_solve") * 1e3, 3))),
