@@ -105,7 +105,9 @@ def test_stale_sources_are_marked(tmp_path):
 
 def test_cli_check_exit_codes(tmp_path):
     bad = tmp_path / "README.md"
-    bad.write_text(README.replace("| cables float32 | 3.5e4", "| cables float32 | 3.6e4"))
+    (line,) = [x for x in README.splitlines() if x.startswith("| cables float32 | ")]  # whatever its numbers
+    assert README.count(line) == 1
+    bad.write_text(README.replace(line, line.replace("| cables float32 | ", "| cables float32 | 9.9e9 ", 1)))
     env = {**os.environ, "PYTHONPATH": ROOT}
     run = subprocess.run([sys.executable, SCRIPT, "--check", "--readme", str(bad)], capture_output=True, text=True,
                          env=env, timeout=120)
