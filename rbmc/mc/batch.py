@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from typing import Callable
 
 import jax
 import jax.numpy as jnp
@@ -56,9 +55,6 @@ class Block:
     trial_of: np.ndarray
     parts: dict[int, list[dict[str, np.ndarray]]]
     chunks: list[dict[str, np.ndarray]] = dataclasses.field(default_factory=list)
-    #: (progress detail, trials) of each member cell's stances that cannot be evaluated, recorded
-    #: as not evaluated in ``parts`` and reported by ``Batch.report_skipped``
-    skipped: list[tuple[str, int]] = dataclasses.field(default_factory=list)
 
     @property
     def where(self) -> str:
@@ -144,26 +140,21 @@ class Batch:
                     labels.append(label)
                 else:
                     skipped[k].append(label)
-        parts, notes = {}, []
+        parts = {}
         for k in members:
             cfg = self.cells[k].cfg
             if skipped[k]:
-                notes.append((f"{family}/{morphology}: {len(skipped[k])} stances not evaluable",
-                              cfg.tasks.trials * len(skipped[k])))
+                self.progress.stage("evaluating", self.n_trials,
+                                    f"{family}/{morphology}: {len(skipped[k])} stances not evaluable")
             parts[k] = [_not_evaluated(label, cfg.tasks.trials, self.n_booms, cfg.physics.enabled)
                         for label in skipped[k]]
+            self.progress.advance(cfg.tasks.trials * len(skipped[k]))
         trials = np.array([self.cells[k].cfg.tasks.trials for (k, *_) in entries], dtype=np.int64)
         return Block(family, morphology, members, entries, np.asarray(labels, np.int32).reshape(-1, 5),
                      cell_of=np.repeat(np.array([k for (k, *_) in entries], dtype=np.int64), trials),
                      group_of=np.repeat(np.arange(len(entries), dtype=np.int32), trials),
                      trial_of=np.concatenate([np.arange(n, dtype=np.int32) for n in trials] or [np.zeros(0, np.int32)]),
-                     parts=parts, skipped=notes)
-
-    def report_skipped(self, block: Block) -> None:
-        """Report the block's stances that cannot be evaluated (their trials count as done)."""
-        for detail, trials in block.skipped:
-            self.progress.stage("evaluating", self.n_trials, detail)
-            self.progress.advance(trials)
+                     parts=parts)
 
     # -- arrays ---------------------------------------------------------------------------------------
     def arrays(self, block: Block, dtype, refine: bool) -> Data:
@@ -209,26 +200,23 @@ class Batch:
         poses = self.placement.chunk_poses(self.cells[block.members[0]].cfg.evaluation.chunk_size)
         return self.placement.round(max(1, poses // data.n_steps))
 
-    def stages(self, block: Block, data: Data, chunk: Chunk, timings: dict, where: str | None = None,
-               events: list | None = None, on_compile: Callable[[], None] | None = None) -> kernels.Records:
+    def stages(self, block: Block, data: Data, chunk: Chunk, timings: dict, announce: bool = False,
+               where: str | None = None) -> kernels.Records:
         """One chunk through sample -> geometry -> tensions, one compiled program each
-        (``self.programs``). ``events`` (a list): receives how each program was obtained, and
-        the programs are accounted as a block's first chunk's (``announce`` reports them);
-        ``on_compile``: called once, before the first program that must be compiled or loaded.
-        Safe to call from several threads at once."""
+        (``self.programs``). ``announce``: report on the progress whether the programs had to be
+        compiled or loaded, and how each was obtained (done for a block's first chunk)."""
         where = where or block.where
-        dtype = data.groups.sites.dtype.type
-        warned = []
+        dtype, got = data.groups.sites.dtype.type, []
+        announced = []
 
         def run_stage(name, *args):
             fn, static_of = _STAGE_PROGRAMS[name]
             static = static_of(self.n_booms, dtype, block.morphology)
-            if on_compile is not None and not warned and not self.programs.has(name, fn, static, args):
-                warned.append(on_compile())
+            if announce and not announced and not self.programs.has(name, fn, static, args):
+                announced.append(self.progress.stage("compiling", None, f"{where}: sample, geometry, tensions"))
             program, event = self.programs.get(name, fn, static, args)
-            self._account(event, where, dtype, chunk, timings, keep=events is not None)
-            if events is not None:
-                events.append(event)
+            self._account(event, where, dtype, chunk, timings, keep=announce)
+            got.append(event)
             t = time.perf_counter()
             out = jax.block_until_ready(program(*args))
             timings[name] += time.perf_counter() - t
@@ -236,21 +224,12 @@ class Batch:
 
         samples = run_stage("sampling", data.tasks, data.groups.task, chunk.gi, chunk.tj)
         geo = run_stage("geometry", data.groups, chunk.gi, samples)
-        return run_stage("tensions", data.groups, chunk.gi, geo, samples)
-
-    def compiling_note(self, block: Block) -> None:
-        """Report that the block's programs are being compiled or loaded."""
-        self.progress.stage("compiling", None, f"{block.where}: sample, geometry, tensions")
-
-    def announce(self, block: Block, events: list, noted: bool) -> None:
-        """Report how the block's programs were obtained (``events`` of its first chunk) as the
-        start of its evaluation, after a "compiling" line (unless ``noted`` already) when some
-        program had to be compiled or loaded."""
-        if not noted and any(e.source != "reused" for e in events):
-            self.compiling_note(block)
-        detail = ", ".join(f"{e.name} {e.source}" + (f" {e.seconds:.1f} s" if e.source != "reused" else "")
-                           for e in events)
-        self.progress.stage("evaluating", self.n_trials, f"{block.where} ({detail})")
+        out = run_stage("tensions", data.groups, chunk.gi, geo, samples)
+        if announce:
+            detail = ", ".join(f"{e.name} {e.source}" + (f" {e.seconds:.1f} s" if e.source != "reused" else "")
+                               for e in got)
+            self.progress.stage("evaluating", self.n_trials, f"{where} ({detail})")
+        return out
 
     def sampler(self, data: Data):
         """sample(gi, tj): the Samples of trials tj of stances gi (the physics stage replays them)."""

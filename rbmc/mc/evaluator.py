@@ -19,7 +19,6 @@ persistent compilation cache is the entry point's choice (``enable_compilation_c
 from __future__ import annotations
 
 import dataclasses
-import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Callable, Iterator
@@ -93,28 +92,18 @@ def evaluate_planned(cells: list[PlannedCell], *, progress: Progress | None = No
     placement = placement or Placement.create(cells[0].cfg.evaluation.shard, threads=cells[0].cfg.evaluation.host_threads)
     batch = Batch(cells, dtype_name, placement, PROGRAMS if programs is None else programs,
                   progress or NullProgress(), capacity or capacity_of(cells))
-    x64 = dtype_name == "float64"
-    with jax.enable_x64(x64), _FirstChunks(batch, x64) as first_chunks:
-        # one block per (family, morphology), over the cells that have it; every block's first
-        # chunk (which compiles its programs) starts at once, up to placement.threads side by side
-        blocks = list(batch.blocks())
-        for block in blocks:
-            first_chunks.submit(block)
-        for block in blocks:
-            batch.report_skipped(block)
+    with jax.enable_x64(dtype_name == "float64"):
+        for block in batch.blocks():  # one (family, morphology), over the cells that have it
             if not block.entries:
                 continue
-            data, chunks, first, out, own = first_chunks.take(block)  # stacked tasks and stances, chunk 0
-            for k, v in own.items():
-                batch.timings[k] += v
+            data = batch.arrays(block, batch.dtype, refine=batch.refine)  # stacked tasks and stances
+            size = batch.chunk_size(block, data)
+            chunks = batch.chunks(block.group_of, block.trial_of, size)
             t0, compile0 = time.perf_counter(), batch.timings["compile"]
-            block.add(first, out, batch.timings)
-            batch.progress.advance(first.n)
-            for chunk, out in _run_chunks(batch, block, data, chunks, batch.timings, x64=x64, first_alone=False):
+            for chunk, out in _run_chunks(batch, block, data, chunks, batch.timings, x64=dtype_name == "float64"):
                 block.add(chunk, out, batch.timings)
                 batch.progress.advance(chunk.n)
-            batch.timings["evaluating"] += (time.perf_counter() - t0 - (batch.timings["compile"] - compile0)
-                                            + sum(own[k] for k in ("sampling", "geometry", "tensions")))
+            batch.timings["evaluating"] += time.perf_counter() - t0 - (batch.timings["compile"] - compile0)
             records = block.records()
             if batch.refine:
                 _refine(batch, block, records)  # float64 re-check of the trials near a boundary
@@ -144,7 +133,8 @@ def _refine(batch: Batch, block: Block, rec: dict[str, np.ndarray]) -> None:
     with jax.enable_x64(True):
         data = batch.arrays(block, jnp.float64, refine=False)
         chunks = batch.chunks(block.group_of[idx], rec["trial"][idx], batch.placement.round(REFINE_CHUNK))
-        for chunk, out in _run_chunks(batch, block, data, chunks, part, x64=True, where=f"{block.where} refine"):
+        for chunk, out in _run_chunks(batch, block, data, chunks, part, x64=True, where=f"{block.where} refine",
+                                      announce=False):
             rows = idx[chunk.start:chunk.start + chunk.n]
             for k, v in out._asdict().items():
                 if k != "ambiguous":
@@ -155,82 +145,20 @@ def _refine(batch: Batch, block: Block, rec: dict[str, np.ndarray]) -> None:
     batch.timings["refine"] += time.perf_counter() - t0 - part["compile"]
 
 
-class _FirstChunks:
-    """Every block's first chunk, run ahead on ``batch.placement.threads`` threads (inline with
-    one): it compiles (or loads) the block's programs, so a CPU's cores compile the programs of
-    several blocks side by side. ``take(block)`` waits for the block's and reports it on the
-    progress in order: "compiling" (when a program had to be compiled or loaded; said as the
-    wait starts if the compile is under way), then "evaluating" with each program's source."""
-
-    def __init__(self, batch: Batch, x64: bool):
-        self.batch, self.x64 = batch, x64
-        self.pool = ThreadPoolExecutor(batch.placement.threads, thread_name_prefix="rbmc-first") \
-            if batch.placement.threads > 1 else None
-        self.jobs: dict[int, tuple] = {}
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        if self.pool is not None:
-            for fut, _ in self.jobs.values():
-                fut.cancel()
-            self.pool.shutdown(wait=True)
-        return False
-
-    def _run(self, block: Block, on_compile: Callable[[], None]) -> tuple:
-        batch = self.batch
-        with jax.enable_x64(self.x64):  # the x64 switch is per thread
-            data = batch.arrays(block, batch.dtype, refine=batch.refine)
-            chunks = batch.chunks(block.group_of, block.trial_of, batch.chunk_size(block, data))
-            first = next(chunks)
-            own, events = dict.fromkeys(batch.timings, 0.0), []
-            out = batch.stages(block, data, first, own, events=events, on_compile=on_compile)
-        return data, chunks, first, out, own, events
-
-    def submit(self, block: Block) -> None:
-        if not block.entries:
-            return
-        compiling = threading.Event()
-        if self.pool is None:
-            self.jobs[id(block)] = (None, compiling)
-        else:
-            self.jobs[id(block)] = (self.pool.submit(self._run, block, compiling.set), compiling)
-
-    def take(self, block: Block) -> tuple:
-        """(data, the remaining chunks, the first chunk, its records, its stage seconds)."""
-        fut, compiling = self.jobs.pop(id(block))
-        batch, noted = self.batch, False
-        if fut is None:  # one thread: run it here, announcing the compile as it starts
-            def note():
-                nonlocal noted
-                noted = True
-                batch.compiling_note(block)
-            data, chunks, first, out, own, events = self._run(block, note)
-        else:
-            if not fut.done() and compiling.is_set():
-                batch.compiling_note(block)
-                noted = True
-            data, chunks, first, out, own, events = fut.result()
-        batch.announce(block, events, noted)
-        return data, chunks, first, out, own
-
-
 def _run_chunks(batch: Batch, block: Block, data: Data, chunks, timings: dict, *, x64: bool,
-                where: str | None = None, first_alone: bool = True) -> Iterator[tuple]:
+                where: str | None = None, announce: bool = True) -> Iterator[tuple]:
     """(chunk, its records on the device) for each chunk, in order, each through
-    ``batch.stages`` (sample, geometry, tensions). With ``first_alone`` the first chunk runs
-    alone (it compiles the programs); the others run on ``batch.placement.threads`` host
-    threads, at most that many in flight, so a CPU's cores work on different chunks. Each
-    chunk's stage seconds are added to ``timings`` as it is handed back, so with several
-    threads they are thread-seconds (summed over the threads)."""
+    ``batch.stages`` (sample, geometry, tensions). The first chunk runs alone (it compiles the
+    programs, and with ``announce`` reports how they were obtained); the others run on
+    ``batch.placement.threads`` host threads, at most that many in flight, so a CPU's cores
+    work on different chunks. Each chunk's stage seconds are added to ``timings`` as it is
+    handed back, so with several threads they are thread-seconds (summed over the threads)."""
     threads = batch.placement.threads
     chunks = iter(chunks)
-    if first_alone:
-        first = next(chunks, None)
-        if first is None:
-            return
-        yield first, batch.stages(block, data, first, timings, where=where)
+    first = next(chunks, None)
+    if first is None:
+        return
+    yield first, batch.stages(block, data, first, timings, announce=announce, where=where)
 
     def run(chunk):
         own = dict.fromkeys(timings, 0.0)

@@ -22,7 +22,6 @@ import dataclasses
 import os
 import threading
 import time
-from concurrent.futures import Future
 from typing import Any, Callable
 
 import jax
@@ -32,13 +31,10 @@ REQUESTS = "/jax/compilation_cache/compile_requests_use_cache"
 
 
 class _CacheEvents:
-    """Process-wide counts of JAX's persistent-cache events (one listener, registered once), and
-    per thread (JAX reports them in the thread that compiles, so programs compiled side by side
-    are told apart)."""
+    """Process-wide counts of JAX's persistent-cache events (one listener, registered once)."""
 
     def __init__(self):
         self.counts = {HITS: 0, REQUESTS: 0}
-        self._by_thread: collections.Counter = collections.Counter()
         self._lock = threading.Lock()
         jax.monitoring.register_event_listener(self._on_event)
 
@@ -46,16 +42,10 @@ class _CacheEvents:
         if event in self.counts:
             with self._lock:
                 self.counts[event] += 1
-                self._by_thread[(threading.get_ident(), event)] += 1
 
     def snapshot(self) -> tuple[int, int]:
         with self._lock:
             return self.counts[HITS], self.counts[REQUESTS]
-
-    def thread_hits(self) -> int:
-        """Cache hits reported so far in the calling thread."""
-        with self._lock:
-            return self._by_thread[(threading.get_ident(), HITS)]
 
 
 _events: _CacheEvents | None = None
@@ -95,7 +85,6 @@ class ProgramCache:
 
     def __init__(self, max_programs: int = 256):
         self._programs: collections.OrderedDict[Any, Any] = collections.OrderedDict()
-        self._compiling: dict[Any, Future] = {}  # programs being compiled by some thread
         self._lock = threading.Lock()
         self.max_programs = int(max_programs)
 
@@ -125,32 +114,19 @@ class ProgramCache:
             program = self._programs.get(key)
             if program is not None:
                 self._programs.move_to_end(key)
-            pending = self._compiling.get(key) if program is None else None
-            if program is None and pending is None:
-                mine = self._compiling[key] = Future()
         if program is not None:
             return program, ProgramEvent(name, "reused", 0.0)
-        if pending is not None:  # another thread is compiling it: wait, then it is reused
-            return pending.result(), ProgramEvent(name, "reused", 0.0)
         events = cache_events()
-        try:
-            hits0 = events.thread_hits()
-            t = time.perf_counter()
-            jitted = jax.jit(lambda *a: fn(*static, *a))
-            program = jitted.lower(*args).compile()
-            seconds = time.perf_counter() - t
-            hits1 = events.thread_hits()
-        except BaseException as e:
-            with self._lock:
-                del self._compiling[key]
-            mine.set_exception(e)
-            raise
+        hits0, _ = events.snapshot()
+        t = time.perf_counter()
+        jitted = jax.jit(lambda *a: fn(*static, *a))
+        program = jitted.lower(*args).compile()
+        seconds = time.perf_counter() - t
+        hits1, _ = events.snapshot()
         with self._lock:
             self._programs[key] = program
-            del self._compiling[key]
             while len(self._programs) > self.max_programs:
                 self._programs.popitem(last=False)
-        mine.set_result(program)
         return program, ProgramEvent(name, "loaded" if hits1 > hits0 else "compiled", seconds)
 
 
