@@ -279,12 +279,17 @@ def _stage(t: dict, *names: str) -> str:
     return ", ".join(f"{n} {sig(t[n])} s" for n in names)
 
 
+def _trial_seconds(t: dict) -> float:
+    """Seconds spent on the trials: the chunk loops' wall time where recorded (host threads
+    overlap the stage seconds) plus the float64 re-check, else the stages' sum."""
+    stages = ("evaluating", "refine") if "evaluating" in t else ("sampling", "geometry", "tensions", "transfer", "refine")
+    return sum(t.get(k, 0.0) for k in stages)
+
+
 def _mc_run(x: dict) -> str:
     """A bench_mc run: wall time, with its compile and kernel seconds (each measured)."""
     t = x["timings_s"]
-    # the chunk loops' wall time where recorded (host threads overlap the stage seconds), else the stages
-    stages = ("evaluating", "refine") if "evaluating" in t else ("sampling", "geometry", "tensions", "transfer", "refine")
-    kernels = sum(t.get(k, 0.0) for k in stages)
+    kernels = _trial_seconds(t)
     return f"{sig(x['wall_s'])} s (compile {sig(t['compile'])} s, kernels {sig(kernels)} s)"
 
 
@@ -791,7 +796,7 @@ def quickstart_table(r: Results) -> str:
              + (f"ready after {t['stances_ready']:.0f} s ({t['planning']:.0f} s of solves, in parallel)"
                 if "stances_ready" in t else f"planned in {t['planning']:.0f} s")
              + f", compiling {t['compile']:.0f} s, trials "
-             f"{sum(t.get(k, 0.0) for k in ('sampling', 'geometry', 'tensions', 'transfer', 'refine')):.0f} s; "
+             f"{_trial_seconds(t):.0f} s; "
              f"table {'equals' if fr['table_equals_headline_fig7'] else 'DIFFERS from'} the headline Fig. 7 |",
              f"| `rbmc run` again{mf} | {fr['again']['wall_s']:.0f} s | every cell kept |",
              f"| `rbmc --help`{mf} | {fr['help_wall_s']:.1f} s | |",
