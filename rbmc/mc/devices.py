@@ -70,8 +70,8 @@ class Placement:
 #: Trial poses per chunk for ``evaluation.chunk_size = 0``, by platform. An accelerator wants wide
 #: chunks; on a CPU smaller ones waste less on padding (a Fig. 7 block of 20,000 single-pose
 #: trials fills 24,576 slots in chunks of 8192, 65,536 in one chunk of 65536) and give every host
-#: thread chunks of its own: on 2 cores, Fig. 7's chunk loops took 6.8 s at 8192 and 2 threads
-#: (7.1 s at 4096, 8.3 s at 16384) against 20.8 s at 65536 and one thread, same records.
+#: thread chunks of its own: on 2 cores, Fig. 7's chunk loops took 6.7 s at 8192 and 2 threads
+#: against 21 s at 65536 and one thread, same records (results/bench/mc.json, one run).
 AUTO_CHUNK = {"cpu": 8192}
 AUTO_CHUNK_ACCELERATOR = 65536
 
