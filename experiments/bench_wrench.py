@@ -7,13 +7,19 @@ stances at random poses, two implementations side by side on the same batch in o
     near a decision re-checked by the facets path).
 
     python experiments/bench_wrench.py [--sizes 1e4 1e5 1e6] [--dtypes float32 float64]
-                                       [--impls facets check] [--out PATH]
+                                       [--impls facets check] [--label TEXT] [--out PATH]
 
 Writes results/bench/wrench[-<device>].json (or --out). One check = one (stance, pose, wrench)
 membership test with its margin, the unit of the Monte-Carlo geometric stage. Each "check" row
 also records its agreement with the "facets" row of the same batch: decisions_equal (inside
 flags identical), max_margin_diff_eps (max |margin difference| in machine epsilons of
-scale + |w|) and recomputed_fraction (trials re-checked by the facets path)."""
+scale + |w|) and recomputed_fraction (trials re-checked by the facets path). Every dtype checks
+the same batch (drawn once in float64), and with float64 among the dtypes every row also records
+decisions_differ_from_float64_facets: its inside flags against the float64 facets' on that batch
+(the exact decisions), with the largest |float64 margin| among the trials that differ.
+"kernels_full_precision" records whether the imported rbmc traces true float32 products
+(rbmc.precision; before it, a float32 dot on an Ampere-or-later GPU was TensorFloat-32), so the
+script can measure an earlier tree too: PYTHONPATH=OLD_TREE python experiments/bench_wrench.py."""
 
 from __future__ import annotations
 
@@ -53,14 +59,21 @@ def one_pass_check(att, sites, pos, quat, upper, w):
 IMPLS = {"facets": facets_check, "check": one_pass_check}
 
 
-def _inputs(rng, b, dt):
+def _inputs(rng, b):
+    """One batch in float64 (numpy); every dtype's rows check the same stances, poses and wrench."""
     th = rng.uniform(0, 2 * np.pi, (b, 8))
     sites = np.stack([rng.uniform(-15, 15, (b, 8)), 10 * np.sin(th), -10 * np.cos(th)], -1)
     q = rng.normal(size=(b, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
-    return [jnp.asarray(cube_corners(), dt), jnp.asarray(sites, dt), jnp.asarray(rng.normal(0, 0.5, (b, 3)), dt),
-            jnp.asarray(q, dt), jnp.asarray(rng.uniform(10, 30, (b, 8)), dt),
-            jnp.asarray(np.tile([0, 0, 37.1, 0, 0, 0], (b, 1)), dt)]
+    return [np.asarray(cube_corners(), np.float64), sites, rng.normal(0, 0.5, (b, 3)), q, rng.uniform(10, 30, (b, 8)),
+            np.tile([0.0, 0, 37.1, 0, 0, 0], (b, 1))]
+
+
+def _kernels_full_precision() -> bool:
+    """Whether the rbmc imported traces its kernels with true float32 products (rbmc.precision)."""
+    a = jnp.ones((1, 8, 3), jnp.float32)
+    text = jax.jit(unit_wrenches).lower(a[0], a, a[:, 0], jnp.ones((1, 4), jnp.float32)).as_text()
+    return "HIGHEST" in text
 
 
 def _time(compiled, args, repeats):
@@ -79,17 +92,24 @@ def main() -> None:
     ap.add_argument("--dtypes", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
     ap.add_argument("--impls", nargs="+", default=list(IMPLS), choices=list(IMPLS))
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--label", default="", help="what this run measures (e.g. the rbmc tree it imports)")
     ap.add_argument("--out", help="output JSON (default results/bench/wrench[-<device>].json)")
     args = ap.parse_args()
     if "float64" in args.dtypes:
         jax.config.update("jax_enable_x64", True)
     rng = np.random.default_rng(0)
     rows = []
+    batches = {int(size): _inputs(rng, int(size)) for size in args.sizes}
+    exact = {}  # batch -> float64 facets' (margin, inside): the decisions every row is compared with
+    if "float64" in args.dtypes:
+        for b, inputs in batches.items():
+            f64 = [jnp.asarray(x, jnp.float64) for x in inputs]
+            margin, inside, _ = (np.asarray(x) for x in jax.jit(facets_check)(*f64))
+            exact[b] = (margin, inside)
     for name in args.dtypes:
         dt = jnp.dtype(name)
-        for size in args.sizes:
-            b = int(size)
-            args_ = _inputs(rng, b, dt)
+        for b, inputs in batches.items():
+            args_ = [jnp.asarray(x, dt) for x in inputs]
             size_ = None
             ref = None
             for impl in args.impls:
@@ -100,6 +120,11 @@ def main() -> None:
                 row = {"impl": impl, "dtype": name, "batch": b, "compile_s": compile_s, "run_s": best,
                        "checks_per_s": b / best, "inside_fraction": float(inside.mean()),
                        "recomputed_fraction": float(recomputed.mean())}
+                if b in exact:  # against the float64 facets on the same batch
+                    differ = inside != exact[b][1]
+                    row.update({"decisions_differ_from_float64_facets": int(differ.sum()),
+                                "max_abs_float64_margin_where_differ": float(np.max(np.abs(exact[b][0][differ]),
+                                                                                    initial=0.0))})
                 if ref is None:
                     ref = (impl, margin, inside)
                     gen = np.asarray(jax.jit(_generators)(*args_[:5]), np.float64)
@@ -115,6 +140,8 @@ def main() -> None:
                 extra = "" if "decisions_equal" not in row else (
                     f"; vs {ref[0]}: decisions equal {row['decisions_equal']}, max margin diff"
                     f" {row['max_margin_diff_eps']:.2g} eps, recomputed {row['recomputed_fraction']:.2%}")
+                if b in exact:
+                    extra += f"; {row['decisions_differ_from_float64_facets']} decisions differ from float64 facets"
                 print(f"{impl:6s} {name} batch {b}: {b / best:.3g} checks/s (compile {compile_s:.1f} s){extra}",
                       flush=True)
     dev = jax.devices()[0]
@@ -122,7 +149,9 @@ def main() -> None:
     out = args.out or os.path.join(ROOT, "results", "bench", f"wrench{tag}.json")
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     with open(out, "w") as f:
-        json.dump({"benchmark": "wrench_geometric_checks", "provenance": provenance(), "rows": rows, "device": dev.device_kind,
+        json.dump({"benchmark": "wrench_geometric_checks", "provenance": provenance(), "label": args.label,
+                   "caller_matmul_precision": str(jax.config.jax_default_matmul_precision),
+                   "kernels_full_precision": _kernels_full_precision(), "rows": rows, "device": dev.device_kind,
                    "backend": jax.default_backend(), "jax": jax.__version__,
                    "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(),
                                "load_avg": os.getloadavg()}}, f, indent=1)

@@ -26,8 +26,10 @@ REPLAY_SALT = 0xDA5B  # folded into the config seed: replays never reuse the eva
 def _recorded_batch_jit():
     import jax
 
+    from rbmc.precision import full_precision
     from rbmc.sim import rollout_one
 
+    @full_precision
     def batch(model, trials, options, planner):
         return jax.vmap(lambda tr: rollout_one(model, options, planner, tr, record=True))(trials)
 

@@ -26,6 +26,8 @@ from typing import Any, Callable
 
 import jax
 
+from rbmc.precision import matmul_scope
+
 HITS = "/jax/compilation_cache/cache_hits"
 REQUESTS = "/jax/compilation_cache/compile_requests_use_cache"
 
@@ -120,7 +122,8 @@ class ProgramCache:
         hits0, _ = events.snapshot()
         t = time.perf_counter()
         jitted = jax.jit(lambda *a: fn(*static, *a))
-        program = jitted.lower(*args).compile()
+        with matmul_scope():  # true float32 products on every device (rbmc.precision)
+            program = jitted.lower(*args).compile()
         seconds = time.perf_counter() - t
         hits1, _ = events.snapshot()
         with self._lock:

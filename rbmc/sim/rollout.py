@@ -33,6 +33,7 @@ import numpy as np
 from rbmc.errors import InputError
 from rbmc.models import Cave, Robot, Task, sample_task_instances
 from rbmc.models.task import standard_normal
+from rbmc.precision import full_precision
 from rbmc.rotations import quat_angle, quat_to_matrix
 from rbmc.sim import disturbances as dist
 from rbmc.sim._mjx import mjx
@@ -283,6 +284,7 @@ def rollout_one(model: SimModel, options: PhysicsOptions, planner, trial: TrialI
 
 
 @functools.partial(jax.jit, static_argnames=("options", "planner"))
+@full_precision
 def _rollout_batch(model, trials, options, planner):
     one = lambda tr: rollout_one(model, options, planner, tr)  # noqa: E731
     n = trials.sites.shape[0]

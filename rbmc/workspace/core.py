@@ -31,6 +31,7 @@ import numpy as np
 from rbmc._validate import finite_array, flag, integer, number
 from rbmc.errors import InputError
 from rbmc.models import Cave, Morphology, Robot
+from rbmc.precision import full_precision
 from rbmc.rotations import quat_to_matrix
 from rbmc.wrench import cone_cosines, default_tol, facets, is_degenerate, shoulder_margin, signed_distance, unit_wrenches
 
@@ -145,6 +146,7 @@ def _pose_kernel(f, degenerate, d, length, position, quat, stance, wrench, shoul
 
 
 @partial(jax.jit, static_argnames=("cone", "reach", "cave"))
+@full_precision
 def _pose_batch(positions, quats, stance, wrench, shoulder, tol, *, cone, reach, cave):
     f, degenerate, d, length = _stance_facets(positions, quats, stance)
     return jax.vmap(lambda *a: _pose_kernel(*a, stance, wrench, shoulder, tol, cone=cone, reach=reach, cave=cave))(
@@ -152,6 +154,7 @@ def _pose_batch(positions, quats, stance, wrench, shoulder, tol, *, cone, reach,
 
 
 @jax.jit
+@full_precision
 def _solve_batch(positions, quats, stance, wrench, shoulder):
     f, _, _, _ = _stance_facets(positions, quats, stance)
     m = jax.vmap(lambda f: shoulder_margin(f, wrench, shoulder))(f)

@@ -36,6 +36,7 @@ import jax.numpy as jnp
 
 from rbmc.wrench.minors import subsets
 from rbmc.wrench.zonotope import TOL_EPS, VALID_EPS, contains, facets, signed_distance
+from rbmc.precision import full_precision
 
 __all__ = ["Check", "check", "fused_distance", "BAND_EPS"]
 
@@ -148,6 +149,7 @@ def fused_distance(generators, w):
     return best.reshape(lead), (near & ~out).reshape(lead)
 
 
+@full_precision
 def check(generators, w, *, piece: int | None = None) -> Check:
     """Exact membership of w (..., 6) in Z = generators (..., 6, n) @ [0, 1]^n (see module docstring).
 

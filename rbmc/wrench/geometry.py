@@ -6,8 +6,10 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from rbmc.rotations import quat_to_matrix
+from rbmc.precision import full_precision
 
 
+@full_precision
 def unit_wrenches(attachments, sites, position, quat):
     """Unit boom wrenches of a stance at a body pose.
 

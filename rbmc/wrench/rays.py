@@ -13,6 +13,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from rbmc.wrench.zonotope import Facets, default_tol
+from rbmc.precision import full_precision
 
 __all__ = ["ray_extent", "polytope_metric", "ExitFacets", "exit_facets"]
 
@@ -39,6 +40,7 @@ def _reduce(f: Facets, up, dn, xp):
             xp.max(xp.where(f.valid, dn, -xp.inf), axis=-1))
 
 
+@full_precision
 def ray_extent(f: Facets, w, direction, tol=None, *, widen_exit: bool = False, xp=jnp):
     """max{s >= 0 : w + s * direction in Z}, or -inf if no s >= 0 works; w, direction (..., 6) -> (...).
 
@@ -57,6 +59,7 @@ def ray_extent(f: Facets, w, direction, tol=None, *, widen_exit: bool = False, x
     return xp.where(feasible, xp.maximum(s_hi, 0.0), -xp.inf)
 
 
+@full_precision
 def polytope_metric(f: Facets, w, directions, tol=None, *, xp=jnp):
     """The paper's stance metric at one pose: min_k max{kappa >= 0 : w + kappa E_k in Z}, (...).
 
@@ -81,6 +84,7 @@ class ExitFacets(NamedTuple):
     feasible: jnp.ndarray
 
 
+@full_precision
 def exit_facets(f: Facets, w, direction, tol=None, *, xp=jnp) -> ExitFacets:
     """The facets that determine ``ray_extent(f, w, direction, tol, widen_exit=True)``; shapes as
     there. Each facet is split in its two orientations (a . x <= hi and -a . x <= -lo), so that the

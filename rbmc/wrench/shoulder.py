@@ -31,6 +31,7 @@ import jax.numpy as jnp
 
 from rbmc.wrench.spd import cholesky_solve
 from rbmc.wrench.zonotope import Facets
+from rbmc.precision import full_precision
 
 
 class ShoulderMargin(NamedTuple):
@@ -43,6 +44,7 @@ class ShoulderMargin(NamedTuple):
     tau: jnp.ndarray
 
 
+@full_precision
 def shoulder_margin(f: Facets, w, shoulder, weights=None, *, n_outer: int | None = None, n_inner: int = 6,
                     shrink: float = 0.2) -> ShoulderMargin:
     """Certified bounds on max_{|tau| <= shoulder} min_j omega_j slack_j(w - (0, tau)), one point.

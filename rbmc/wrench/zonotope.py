@@ -51,6 +51,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from rbmc.wrench.minors import cross5_all, subsets
+from rbmc.precision import full_precision
 
 __all__ = ["Facets", "facets", "is_degenerate", "rank_rtol", "default_tol", "signed_distance", "contains", "subsets"]
 
@@ -91,6 +92,7 @@ def is_degenerate(generators, rtol: float | None = None, *, xp=jnp):
     return s[..., -1] <= rtol * xp.maximum(s[..., 0], xp.finfo(generators.dtype).tiny)
 
 
+@full_precision
 def facets(generators, *, complete: bool = False, rtol: float | None = None, xp=jnp) -> Facets:
     """Facet description of Z = generators @ [0, 1]^n, batched over leading axes.
 
@@ -144,6 +146,7 @@ def facets(generators, *, complete: bool = False, rtol: float | None = None, xp=
     return Facets(a, lo, hi, valid, scale)
 
 
+@full_precision
 def signed_distance(f: Facets, w, *, xp=jnp):
     """Facet-signed distance of wrench w (..., 6) to the boundary of Z, (...).
 
@@ -160,6 +163,7 @@ def default_tol(f: Facets, *, xp=jnp):
     return TOL_EPS * xp.finfo(f.normals.dtype).eps * xp.maximum(f.scale, 1.0)
 
 
+@full_precision
 def contains(f: Facets, w, tol=None, *, xp=jnp):
     """True iff w (..., 6) lies in Z, to ``tol`` (default ``default_tol``), (...)."""
     tol = default_tol(f, xp=xp) if tol is None else tol

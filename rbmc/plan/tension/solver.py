@@ -32,6 +32,7 @@ from rbmc.errors import InputError
 from rbmc.plan.tension import ipm
 from rbmc.plan.tension.log_phi import log_ndtr
 from rbmc.vocab import TensionStatus as TensionStatus
+from rbmc.precision import full_precision
 
 
 @dataclasses.dataclass(frozen=True)
@@ -420,6 +421,7 @@ def _use_compaction(compact, chunk_size, B: int) -> bool:
     return compact
 
 
+@full_precision
 def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: int = 40,
                    max_iter_phase2: int = 60, chunk_size="auto", compact="auto") -> TensionPlan:
     """Tensions maximising P(no grasp fails) for a fixed stance: paper eq. 10-12, batched.
@@ -481,6 +483,7 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
     return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), plan)
 
 
+@full_precision
 def wrench_feasible(G, w, upper, shoulder=None, *, max_iter: int = 40, chunk_size="auto", compact=False):
     """Phase 1 only: (feasible (...) bool, margin (...) N/Nm) for cables (shoulder None) or booms.
 
@@ -512,6 +515,7 @@ def wrench_feasible(G, w, upper, shoulder=None, *, max_iter: int = 40, chunk_siz
     return feasible.reshape(batch), margin.reshape(batch)
 
 
+@full_precision
 def boom_wrench_feasible(G, w, upper, shoulder, *, max_iter: int = 40, chunk_size="auto", compact=False):
     """Geometric check for booms: `wrench_feasible` with the torque ball |tau| <= shoulder."""
     if shoulder is None:
