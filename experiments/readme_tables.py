@@ -186,8 +186,9 @@ def stance_table(r: Results) -> str:
 # --- tension ----------------------------------------------------------------------------------
 
 TENSION_CPU = "results/bench/tension.json"
-TENSION_GPU = "results/bench/tension-h100.json"  # lane compaction on (the default on accelerators)
-TENSION_GPU_PLAIN = "results/bench/tension-h100-uncompacted.json"  # compaction off, in one run with the earlier tree
+TENSION_GPU = "results/bench/tension-h100.json"  # lane compaction on; "before": the TF32-product tree, same run
+TENSION_GPU_PLAIN = "results/bench/tension-h100-uncompacted.json"  # compaction off (d39cdc8, one H100 call)
+TENSION_GPU_COMPACTED = "results/bench/tension-h100-compacted-d39cdc8.json"  # compaction on, the next call
 
 
 def _tension_rows(r: Results, rel: str, key: str, part: str = "jax") -> dict[int, float]:
@@ -218,6 +219,10 @@ def tension_table(r: Results) -> str:
             if b:  # the previous revision in the same CPU run
                 cells = [cell(b, s) for s in cpu_sizes] + ["-" for _ in gpu_sizes]
                 lines.append(f"| {morph}s {dt}, CPU previous revision | " + " | ".join(cells) + " |")
+            if dt == "float32" and _tension_rows(r, TENSION_GPU, key, "before"):
+                g = _tension_rows(r, TENSION_GPU, key, "before")  # same H100 run, TF32 products
+                cells = ["-" for _ in cpu_sizes] + [cell(g, s) for s in gpu_sizes]
+                lines.append(f"| {morph}s {dt}, H100 previous revision (TF32 products) | " + " | ".join(cells) + " |")
             if dt == "float32":
                 g = _tension_rows(r, TENSION_GPU_PLAIN, key)
                 cells = ["-" for _ in cpu_sizes] + [cell(g, s) for s in gpu_sizes]
@@ -245,9 +250,9 @@ def tension_cpu_targets(r: Results) -> tuple:
             sum(a["status_differs"] for a in agree), sum(a["n"] for a in agree), span(gpu))
 
 
-def tension_max_iterations(r: Results, rel: str, morph: str) -> str:
+def tension_max_iterations(r: Results, rel: str, morph: str, part: str = "jax") -> str:
     """Share of float32 benchmark plans ending MAX_ITERATIONS in one file, as '1.8-2.0 %'."""
-    return span([row["max_iterations_share"] for row in r.get(rel, "jax", f"{morph}/float32")],
+    return span([row["max_iterations_share"] for row in r.get(rel, part, f"{morph}/float32")],
                 lambda x: f"{100 * x:.1f}", " %")
 
 
@@ -260,6 +265,9 @@ MC_CPU, MC_GPU = "results/bench/mc.json", "results/bench/mc-h100.json"
 FIRST_RUN = "results/bench/first-run.json"
 AGREE, AGREE_ALONE, AGREE_GPU = ("results/bench/agreement-cpu.json", "results/bench/agreement-cpu-float32-alone.json",
                                  "results/bench/agreement-h100.json")
+AGREE_GPU_ALONE = "results/bench/agreement-h100-float32-alone.json"
+AGREE_GPU_ALONE_BEFORE = "results/bench/agreement-h100-float32-alone-before-precision.json"  # TF32 products
+WRENCH_GPU_BEFORE = "results/bench/wrench-h100-before-precision.json"  # the same batches, TF32 products
 DASH = "results/bench/dashboard.json"
 
 
@@ -293,18 +301,26 @@ def _mc_run(x: dict) -> str:
     return f"{sig(x['wall_s'])} s (compile {sig(t['compile'])} s, kernels {sig(kernels)} s)"
 
 
-def _wrench_rows(r: Results, impl: str, dtype: str) -> list[dict]:
-    return sorted((x for x in r.get(WRENCH_GPU, "rows") if x.get("impl", "facets") == impl and x["dtype"] == dtype),
+def _wrench_rows(r: Results, impl: str, dtype: str, rel: str = WRENCH_GPU) -> list[dict]:
+    return sorted((x for x in r.get(rel, "rows") if x.get("impl", "facets") == impl and x["dtype"] == dtype),
                   key=lambda x: x["batch"])
 
 
+def _against_float64(x: dict) -> str:
+    """How a bench_wrench row's decisions compare with the float64 facets' on the same batch."""
+    n = x["decisions_differ_from_float64_facets"]
+    if n == 0:
+        return "decisions of float64"
+    return f"{n} of {sci(x['batch']).replace('1.0e', '1e')} decisions differ from float64, within {small(x['max_abs_float64_margin_where_differ'])} N"
+
+
 def wrench_gpu_text(r: Results) -> str:
-    """The H100's geometric checks at the largest batch: the one-pass check (float32, float64), the
-    facets path, and whether the check's decisions equal the facets'."""
+    """The H100's geometric checks at the largest batch: the one-pass check (float32, float64) and
+    the facets path, each against the float64 facets' decisions on the same batch."""
     c32, c64, f32 = (_wrench_rows(r, *k)[-1] for k in (("check", "float32"), ("check", "float64"), ("facets", "float32")))
-    same = lambda x: "same decisions" if x["decisions_equal"] else "decisions differ"  # noqa: E731
-    return (f"one-pass check {sci(c32['checks_per_s'])}/s float32 ({same(c32)}), {sci(c64['checks_per_s'])}/s float64 "
-            f"({same(c64)}); facets {sci(f32['checks_per_s'])}/s float32 (batch {sci(c32['batch']).replace('1.0e', '1e')})")
+    return (f"one-pass check {sci(c32['checks_per_s'])}/s float32 ({_against_float64(c32)}), "
+            f"{sci(c64['checks_per_s'])}/s float64 ({_against_float64(c64)}); facets {sci(f32['checks_per_s'])}/s float32 "
+            f"(batch {sci(c32['batch']).replace('1.0e', '1e')})")
 
 
 def performance_table(r: Results) -> str:
@@ -870,20 +886,25 @@ QUOTES = [
           lambda r: (f"{_time_limit_row(r, 500, 5.0)['solve_time_s']:.1f}", f"{_time_limit_row(r, 500, 30.0)['solve_time_s']:.1f}",
                      _time_limit_row(r, 500, 30.0)["stopped_in"])),
     Quote("`MAX_ITERATIONS` ends {} of cable and {} of boom float32 benchmark plans on the CPU (target < 1 %), "
-          "{} and {} on the H100 ({} / {} uncompacted)", TENSION_GPU,
+          "{} and {} on the H100 ({} and {} for the previous revision in the same run, whose float32 products were "
+          "TensorFloat-32)", TENSION_GPU,
           lambda r: (tension_max_iterations(r, TENSION_CPU, "cable"), tension_max_iterations(r, TENSION_CPU, "boom"),
                      tension_max_iterations(r, TENSION_GPU, "cable"), tension_max_iterations(r, TENSION_GPU, "boom"),
-                     tension_max_iterations(r, TENSION_GPU_PLAIN, "cable"),
-                     tension_max_iterations(r, TENSION_GPU_PLAIN, "boom"))),
+                     tension_max_iterations(r, TENSION_GPU, "cable", "before"),
+                     tension_max_iterations(r, TENSION_GPU, "boom", "before"))),
     Quote("at batch 1e6, {} -> {} solves/s for cables and {} -> {} for booms (`tension-h100-uncompacted.json` -> "
-          "`tension-h100.json`, two calls on one H100), with {} s compile per program uncompacted and {} s compacted",
-          TENSION_GPU,
+          "`tension-h100-compacted-d39cdc8.json`, two calls on one H100), with {} s compile per program uncompacted "
+          "and {} s compacted", TENSION_GPU_COMPACTED,
           lambda r: (*(sci(_tension_rows(r, rel, f"{m}/float32")[1000000]) for m in ("cable", "boom")
-                       for rel in (TENSION_GPU_PLAIN, TENSION_GPU)),
+                       for rel in (TENSION_GPU_PLAIN, TENSION_GPU_COMPACTED)),
                      span([row["compile_s"] for k in ("cable/float32", "boom/float32")
                            for row in r.get(TENSION_GPU_PLAIN, "jax", k)]),
                      span([row["compile_s"] for k in ("cable/float32", "boom/float32")
-                           for row in r.get(TENSION_GPU, "jax", k)]))),
+                           for row in r.get(TENSION_GPU_COMPACTED, "jax", k)]))),
+    Quote("this session's H100 call ran both trees at {} -> {} solves/s for cables and {} -> {} for booms at batch "
+          "1e6 (previous revision -> true float32 products)", TENSION_GPU,
+          lambda r: tuple(sci(_tension_rows(r, TENSION_GPU, f"{m}/float32", part)[1000000])
+                          for m in ("cable", "boom") for part in ("before", "jax"))),
     Quote("the chunk loops took {} s against {} s for the previous revision (one thread, one chunk of 65536 poses "
           "per block); the whole evaluation {} s against {} s with a warm compilation cache, {} s against {} s cold",
           MC_CPU,
@@ -925,12 +946,21 @@ QUOTES = [
     Quote("warm, {} of {} s load programs from the persistent cache.", MC_GPU,
           lambda r: (sig(r.get(MC_GPU, "runs", "warm", "timings_s", "compile"), 3),
                      sig(r.get(MC_GPU, "runs", "warm", "wall_s"), 3))),
-    Quote("float32 alone, {} of {} trials differ on the H100 ({} %, above the 0.01 % goal), every one within {} N of "
-          "a boundary", AGREE_GPU,
-          lambda r: (str(r.get(AGREE_GPU, "n_disagree")), f"{r.get(AGREE_GPU, 'n_trials'):,}",
-                     pct(1 - r.get(AGREE_GPU, "identical_fraction")),
-                     small(max(r.get(AGREE_GPU, "max_abs_margin_of_disagreements"),
-                               r.get(AGREE_GPU, "max_abs_slack_of_disagreements"))))),
+    Quote("On the H100 float32 alone gives {} of {} outcomes identical to the float64 CPU reference (`{}`), and so "
+          "did the previous revision's TF32 products on these trials ({} of {}, `{}`)", AGREE_GPU_ALONE,
+          lambda r: (f"{round(r.get(AGREE_GPU_ALONE, 'identical_fraction') * r.get(AGREE_GPU_ALONE, 'n_trials')):,}",
+                     f"{r.get(AGREE_GPU_ALONE, 'n_trials'):,}", os.path.basename(AGREE_GPU_ALONE),
+                     f"{round(r.get(AGREE_GPU_ALONE_BEFORE, 'identical_fraction') * r.get(AGREE_GPU_ALONE_BEFORE, 'n_trials')):,}",
+                     f"{r.get(AGREE_GPU_ALONE_BEFORE, 'n_trials'):,}", os.path.basename(AGREE_GPU_ALONE_BEFORE))),
+    Quote("at batch 1e6 the float32 one-pass check's decisions differ from float64 on {} of 1e6 trials (all within "
+          "{} N of the boundary), against {} with TF32 products (within {} N), and its margins agree with the float32 facets path's to {} "
+          "float32 epsilons of scale against {}", WRENCH_GPU,
+          lambda r: (lambda now, before: (str(now["decisions_differ_from_float64_facets"]),
+                                          small(now["max_abs_float64_margin_where_differ"]),
+                                          str(before["decisions_differ_from_float64_facets"]),
+                                          small(before["max_abs_float64_margin_where_differ"]),
+                                          sig(now["max_margin_diff_eps"]), sig(before["max_margin_diff_eps"])))(
+              _wrench_rows(r, "check", "float32")[-1], _wrench_rows(r, "check", "float32", WRENCH_GPU_BEFORE)[-1])),
     Quote("({} of {} trials on the CPU, {} %; see \"Every random draw\"): on the CPU that makes all {} outcomes "
           "identical", AGREE,
           lambda r: (str(r.get(AGREE, "n_refined_float64")), f"{r.get(AGREE, 'n_trials'):,}",

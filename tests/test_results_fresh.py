@@ -337,3 +337,10 @@ def test_provenance_commit_and_dirty_of_the_package_tree(tmp_path, monkeypatch):
     monkeypatch.setenv(pm.COMMIT_ENV, "abc1234")
     monkeypatch.setenv(pm.DIRTY_ENV, "1")
     assert pm.source_commit() == ("abc1234", True)
+
+    # the runner's statement wins over a .git that holds another commit (a GPU host's copied tree)
+    monkeypatch.setattr(rbmc, "__file__", str(tmp_path / "rbmc" / "__init__.py"))
+    monkeypatch.setenv(pm.DIRTY_ENV, "0")
+    assert pm.source_commit() == ("abc1234", False)
+    monkeypatch.delenv(pm.COMMIT_ENV)
+    assert pm.source_commit() == (git("rev-parse", "HEAD"), True)

@@ -31,12 +31,16 @@ def _git(root: str, *args: str) -> str | None:
 def source_commit() -> tuple[str | None, bool | None]:
     """(commit, dirty) of the tree the imported rbmc comes from.
 
-    commit is the full sha of HEAD when ``rbmc/`` is a package inside a git checkout (not merely
-    inside some enclosing repository, as a site-packages install could be), else the value of
-    ``RBMC_GIT_COMMIT``, else None. dirty is True when tracked files outside ``results/`` have
-    uncommitted changes (a results file rewritten by an earlier script does not count), None when
-    unknown.
+    commit is the value of ``RBMC_GIT_COMMIT`` where it is set (the runner's statement about a
+    copied tree: a GPU host's copy can carry a ``.git`` of another commit than the files it holds),
+    else the full sha of HEAD when ``rbmc/`` is a package inside a git checkout (not merely
+    inside some enclosing repository, as a site-packages install could be), else None. dirty is
+    ``RBMC_GIT_DIRTY`` with the first, True when tracked files outside ``results/`` have
+    uncommitted changes with the second (a results file rewritten by an earlier script does not
+    count), None when unknown.
     """
+    if os.environ.get(COMMIT_ENV):
+        return os.environ[COMMIT_ENV], {"0": False, "1": True}.get(os.environ.get(DIRTY_ENV, ""))
     pkg = os.path.dirname(os.path.abspath(rbmc.__file__))
     root = os.path.dirname(pkg)
     top = _git(root, "rev-parse", "--show-toplevel")
@@ -45,9 +49,7 @@ def source_commit() -> tuple[str | None, bool | None]:
         status = _git(root, "status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)results")
         if commit:
             return commit, (bool(status) if status is not None else None)
-    commit = os.environ.get(COMMIT_ENV) or None
-    dirty = os.environ.get(DIRTY_ENV)
-    return commit, ({"0": False, "1": True}.get(dirty) if commit else None)
+    return None, None
 
 
 def _devices() -> list[dict]:
