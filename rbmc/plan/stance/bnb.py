@@ -161,7 +161,7 @@ class BnbResult:
 def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | None = None,
                      deadline: Deadline | None = None, eps: float = MIP_REL_GAP / 2,
                      stops=(2, 4, 6), warm_stops=(6,), h1: int = 12, hot_size: int = 96, warm: int = 256,
-                     hot_every: int = 16, chunk: int = 64, max_elems: int = 1 << 22, pin: bool = True,
+                     hot_every: int = 16, chunk: int = 256, max_elems: int = 1 << 22, pin: bool = True,
                      top_k: int = 1, top_gap: float | None = None, lp_space: float = 1e10,
                      lp_depths=(0, 2), dives: int = 16, polish: int = 20_000) -> BnbResult:
     """Exact search (module docstring). ``incumbents``: (pairs, metric) from the local search.
@@ -171,7 +171,10 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
     the whole pool);
     h1, hot_size, warm: sizes of the three cut subsets; pin: add each item's own tightest hot
     cut to its first filter; hot_every: chunks between their
-    re-selections; chunk: items extended together; max_elems: cap on one filter array.
+    re-selections; chunk: items extended together (256: against 64, on the five seeded 30-site hold
+    caves 1.4x faster with the same optima, and at 50 sites better hold incumbents and faster
+    pick-and-place proofs; results/bench/stance-fast-alone.json against
+    stance-fast-alone-before.json); max_elems: cap on one filter array.
     deadline (or time_limit s from now): consulted (phase "bnb") before every expansion, every
     level of an expansion and every filter block and leaf batch; on expiry the items in hand go
     back to the open set, so the reported bound stays valid.
@@ -511,13 +514,13 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
             timed_out = True
             break
         ids, bnds, d = stack.pop()
+        if ids.shape[0] > chunk:  # the rest stays on the stack as views (no copy of a long list per pop)
+            stack.append((ids[chunk:], bnds[chunk:], d))
+            ids, bnds = ids[:chunk], bnds[:chunk]
         keep = bnds > target()
         ids, bnds = ids[keep], bnds[keep]
         if ids.shape[0] == 0:
             continue
-        if ids.shape[0] > chunk:
-            stack.append((ids[chunk:], bnds[chunk:], d))
-            ids, bnds = ids[:chunk], bnds[:chunk]
         if lp is not None and d in lp_depths:
             try:
                 ids, bnds = lp_filter(ids, bnds)
