@@ -125,6 +125,19 @@ def span(values, fmt=sig, unit: str = "") -> str:
 STANCE_ALONE = "results/bench/stance-fast-alone.json"
 GEOMETRY = ("results/bench/geometry-cpu.json", "results/bench/geometry-h100.json", "results/bench/geometry-h200.json")
 STANCE_BOTH = "results/bench/stance.json"
+STANCE_ALONE_BEFORE = "results/bench/stance-fast-alone-before.json"  # the previous revision, run right after
+
+
+def stance_50_hold_vs_milp(r: Results) -> tuple:
+    """50-site hold: on how many of the caves the fast search's incumbent (alone, 30 s) is at least
+    the paper MILP's after its 120 s (stance.json), and the smallest margin fast - MILP."""
+    def metrics(rel, form):
+        return {x["seed"]: x["metric"] for x in r.get(rel, "rows") if x["n_sites"] == 50 and x["task"] == "hold"
+                and x["formulation"] == form and x["method"] == "optimal"}
+    fast, milp = metrics(STANCE_ALONE, "fast"), metrics(STANCE_BOTH, "paper")
+    seeds = sorted(set(fast) & set(milp))
+    ok = sum(fast[k] >= milp[k] - 1e-9 for k in seeds)
+    return str(ok), str(len(seeds)), f"{min(fast[k] - milp[k] for k in seeds):+.2f}"
 BOLD = {("hold", 30), ("pick_and_place", 20), ("pick_and_place", 50)}  # the targets' rows
 TASK_NAME = {"hold": "hold", "pick_and_place": "pick-and-place"}
 
@@ -979,6 +992,18 @@ QUOTES = [
     Quote("30-site single-pose, < 3 s: met when the planner runs alone (median {} s, {}/5 proven)", STANCE_ALONE,
           lambda r: (sig(r.get(STANCE_ALONE, "summary", "hold/30/fast", "median_s"), 3),
                      str(r.get(STANCE_ALONE, "summary", "hold/30/fast", "statuses").get("optimal", 0)))),
+    Quote("Issue 21's < 2 s: median {} s, against {} s for the previous revision (chunks of 64 items per "
+          "expansion) run right after it on the same idle machine (`stance-fast-alone-before.json`)", STANCE_ALONE,
+          lambda r: (sig(r.get(STANCE_ALONE, "summary", "hold/30/fast", "median_s"), 3),
+                     sig(r.get(STANCE_ALONE_BEFORE, "summary", "hold/30/fast", "median_s"), 3))),
+    Quote("the fast search's incumbent after 30 s is at least the paper MILP's after 120 s on {} of the {} hold "
+          "caves (smallest margin {} N)", STANCE_ALONE, stance_50_hold_vs_milp),
+    Quote("50-site pick-and-place: median {} s against {} s for the previous revision ({} / {} of 5 proven)",
+          STANCE_ALONE,
+          lambda r: (sig(r.get(STANCE_ALONE, "summary", "pick_and_place/50/fast", "median_s"), 3),
+                     sig(r.get(STANCE_ALONE_BEFORE, "summary", "pick_and_place/50/fast", "median_s"), 3),
+                     str(r.get(STANCE_ALONE, "summary", "pick_and_place/50/fast", "statuses").get("optimal", 0)),
+                     str(r.get(STANCE_ALONE_BEFORE, "summary", "pick_and_place/50/fast", "statuses").get("optimal", 0)))),
     Quote("20-site 4-pose pick-and-place, < 10 s: met ({} s).", STANCE_ALONE,
           lambda r: sig(r.get(STANCE_ALONE, "summary", "pick_and_place/20/fast", "median_s"))),
     Quote("50 sites, < 30 s: met for pick-and-place on {} of 5 caves ({} s); not met for the hold ({} of 5)", STANCE_ALONE,
