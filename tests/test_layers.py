@@ -7,7 +7,8 @@ layer is a back-edge. Independently of the order, the graph between layers must 
 
 Layers, earliest first (rbmc/__init__.py only holds the version and lazy names: base):
 
-  base      rbmc (root), rbmc.errors, rbmc._validate, rbmc.rotations, rbmc.stats, rbmc.vocab
+  base      rbmc (root), rbmc.errors, rbmc._validate, rbmc.precision, rbmc.rotations, rbmc.stats,
+            rbmc.vocab
   models    rbmc.models
   config    rbmc.config: at the side, reads only base and models (its schema's types)
   scenario  rbmc.scenario: validated config -> caves, robots, tasks (used by mc, dash, commands)
@@ -32,7 +33,7 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1] / "rbmc"
 
 LAYERS = [
-    {"rbmc", "errors", "_validate", "rotations", "stats", "vocab"},
+    {"rbmc", "errors", "_validate", "precision", "rotations", "stats", "vocab"},
     {"models"},
     {"config"},
     {"scenario"},
