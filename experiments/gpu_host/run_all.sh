@@ -2,7 +2,8 @@
 # Every GPU measurement (issues 9, 19, 21; a few device calls). Usage, on the GPU host:
 #   STEPS="geometry wrench tension mc grid agree physics workspace sim robust tests" bash experiments/gpu_host/run_all.sh OUT_DIR [STANCE_CACHE]
 # "mc" runs the 1e6-trial Fig. 7 cold and warm (and an earlier revision's tree in .before/, if
-# carried, cold); .before/ (an earlier tree: git archive REV rbmc | tar -x -C .before, its
+# carried, cold); .before/ (an earlier tree: git archive REV rbmc experiments configs pyproject.toml |
+# tar -x -C .before, the Monte-Carlo step runs its bench_mc.py; its
 # revision in .before/REVISION) is measured beside this tree by "wrench", "tension", "mc", "grid" and
 # "agree"; TENSION_ARGS replaces the tension step's sizes and dtypes; "grid" the 100-cell sweep of configs/bench/grid.toml (stances in
 # runs/grid/stance-cache); "tests" runs the numerical cross-checks of the test suite on the GPU.
