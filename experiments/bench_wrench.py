@@ -4,10 +4,17 @@ stances at random poses, two implementations side by side on the same batch in o
   - facets: ``rbmc.wrench.facets`` + ``signed_distance`` + ``contains`` (every level of minors, all
     56 normals, supports and slacks materialised; the Monte-Carlo kernels' test before issue 21);
   - check: ``rbmc.wrench.check`` (one pass per 5-subset, the same minors, running minimum; trials
-    near a decision re-checked by the facets path).
+    near a decision re-checked by the facets path);
+  - exact (float32 rows only, with float64 among the dtypes): the Monte-Carlo evaluator's exact
+    path as one timed call: the float32 ``check`` of the whole batch on the device, then the
+    trials with |margin| <= --band (the evaluator's ``evaluation.refine_band``, N) re-checked by
+    the float64 ``check`` on the same device, in padded pieces of --refine-piece trials, their
+    decisions replacing the float32 ones. Its time includes the flags' transfer to the host, the
+    gathers and the float64 pieces; its decisions are compared with the float64 facets'.
 
     python experiments/bench_wrench.py [--sizes 1e4 1e5 1e6] [--dtypes float32 float64]
-                                       [--impls facets check] [--label TEXT] [--out PATH]
+                                       [--impls facets check exact] [--band N] [--refine-piece N]
+                                       [--label TEXT] [--out PATH]
 
 Writes results/bench/wrench[-<device>].json (or --out). One check = one (stance, pose, wrench)
 membership test with its margin, the unit of the Monte-Carlo geometric stage. Each "check" row
@@ -59,6 +66,35 @@ def one_pass_check(att, sites, pos, quat, upper, w):
 IMPLS = {"facets": facets_check, "check": one_pass_check}
 
 
+class ExactPath:
+    """float32 ``check`` of a batch, then the float64 ``check`` of its trials within ``band`` N of
+    the boundary, in padded pieces of ``piece`` trials (one float64 program for any count).
+    Called with the float32 inputs; ``inputs64`` are the same inputs in float64 on the device.
+    Returns (margin, inside, recomputed) as numpy: float32 margins, exact decisions, and
+    ``recomputed`` = re-checked in float64."""
+
+    def __init__(self, args32, inputs64, band: float, piece: int):
+        self.f32 = jax.jit(one_pass_check).lower(*args32).compile()
+        self.inputs64, self.band, self.piece = inputs64, band, piece
+        idx = jnp.zeros(piece, jnp.int32)
+        self.gather = jax.jit(lambda xs, i: [x if x.ndim == 2 and x.shape[0] == 8 else x[i] for x in xs])
+        self.f64 = jax.jit(one_pass_check).lower(*self.gather(inputs64, idx)).compile()
+
+    def __call__(self, *args32):
+        margin, inside, _ = self.f32(*args32)
+        margin, inside = np.asarray(margin), np.array(inside)  # waits for the device
+        near = np.flatnonzero(np.abs(margin) <= self.band)
+        for start in range(0, near.size, self.piece):
+            rows = near[start:start + self.piece]
+            idx = np.zeros(self.piece, np.int32)
+            idx[:rows.size] = rows
+            _, ins64, _ = self.f64(*self.gather(self.inputs64, jnp.asarray(idx)))
+            inside[rows] = np.asarray(ins64)[:rows.size]
+        recomputed = np.zeros(inside.shape, bool)
+        recomputed[near] = True
+        return margin, inside, recomputed
+
+
 def _inputs(rng, b):
     """One batch in float64 (numpy); every dtype's rows check the same stances, poses and wrench."""
     th = rng.uniform(0, 2 * np.pi, (b, 8))
@@ -77,6 +113,8 @@ def _kernels_full_precision() -> bool:
 
 
 def _time(compiled, args, repeats):
+    """(best seconds, outputs as numpy); a call's time ends when its outputs are on the host side
+    of the device (``block_until_ready``; the exact path returns numpy, already there)."""
     out = jax.block_until_ready(compiled(*args))
     times = []
     for _ in range(repeats):
@@ -90,7 +128,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=float, nargs="+", default=[1e4, 1e5])
     ap.add_argument("--dtypes", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
-    ap.add_argument("--impls", nargs="+", default=list(IMPLS), choices=list(IMPLS))
+    ap.add_argument("--impls", nargs="+", default=[*IMPLS, "exact"], choices=[*IMPLS, "exact"])
+    ap.add_argument("--band", type=float, default=1e-2,
+                    help="exact path: float64 re-check of |float32 margin| <= band, N (evaluation.refine_band)")
+    ap.add_argument("--refine-piece", type=int, default=4096, help="exact path: trials per float64 piece")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--label", default="", help="what this run measures (e.g. the rbmc tree it imports)")
     ap.add_argument("--out", help="output JSON (default results/bench/wrench[-<device>].json)")
@@ -113,13 +154,21 @@ def main() -> None:
             size_ = None
             ref = None
             for impl in args.impls:
+                if impl == "exact" and (name != "float32" or b not in exact):
+                    continue  # the exact path is float32 with a float64 re-check
                 t0 = time.perf_counter()
-                compiled = jax.jit(IMPLS[impl]).lower(*args_).compile()
+                if impl == "exact":
+                    compiled = ExactPath(args_, [jnp.asarray(x, jnp.float64) for x in inputs], args.band,
+                                         args.refine_piece)
+                else:
+                    compiled = jax.jit(IMPLS[impl]).lower(*args_).compile()
                 compile_s = time.perf_counter() - t0
                 best, (margin, inside, recomputed) = _time(compiled, args_, args.repeats)
                 row = {"impl": impl, "dtype": name, "batch": b, "compile_s": compile_s, "run_s": best,
                        "checks_per_s": b / best, "inside_fraction": float(inside.mean()),
                        "recomputed_fraction": float(recomputed.mean())}
+                if impl == "exact":
+                    row.update({"band_N": args.band, "refine_piece": args.refine_piece})
                 if b in exact:  # against the float64 facets on the same batch
                     differ = inside != exact[b][1]
                     row.update({"decisions_differ_from_float64_facets": int(differ.sum()),
