@@ -1,7 +1,8 @@
 """Tension planner throughput: batched JAX solver vs the one-at-a-time cvxpy/scipy references.
 
     python experiments/bench_tension.py [--sizes 1000 10000 100000] [--dtypes float32 float64]
-        [--ref-count 200] [--chunk 100000] [--compact auto|on|off] [--threads T] [--before TREE]
+        [--ref-count 200] [--chunk 100000] [--compact auto|on|off] [--compact-stages K] [--threads T]
+        [--before TREE]
         [--out results/bench/tension.json]
 
 --threads T: T host threads run the compiled planner side by side, each on its own chunks of
@@ -173,6 +174,9 @@ def main(argv=None):
     ap.add_argument("--out", default="results/bench/tension.json")
     ap.add_argument("--compact", choices=["auto", "on", "off"], default="auto",
                     help="lane compaction of this tree's planner (solve_tensions(compact=...))")
+    ap.add_argument("--compact-stages", type=int, default=0,
+                    help="compaction stages (rbmc.plan.tension.solver.COMPACT_STAGES; 0: the tree's own), "
+                         "each compiles its own copy of the iteration: the compile-time vs throughput trade")
     ap.add_argument("--before", default=None, help="source tree of an earlier rbmc revision to measure too")
     ap.add_argument("--threads", type=int, default=0,
                     help="host threads running chunks side by side (0: as the evaluator, "
@@ -180,6 +184,9 @@ def main(argv=None):
     ap.add_argument("--keep-plans", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     load_start = os.getloadavg()
+    if args.compact_stages:
+        from rbmc.plan.tension import solver
+        solver.COMPACT_STAGES = args.compact_stages  # read when a program is traced
     if "float64" in args.dtypes:
         jax.config.update("jax_enable_x64", True)  # the benchmark's choice, not the library's
     rng = np.random.default_rng(0)
@@ -216,6 +223,8 @@ def main(argv=None):
             result["reference"][morph] = ref
             print(f"reference {morph}: {ref['s_per_solve'] * 1e3:.2f} ms/solve", flush=True)
     result["compact"] = args.compact
+    from rbmc.plan.tension import solver
+    result["compact_stages"] = getattr(solver, "COMPACT_STAGES", None)
     if args.before:
         print(f"== before: {args.before}", flush=True)
         before = _run_before(args, args.before)
