@@ -112,6 +112,12 @@ def _before(args, tree: str, env: dict) -> dict:
     return rows
 
 
+
+def _revision(tree: str | None) -> str | None:
+    """The revision an earlier tree was archived from (its REVISION file, as run_all.sh's .before)."""
+    path = tree and os.path.join(tree, "REVISION")
+    return open(path).read().strip() if path and os.path.exists(path) else None
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default=os.path.join(ROOT, "configs", "paper", "fig7.toml"))
@@ -165,6 +171,7 @@ def main() -> None:
         json.dump({"benchmark": "mc", "provenance": provenance(), "config": os.path.relpath(args.config, ROOT),
                    "overrides": args.overrides, "trials_per_group": cfg.tasks.trials, "groups": groups, "runs": runs,
                    "before_tree": args.before and os.path.basename(os.path.abspath(args.before)),
+                   "before_revision": _revision(args.before),
                    "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(),
                                "load_avg_before": load_before, "load_avg_after": os.getloadavg()},
                    "device": dev.device_kind, "backend": jax.default_backend(), "versions": _versions(),

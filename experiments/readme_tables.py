@@ -282,6 +282,7 @@ AGREE_GPU_ALONE = "results/bench/agreement-h100-float32-alone.json"
 AGREE_GPU_ALONE_BEFORE = "results/bench/agreement-h100-float32-alone-before-precision.json"  # TF32 products
 WRENCH_GPU_BEFORE = "results/bench/wrench-h100-before-precision.json"  # the same batches, TF32 products
 DASH = "results/bench/dashboard.json"
+COMPACTION_STAGES = "results/bench/tension-h100-compaction-stages.json"
 
 
 def _agreement(r: Results, rel: str) -> str:
@@ -314,6 +315,19 @@ def _mc_run(x: dict) -> str:
     return f"{sig(x['wall_s'])} s (compile {sig(t['compile'])} s, kernels {sig(kernels)} s)"
 
 
+def compaction_stages(r: Results) -> tuple:
+    """Per run (4 stages, 2 stages, off): compile-second ranges (cables, booms), then solves/s ranges."""
+    out = []
+    for run in ("stages_4", "stages_2", "off"):
+        rows = r.get(COMPACTION_STAGES, "runs", run, "jax")
+        comp = [f"{min(x['compile_s'] for x in rows[k]):.1f}-{max(x['compile_s'] for x in rows[k]):.1f}"
+                for k in ("cable/float32", "boom/float32")]
+        rate = [f"{sci(min(x['solves_per_s'] for x in rows[k]))}-{sci(max(x['solves_per_s'] for x in rows[k]))}"
+                for k in ("cable/float32", "boom/float32")]
+        out += comp + rate
+    return tuple(out)
+
+
 def _wrench_rows(r: Results, impl: str, dtype: str, rel: str = WRENCH_GPU) -> list[dict]:
     return sorted((x for x in r.get(rel, "rows") if x.get("impl", "facets") == impl and x["dtype"] == dtype),
                   key=lambda x: x["batch"])
@@ -331,7 +345,10 @@ def wrench_gpu_text(r: Results) -> str:
     """The H100's geometric checks at the largest batch: the one-pass check (float32, float64) and
     the facets path, each against the float64 facets' decisions on the same batch."""
     c32, c64, f32 = (_wrench_rows(r, *k)[-1] for k in (("check", "float32"), ("check", "float64"), ("facets", "float32")))
-    return (f"one-pass check {sci(c32['checks_per_s'])}/s float32 ({_against_float64(c32)}), "
+    exact = _wrench_rows(r, "exact", "float32")
+    lead = (f"exact path (float32 check, float64 re-check within {exact[-1]['band_N']:g} N) "
+            f"{sci(exact[-1]['checks_per_s'])}/s ({_against_float64(exact[-1])}); " if exact else "")
+    return (lead + f"one-pass check {sci(c32['checks_per_s'])}/s float32 ({_against_float64(c32)}), "
             f"{sci(c64['checks_per_s'])}/s float64 ({_against_float64(c64)}); facets {sci(f32['checks_per_s'])}/s float32 "
             f"(batch {sci(c32['batch']).replace('1.0e', '1e')})")
 
@@ -944,6 +961,17 @@ QUOTES = [
           lambda r: (sci(_wrench_rows(r, "check", "float32")[-1]["checks_per_s"]),
                      sci(_wrench_rows(r, "check", "float64")[-1]["checks_per_s"]),
                      sci(_wrench_rows(r, "facets", "float32")[-1]["checks_per_s"]))),
+    Quote("runs {}/s at batch 1e6, and its decisions differ from float64 on {} of 1e6 trials ({} re-checked): the "
+          "> 5e7/s exact target is {}", WRENCH_GPU,
+          lambda r: (sci(_wrench_rows(r, "exact", "float32")[-1]["checks_per_s"]),
+                     _wrench_rows(r, "exact", "float32")[-1]["decisions_differ_from_float64_facets"],
+                     f'{_wrench_rows(r, "exact", "float32")[-1]["recomputed_fraction"]:.2%}'.replace("%", " %"),
+                     "met" if (_wrench_rows(r, "exact", "float32")[-1]["checks_per_s"] > 5e7
+                               and _wrench_rows(r, "exact", "float32")[-1]["decisions_differ_from_float64_facets"] == 0)
+                     else "not met")),
+    Quote("The previous revision here is {}, the tree before", MC_GPU, lambda r: (r.get(MC_GPU, "before_revision"),)),
+    Quote("4 stages (the default) compile {} s for cables and {} s for booms at {} / {} solves/s; 2 stages {} s and {} s "
+          "at {} / {}; without compaction {} s and {} s at {} / {}.", COMPACTION_STAGES, compaction_stages),
     Quote("The GPU Monte-Carlo kernels run {} trials/s ({} for the previous revision in the same run), short of the "
           "5e6/s target: of their seconds, the float64 re-check of near-boundary trials takes {} s and the tension "
           "planner {} s.", MC_GPU,
