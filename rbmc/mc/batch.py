@@ -200,18 +200,26 @@ class Batch:
         poses = self.placement.chunk_poses(self.cells[block.members[0]].cfg.evaluation.chunk_size)
         return self.placement.round(max(1, poses // data.n_steps))
 
+    def compaction(self, trials: int, n_steps: int) -> bool:
+        """Whether a pass over ``trials`` trials of ``n_steps`` poses solves its tension plans with
+        lane compaction: on an accelerator, from COMPACT_MIN_SOLVES plans per pass (see there)."""
+        return self.placement.platform != "cpu" and trials * n_steps >= COMPACT_MIN_SOLVES
+
     def stages(self, block: Block, data: Data, chunk: Chunk, timings: dict, announce: bool = False,
-               where: str | None = None) -> kernels.Records:
+               where: str | None = None, trials: int | None = None) -> kernels.Records:
         """One chunk through sample -> geometry -> tensions, one compiled program each
         (``self.programs``). ``announce``: report on the progress whether the programs had to be
-        compiled or loaded, and how each was obtained (done for a block's first chunk)."""
+        compiled or loaded, and how each was obtained (done for a block's first chunk).
+        ``trials``: the trials of the pass this chunk belongs to (default: the block's), which
+        decide the tension stage's lane compaction (``compaction``)."""
         where = where or block.where
         dtype, got = data.groups.sites.dtype.type, []
         announced = []
+        compact = self.compaction(block.group_of.size if trials is None else trials, data.n_steps)
 
         def run_stage(name, *args):
             fn, static_of = _STAGE_PROGRAMS[name]
-            static = static_of(self.n_booms, dtype, block.morphology)
+            static = static_of(self.n_booms, dtype, block.morphology, compact)
             if announce and not announced and not self.programs.has(name, fn, static, args):
                 announced.append(self.progress.stage("compiling", None, f"{where}: sample, geometry, tensions"))
             program, event = self.programs.get(name, fn, static, args)
@@ -301,16 +309,26 @@ def _geometry(morphology, groups, gi, s):
     return kernels.geometry(morphology, groups, gi, s)
 
 
-def _tensions(morphology, groups, gi, g, s):
-    return kernels.tensions_and_outcomes(morphology, groups, gi, g, s)
+def _tensions(morphology, compact, groups, gi, g, s):
+    return kernels.tensions_and_outcomes(morphology, groups, gi, g, s, compact=compact)
 
 
-#: Each stage's function and its static arguments (from the boom count, dtype and morphology).
+#: Each stage's function and its static arguments (from the boom count, dtype, morphology and
+#: the tension stage's lane compaction).
 _STAGE_PROGRAMS = {
-    "sampling": (_sample, lambda n_booms, dtype, morphology: (n_booms, dtype)),
-    "geometry": (_geometry, lambda n_booms, dtype, morphology: (morphology,)),
-    "tensions": (_tensions, lambda n_booms, dtype, morphology: (morphology,)),
+    "sampling": (_sample, lambda n_booms, dtype, morphology, compact: (n_booms, dtype)),
+    "geometry": (_geometry, lambda n_booms, dtype, morphology, compact: (morphology,)),
+    "tensions": (_tensions, lambda n_booms, dtype, morphology, compact: (morphology, compact)),
 }
+
+COMPACT_MIN_SOLVES = 30_000_000
+"""Tension plans (trials x poses) from which a pass compacts its tension stage's lanes (on an
+accelerator). Compaction compiles one copy of the interior-point iteration per stage: per tension
+program at Fig. 7's chunk sizes on one H100 it adds 4-5 s of compile for cables and ~10 s for booms
+and saves 5.5e-8 s (cables) to 1.3e-7 s (booms) per plan (results/bench/
+tension-h100-compaction-stages.json), so it pays from ~8e7 plans per program with an empty
+compilation cache and from ~1e7 once the programs are on disk; 3e7 lies between. A float64
+re-check pass (a few thousand trials) never compacts."""
 
 
 def _union(lists) -> list:

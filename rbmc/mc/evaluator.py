@@ -134,7 +134,7 @@ def _refine(batch: Batch, block: Block, rec: dict[str, np.ndarray]) -> None:
         data = batch.arrays(block, jnp.float64, refine=False)
         chunks = batch.chunks(block.group_of[idx], rec["trial"][idx], batch.placement.round(REFINE_CHUNK))
         for chunk, out in _run_chunks(batch, block, data, chunks, part, x64=True, where=f"{block.where} refine",
-                                      announce=False):
+                                      announce=False, trials=int(idx.size)):
             rows = idx[chunk.start:chunk.start + chunk.n]
             for k, v in out._asdict().items():
                 if k != "ambiguous":
@@ -146,24 +146,25 @@ def _refine(batch: Batch, block: Block, rec: dict[str, np.ndarray]) -> None:
 
 
 def _run_chunks(batch: Batch, block: Block, data: Data, chunks, timings: dict, *, x64: bool,
-                where: str | None = None, announce: bool = True) -> Iterator[tuple]:
+                where: str | None = None, announce: bool = True, trials: int | None = None) -> Iterator[tuple]:
     """(chunk, its records on the device) for each chunk, in order, each through
     ``batch.stages`` (sample, geometry, tensions). The first chunk runs alone (it compiles the
     programs, and with ``announce`` reports how they were obtained); the others run on
     ``batch.placement.threads`` host threads, at most that many in flight, so a CPU's cores
     work on different chunks. Each chunk's stage seconds are added to ``timings`` as it is
-    handed back, so with several threads they are thread-seconds (summed over the threads)."""
+    handed back, so with several threads they are thread-seconds (summed over the threads).
+    ``trials``: the pass's trial count (default the block's; ``Batch.compaction``)."""
     threads = batch.placement.threads
     chunks = iter(chunks)
     first = next(chunks, None)
     if first is None:
         return
-    yield first, batch.stages(block, data, first, timings, announce=announce, where=where)
+    yield first, batch.stages(block, data, first, timings, announce=announce, where=where, trials=trials)
 
     def run(chunk):
         own = dict.fromkeys(timings, 0.0)
         with jax.enable_x64(x64):  # the x64 switch is per thread
-            return chunk, batch.stages(block, data, chunk, own, where=where), own
+            return chunk, batch.stages(block, data, chunk, own, where=where, trials=trials), own
 
     def merge(done):
         chunk, out, own = done

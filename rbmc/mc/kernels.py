@@ -187,12 +187,15 @@ def cable_membership(generators, w, impl: str | None = None):
     return signed_distance(f, w), contains(f, w)
 
 
-def tensions_and_outcomes(morphology: str, groups: Groups, group_index, g: Geometry, s: Samples) -> Records:
-    """Tension plan at every step, the stochastic check, and the per-trial outcome."""
+def tensions_and_outcomes(morphology: str, groups: Groups, group_index, g: Geometry, s: Samples, *,
+                          compact: bool | str = "auto") -> Records:
+    """Tension plan at every step, the stochastic check, and the per-trial outcome. ``compact``
+    (static): the tension planner's lane compaction (``solve_tensions``; the evaluator decides it
+    per pass, ``rbmc.mc.batch.Batch.compaction``). It does not change a plan."""
     upper = jnp.broadcast_to(g.upper[:, None], g.mu.shape)
     boom = morphology == "boom"
     shoulder = jnp.broadcast_to(groups.shoulder[group_index][:, None], g.mu.shape[:-1]) if boom else None
-    plan = solve_tensions(g.G, s.wrenches, upper, g.mu, g.sigma, shoulder)
+    plan = solve_tensions(g.G, s.wrenches, upper, g.mu, g.sigma, shoulder, compact=compact)
     if boom:
         margin, inside = plan.margin, plan.feasible
     else:

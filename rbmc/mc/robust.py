@@ -153,7 +153,8 @@ class Scorer:
 
     def _run(self, name, morphology, *args):
         fn, static_of = _STAGE_PROGRAMS[name]
-        program, _ = PROGRAMS.get(name, fn, static_of(self.n_booms, self.dtype, morphology), args)
+        # a selection scores ~1e4-1e5 pairs: far below COMPACT_MIN_SOLVES, never compacted
+        program, _ = PROGRAMS.get(name, fn, static_of(self.n_booms, self.dtype, morphology, False), args)
         return program(*args)
 
     def _static(self, morphology, tasks, groups, g, t):

@@ -110,3 +110,35 @@ def test_program_cache_keeps_the_most_recently_used_programs():
     assert not cache.has("double", double, (2.0,), args(2))
     p2, e2 = cache.get("double", double, (2.0,), args(2))
     assert e2.source != "reused" and float(p2(jnp.ones(2))[1]) == 2.0
+
+
+def test_the_tension_stage_compacts_by_the_pass_size_and_gives_the_same_records(tmp_path, monkeypatch):
+    """Batch.compaction: never on a CPU, on an accelerator from COMPACT_MIN_SOLVES plans per pass;
+    the decision is part of the tension program's signature, and a compacted tension stage gives
+    the uncompacted one's records (forced here on the CPU)."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from rbmc.mc import batch as batch_module
+
+    gpu = SimpleNamespace(placement=SimpleNamespace(platform="gpu"))
+    cpu = SimpleNamespace(placement=SimpleNamespace(platform="cpu"))
+    n = batch_module.COMPACT_MIN_SOLVES
+    assert batch_module.Batch.compaction(gpu, n // 4, 4) and not batch_module.Batch.compaction(gpu, n // 4 - 1, 4)
+    assert not batch_module.Batch.compaction(cpu, 10 * n, 4)
+
+    (cell,) = _cells("sweep.robot.t_max=[30.0]", tmp_path)
+    plain = ProgramCache()
+    (ref,) = evaluate_planned([cell], programs=plain)
+    monkeypatch.setattr(batch_module.Batch, "compaction", lambda self, trials, n_steps: True)
+    compacted = ProgramCache()
+    (out,) = evaluate_planned([cell], programs=compacted)
+    assert len(compacted) == len(plain) == sum(STAGES.values())
+    statics = lambda cache: {k[2] for k in cache._programs if k[0] == "tensions"}  # noqa: E731
+    assert statics(plain) == {("cable", False), ("boom", False)}
+    assert statics(compacted) == {("cable", True), ("boom", True)}
+    a, b = ref.records, out.records
+    np.testing.assert_array_equal(a["outcome"], b["outcome"])
+    np.testing.assert_array_equal(a["tension_status"], b["tension_status"])
+    np.testing.assert_allclose(a["log_p"], b["log_p"], rtol=0, atol=1e-8)
