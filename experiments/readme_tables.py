@@ -275,6 +275,7 @@ WRENCH_CPU, WRENCH_GPU = "results/bench/wrench.json", "results/bench/wrench-h100
 SIM_CPU, SIM_GPU = "results/bench/sim.json", "results/bench/sim-h100.json"
 WS_CPU, WS_GPU = "results/bench/workspace.json", "results/bench/workspace-h100.json"
 MC_CPU, MC_GPU = "results/bench/mc.json", "results/bench/mc-h100.json"
+MC_GPU_PREV = "results/bench/mc-h100-fbaf1ea.json"  # fbaf1ea beside d39cdc8, one call (before per-pass compaction)
 FIRST_RUN = "results/bench/first-run.json"
 AGREE, AGREE_ALONE, AGREE_GPU = ("results/bench/agreement-cpu.json", "results/bench/agreement-cpu-float32-alone.json",
                                  "results/bench/agreement-h100.json")
@@ -326,6 +327,14 @@ def compaction_stages(r: Results) -> tuple:
                 for k in ("cable/float32", "boom/float32")]
         out += comp + rate
     return tuple(out)
+
+
+def _program_range(r: Results, rel: str, stage: str, dtype: str | None = None) -> str:
+    """min-max compile seconds of a bench_mc cold run's programs of one stage (and dtype), "a-b"."""
+    secs = [p["seconds"] for p in r.get(rel, "runs", "cold", "programs")
+            if p["program"].startswith(stage + "[") and p["source"] == "compiled"
+            and (dtype is None or f", {dtype}," in p["program"])]
+    return f"{min(secs):.1f}-{max(secs):.1f}"
 
 
 def _wrench_rows(r: Results, impl: str, dtype: str, rel: str = WRENCH_GPU) -> list[dict]:
@@ -969,24 +978,34 @@ QUOTES = [
                      "met" if (_wrench_rows(r, "exact", "float32")[-1]["checks_per_s"] > 5e7
                                and _wrench_rows(r, "exact", "float32")[-1]["decisions_differ_from_float64_facets"] == 0)
                      else "not met")),
-    Quote("The previous revision here is {}, the tree before", MC_GPU, lambda r: (r.get(MC_GPU, "before_revision"),)),
-    Quote("4 stages (the default) compile {} s for cables and {} s for booms at {} / {} solves/s; 2 stages {} s and {} s "
-          "at {} / {}; without compaction {} s and {} s at {} / {}.", COMPACTION_STAGES, compaction_stages),
-    Quote("The GPU Monte-Carlo kernels run {} trials/s ({} for the previous revision in the same run), short of the "
-          "5e6/s target: of their seconds, the float64 re-check of near-boundary trials takes {} s and the tension "
-          "planner {} s.", MC_GPU,
+    Quote("The GPU Monte-Carlo kernels run {} trials/s, short of the 5e6/s target: of their seconds, the float64 "
+          "re-check of near-boundary trials takes {} s and the tension planner {} s. Compile dominates short GPU runs: "
+          "cold, {} of {} s compile; warm, {} of {} s load programs from the persistent cache.", MC_GPU,
           lambda r: (sci(r.get(MC_GPU, "runs", "cold", "trials_per_s_kernels")),
-                     sci(r.get(MC_GPU, "runs", "before", "cold", "trials_per_s_kernels")),
                      sig(r.get(MC_GPU, "runs", "cold", "timings_s", "refine")),
-                     sig(r.get(MC_GPU, "runs", "cold", "timings_s", "tensions")))),
-    Quote("Compile dominates short GPU runs: cold, {} of {} s compile ({} of {} s for the previous revision", MC_GPU,
-          lambda r: (sig(r.get(MC_GPU, "runs", "cold", "timings_s", "compile"), 3),
+                     sig(r.get(MC_GPU, "runs", "cold", "timings_s", "tensions")),
+                     sig(r.get(MC_GPU, "runs", "cold", "timings_s", "compile"), 3),
                      sig(r.get(MC_GPU, "runs", "cold", "wall_s"), 3),
-                     sig(r.get(MC_GPU, "runs", "before", "cold", "timings_s", "compile"), 3),
-                     sig(r.get(MC_GPU, "runs", "before", "cold", "wall_s"), 3))),
-    Quote("warm, {} of {} s load programs from the persistent cache.", MC_GPU,
-          lambda r: (sig(r.get(MC_GPU, "runs", "warm", "timings_s", "compile"), 3),
+                     sig(r.get(MC_GPU, "runs", "warm", "timings_s", "compile"), 3),
                      sig(r.get(MC_GPU, "runs", "warm", "wall_s"), 3))),
+    Quote("In an earlier call ({}, `mc-h100-fbaf1ea.json`), beside {}, the tree before the one-pass check and lane "
+          "compaction, in the same run: cold, {} of {} s compile against {} of {} s, kernels {} against {} trials/s",
+          MC_GPU_PREV,
+          lambda r: (r.get(MC_GPU_PREV, "provenance", "commit")[:7], r.get(MC_GPU_PREV, "before_revision"),
+                     sig(r.get(MC_GPU_PREV, "runs", "cold", "timings_s", "compile"), 3),
+                     sig(r.get(MC_GPU_PREV, "runs", "cold", "wall_s"), 3),
+                     sig(r.get(MC_GPU_PREV, "runs", "before", "cold", "timings_s", "compile"), 3),
+                     sig(r.get(MC_GPU_PREV, "runs", "before", "cold", "wall_s"), 3),
+                     sci(r.get(MC_GPU_PREV, "runs", "cold", "trials_per_s_kernels")),
+                     sci(r.get(MC_GPU_PREV, "runs", "before", "cold", "trials_per_s_kernels")))),
+    Quote("its float32 tension programs compile in {} s in `mc-h100.json` against {} s in `mc-h100-fbaf1ea.json`, but "
+          "those are two calls, and the later host compiled the unchanged sampling programs in {} s against {} s, so "
+          "the two totals (cold {} s against {} s)", MC_GPU,
+          lambda r: (_program_range(r, MC_GPU, "tensions", "float32"), _program_range(r, MC_GPU_PREV, "tensions", "float32"),
+                     _program_range(r, MC_GPU, "sampling"), _program_range(r, MC_GPU_PREV, "sampling"),
+                     sig(r.get(MC_GPU, "runs", "cold", "wall_s"), 3), sig(r.get(MC_GPU_PREV, "runs", "cold", "wall_s"), 3))),
+    Quote("with the re-check ({} trials re-checked) all {} are identical too (`agreement-h100.json`)", AGREE_GPU,
+          lambda r: (r.get(AGREE_GPU, "n_refined_float64"), f"{r.get(AGREE_GPU, 'n_trials'):,}")),
     Quote("On the H100 float32 alone gives {} of {} outcomes identical to the float64 CPU reference (`{}`), and so "
           "did the previous revision's TF32 products on these trials ({} of {}, `{}`)", AGREE_GPU_ALONE,
           lambda r: (f"{round(r.get(AGREE_GPU_ALONE, 'identical_fraction') * r.get(AGREE_GPU_ALONE, 'n_trials')):,}",
