@@ -135,6 +135,14 @@ class Planning(_Table):
     # what a selection trial's success is: "static" (the evaluator's geometric and tension check) or
     # "physics" (also an MJX rollout with the [physics] options that ends held or recovered)
     robust_score: Literal["static", "physics"] = "static"
+    # more candidate pools: the top_k stances planned with each of these cone margins (rad, each
+    # at least the cone_margin below; the pose-confidence margin still applies), joined to the
+    # cell's own top_k list (duplicates once)
+    robust_cone_margins: Annotated[list[Annotated[Float, In(0, math.pi, hi_open=True)]], Field(max_length=16)] = []
+    # which of the candidates certified within robust_tolerance of the best the selection returns:
+    # "success" (the highest lower bound) or "cone_slack" (the one whose booms are furthest inside
+    # their cones at the nominal poses: room for the body to move; rbmc.plan.stance.halving prefer)
+    robust_prefer: Literal["success", "cone_slack"] = "success"
     # Constraints of the optimal planner and of the robust planner's candidates
     # (rbmc.plan.stance.margins); None / 0: off.
     chance_epsilon: Annotated[Float, In(0, 1, lo_open=True, hi_open=True)] | None = None
@@ -169,7 +177,8 @@ class Planning(_Table):
 FULL_DUMP = "full"
 #: Planning keys dumped only when set to a value other than their default (``Planning._dump``).
 _PLANNING_OPTIONAL = ("top_k", "robust_confidence", "robust_first_trials", "robust_max_trials", "robust_tolerance",
-                      "robust_score", "chance_epsilon", "cone_margin", "max_reach", "pose_confidence")
+                      "robust_score", "robust_cone_margins", "robust_prefer", "chance_epsilon", "cone_margin",
+                      "max_reach", "pose_confidence")
 
 
 class Evaluation(_Table):
@@ -276,6 +285,15 @@ class Config(_Table):
     physics: Physics = Physics()
     sweep: dict[str, Annotated[list, Field(min_length=1)]] = Field(default_factory=dict)
     workspace: WorkspaceStudy | None = None  # the [workspace] study section (rbmc workspace)
+
+    @model_validator(mode="after")
+    def _robust_margins_inside_the_cone(self):
+        half = self.robot.cone_half_angle_deg
+        bad = [m for m in self.planning.robust_cone_margins if math.degrees(m) >= half]
+        if bad:
+            raise ValueError(f"planning.robust_cone_margins: {bad!r} rad reach the cone half-angle "
+                             f"(robot.cone_half_angle_deg = {half:g}); each must be in [0, {math.radians(half):.6g}) rad")
+        return self
 
     @model_serializer(mode="wrap")
     def _dump(self, handler):

@@ -70,11 +70,11 @@ def plan_cave(cfg: Config, cave, cave_index: int, cache_dir: str | None,
                             time_limit=p.time_limit, **(margin_args(cfg) if planner == "optimal" else {}))
                 cache = cache_dir if p.cache else None
                 if planner == "robust" and defer_selection and not cache_only:
-                    from rbmc.mc.robust import candidate_args
+                    from rbmc.mc.robust import candidate_pools
 
                     try:
-                        base = plan_stance(robot, cave, task, "optimal", cache_dir=cache, **candidate_args(cfg))
-                        plan = DeferredSelection(base, time.perf_counter() - t0)
+                        pools = candidate_pools(cfg, robot, cave, task, cache)
+                        plan = DeferredSelection(pools, time.perf_counter() - t0)
                     except Exception as e:
                         plan = _error_plan(robot.n_booms, planner, p, e, t0)
                     progress.advance(1)
@@ -107,10 +107,11 @@ def plan_cave(cfg: Config, cave, cave_index: int, cache_dir: str | None,
 
 @dataclasses.dataclass
 class DeferredSelection:
-    """A robust stance whose selection is still to run: its top-K optimal plan (``candidates``)
-    and the seconds that search took (``search_s``, in the process that made it)."""
+    """A robust stance whose selection is still to run: its top-K optimal plans (``candidates``,
+    ``rbmc.mc.robust.candidate_pools``) and the seconds those searches took (``search_s``, in the
+    process that made them)."""
 
-    candidates: StancePlan
+    candidates: list[StancePlan]
     search_s: float
 
 

@@ -4,7 +4,9 @@ For one (cave, family, task) of a cell:
 
 1. candidates: ``plan_stance(..., "optimal", formulation="fast", top_k=planning.top_k)`` with the
    cell's planning options and margins (``chance_epsilon``, ``cone_margin``, ``max_reach``), from
-   the stance cache like any plan;
+   the stance cache like any plan; with ``planning.robust_cone_margins`` one more top-K list per
+   margin (the same options, the cone margin raised to it), joined in that order, each distinct
+   assignment once (``candidate_pools``);
 2. selection: ``rbmc.plan.stance.halving.successive_halving`` over the candidates (LUCB-style
    rounds of one evaluation chunk each, ``batch``), each scored on
    PAIRED trials (trial j is the same sampled task and the same strength draws for every
@@ -15,6 +17,10 @@ For one (cave, family, task) of a cell:
    "physics"`` (physics in the loop) success also needs the trial's MJX rollout (``rbmc.mc.physics``,
    the [physics] table's options, the trial's own sampled task, strengths and disturbances) to end
    HELD or RECOVERED; the rollouts run only for the statically successful trials;
+   With ``planning.robust_prefer = "cone_slack"`` the selection returns, among the candidates it
+   can certify within ``robust_tolerance`` of the best, the one with the largest cone slack (the
+   smallest angle by which a boom stays inside its cone at the nominal poses, ``cone_slack``):
+   success first, then room for the body to move (the cone-checked workspace);
 3. the result: a StancePlan of method "robust" with the chosen candidate's assignment and bounds,
    status "feasible" (the candidates' own status when it is not "optimal"), and in ``details``
    the selection estimate with its Wilson CI, the trials spent, the metric-vs-success Spearman
@@ -70,11 +76,58 @@ def selection_key(seed: int, cave: int, family: str, task: int) -> np.ndarray:
                                          task))
 
 
-def candidate_args(cfg: Config) -> dict:
-    """``plan_stance`` keyword arguments of the robust planner's top-K optimal plan."""
+def candidate_args(cfg: Config, cone_margin: float | None = None) -> dict:
+    """``plan_stance`` keyword arguments of the robust planner's top-K optimal plan (with
+    ``cone_margin``: of the pool planned with that cone margin, at least the cell's own)."""
     p = cfg.planning
-    return dict(formulation="fast", quality=p.quality, confidence=p.confidence, solver=p.solver,
+    args = dict(formulation="fast", quality=p.quality, confidence=p.confidence, solver=p.solver,
                 time_limit=p.time_limit, top_k=p.top_k, **margin_args(cfg))
+    if cone_margin is not None:
+        args["cone_margin"] = max(float(args["cone_margin"] or 0.0), float(cone_margin))
+    return args
+
+
+def candidate_pools(cfg: Config, robot, cave, task, cache_dir: str | None, cache_only: bool = False) -> list | None:
+    """The top-K optimal plans the robust planner chooses from: the cell's own, then one per
+    ``planning.robust_cone_margins`` entry (``candidate_args``), from the stance cache like any
+    plan. With ``cache_only``: None when one is not cached."""
+    plans = []
+    for margin in [None, *cfg.planning.robust_cone_margins]:
+        args = candidate_args(cfg, margin)
+        if cache_only:
+            plan = cached_stance(robot, cave, task, "optimal", cache_dir=cache_dir, **args) if cache_dir else None
+            if plan is None:
+                return None
+        else:
+            plan = plan_stance(robot, cave, task, "optimal", cache_dir=cache_dir, **args)
+        plans.append(plan)
+    return plans
+
+
+def join_candidates(plans: list) -> tuple[list[dict], list[int]]:
+    """The candidates of several top-K plans, in order, each distinct assignment once, and the
+    pool (index into ``plans``) each came from first."""
+    cands, pools, seen = [], [], set()
+    for k, plan in enumerate(plans):
+        for c in candidate_list(plan):
+            a = tuple(int(x) for x in c["assignment"])
+            if a not in seen:
+                seen.add(a)
+                cands.append(c)
+                pools.append(k)
+    return cands, pools
+
+
+def cone_slack(robot, cave, task, cands: list[dict]) -> np.ndarray:
+    """(m,) rad: per candidate, the smallest angle by which a boom lies inside its cone (half-angle
+    minus the angle between its direction and its cone axis) over the task's nominal poses."""
+    from rbmc.plan.stance.problem import pair_geometry
+
+    _, _, cos = pair_geometry(robot, cave, task)  # (P, nb, ns)
+    inside = robot.cone_half_angle - np.arccos(np.clip(cos, -1.0, 1.0))
+    pair = inside.min(axis=0)  # (nb, ns)
+    booms = np.arange(robot.n_booms)
+    return np.array([float(pair[booms, np.asarray(c["assignment"], np.int64)].min()) for c in cands])
 
 
 def selection_dtype(cfg: Config) -> str:
@@ -108,7 +161,8 @@ def robust_key(cfg: Config, cave, task, cave_index: int, family: str, task_index
         physics=cfg.physics.model_dump(mode="json") if p.robust_score == "physics" else None,
         selection={"score": p.robust_score, "confidence": p.robust_confidence, "first": p.robust_first_trials,
                    "max": p.robust_max_trials, "tolerance": p.robust_tolerance, "growth": GROWTH,
-                   "rounds": "lucb-chunk", "chunk": MAX_CHUNK, "dtype": selection_dtype(cfg), "salt": SELECTION_SALT},
+                   "rounds": "lucb-chunk", "chunk": MAX_CHUNK, "dtype": selection_dtype(cfg), "salt": SELECTION_SALT,
+                   **({"prefer": p.robust_prefer} if p.robust_prefer != "success" else {})},
         seed=[cfg.seed, cave_index, FAMILY_INDEX[family], task_index])
 
 
@@ -188,25 +242,24 @@ def _stance(c: dict, t_max: float) -> SimpleNamespace:
 
 
 def plan_robust(cfg: Config, robot, cave, task, cave_index: int, family: str, task_index: int,
-                cache_dir: str | None, cache_only: bool = False, candidates: StancePlan | None = None,
+                cache_dir: str | None, cache_only: bool = False, candidates: StancePlan | list | None = None,
                 search_s: float = 0.0) -> StancePlan | None:
     """The robust stance of one nominal task of a cell (module docstring). ``robot``: the cable
     robot the stances are planned with; ``cache_dir``: the stance cache (None: none);
     ``cache_only``: read from the cache, None when missing (nothing planned or simulated);
-    ``candidates``: the top-K optimal plan when it was made already (e.g. by a CPU planning
-    worker, the selection running here on an accelerator), with ``search_s`` the seconds it took
-    there (counted in the plan's candidates time and solve time)."""
+    ``candidates``: the top-K optimal plans (``candidate_pools``; one StancePlan: the cell's own
+    list alone) when they were made already (e.g. by a CPU planning worker, the selection running
+    here on an accelerator), with ``search_s`` the seconds they took there (counted in the plan's
+    candidates time and solve time)."""
     t0 = time.perf_counter() - search_s
-    args = candidate_args(cfg)
     if candidates is not None:
-        base = candidates
-    elif cache_only:
-        base = cached_stance(robot, cave, task, "optimal", cache_dir=cache_dir, **args) if cache_dir else None
-        if base is None:
-            return None
+        pools = [candidates] if isinstance(candidates, StancePlan) else list(candidates)
     else:
-        base = plan_stance(robot, cave, task, "optimal", cache_dir=cache_dir, **args)
-    cands = candidate_list(base)
+        pools = candidate_pools(cfg, robot, cave, task, cache_dir, cache_only)
+        if pools is None:
+            return None
+    base = pools[0]
+    cands, pool_of = join_candidates(pools)
     if not cands:  # no stance to choose from: the candidates' plan, as the robust planner's
         return _as_robust(base, base, {"candidates_status": base.status}, time.perf_counter() - t0)
     key = robust_key(cfg, cave, task, cave_index, family, task_index, cands) if cache_dir else None
@@ -221,9 +274,11 @@ def plan_robust(cfg: Config, robot, cave, task, cave_index: int, family: str, ta
         score = Scorer(cfg, cave, task, cands, selection_key(cfg.seed, cave_index, family, task_index),
                        np.float64 if dtype_name == "float64" else np.float32, p.robust_first_trials)
         metrics = np.array([c["metric"] for c in cands], float)
+        slack = cone_slack(robot, cave, task, cands)
         res = successive_halving(score, len(cands), max_trials=p.robust_max_trials, confidence=p.robust_confidence,
                                  first=p.robust_first_trials, growth=GROWTH, metric=metrics,
-                                 tolerance=p.robust_tolerance, batch=score.size)
+                                 tolerance=p.robust_tolerance, batch=score.size,
+                                 prefer=slack if p.robust_prefer == "cone_slack" else None)
     chosen = cands[res.chosen]
     fin = lambda x: float(x) if math.isfinite(x) else None  # noqa: E731
     details = {
@@ -234,6 +289,10 @@ def plan_robust(cfg: Config, robot, cave, task, cave_index: int, family: str, ta
         "spearman": fin(res.spearman), "metrics": [fin(m) for m in metrics],
         "successes": [int(k) for k in res.successes], "trials_per_candidate": [int(n) for n in res.trials],
         "morphologies": list(cfg.robot.morphologies), "dtype": dtype_name,
+        "prefer": p.robust_prefer, "cone_slack": [float(x) for x in slack],
+        "cone_margins": [float(candidate_args(cfg, m)["cone_margin"] or 0.0)
+                         for m in [None, *p.robust_cone_margins]],
+        "pool_of_candidate": [int(k) for k in pool_of],
         "candidates_time_s": t1 - t0, "selection_time_s": time.perf_counter() - t1,
     }
     plan = _as_robust(base, _stance(chosen, robot.t_max), details, time.perf_counter() - t0)

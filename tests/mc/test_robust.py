@@ -144,6 +144,9 @@ def test_evaluation_keys_unchanged_by_the_refactor():
     ("planning.robust_tolerance=1", "planning.robust_tolerance"),
     ("planning.robust_tolerance=-0.01", "planning.robust_tolerance"),
     ("planning.robust_score='sim'", "planning.robust_score"),
+    ("planning.robust_prefer='workspace'", "planning.robust_prefer"),
+    ("planning.robust_cone_margins=[-0.1]", "planning.robust_cone_margins"),
+    ("planning.robust_cone_margins=[1.6]", "planning.robust_cone_margins"),  # past the 90-degree half-angle
 ])
 def test_config_errors_name_the_key(override, field):
     with pytest.raises(ConfigError) as e:
@@ -156,7 +159,9 @@ def test_config_hash_unchanged_without_the_new_keys():
     base = load_config(None, [])
     assert config_hash(load_config(None, ["planning.top_k=64", "planning.robust_confidence=0.95",
                                           "planning.cone_margin=0.0", "planning.robust_tolerance=0.02",
-                                          "planning.robust_score='static'"])) == config_hash(base)
+                                          "planning.robust_score='static'", "planning.robust_cone_margins=[]",
+                                          "planning.robust_prefer='success'"])) == config_hash(base)
+    assert config_hash(load_config(None, ["planning.robust_prefer='cone_slack'"])) != config_hash(base)
     assert config_hash(load_config(None, ["planning.robust_tolerance=0.01"])) != config_hash(base)
     assert config_hash(load_config(None, ["planning.top_k=8"])) != config_hash(base)
     dump = base.model_dump(mode="json")["planning"]
@@ -224,3 +229,45 @@ def test_physics_score_is_the_rollouts_of_the_static_successes():
     want[idx] = held
     np.testing.assert_array_equal(got.ravel(), want)
     assert static.sum() > 0 and got.sum() < static.sum(), (got.sum(), static.sum())
+
+
+def test_margin_pools_and_the_cone_slack_preference(tmp_path):
+    """robust_cone_margins joins the top-K lists planned with larger cone margins (each distinct
+    stance once, every one of a margin pool at least that far inside its cones); with
+    robust_prefer = "cone_slack" the choice is certified within the tolerance of the best, and on
+    Fig. 7's first cave (whose hold succeeds in ~99-100 % of trials for most candidates: the
+    near-ties the preference is for) it is a candidate of the largest slack, where the plain
+    selection picks a tighter stance."""
+    from rbmc.mc.robust import candidate_args, cone_slack
+    from rbmc.plan.stance import plan_stance
+
+    over = ["caves.count=1", "tasks.families=['single_pose']", "robot.morphologies=['cable']",
+            "planning.planners=['optimal', 'robust']", "planning.top_k=8", "planning.robust_max_trials=2048",
+            "planning.workers=1", "evaluation.progress=false", "evaluation.dtype=float64",
+            "planning.robust_cone_margins=[0.35]"]
+    fig7 = os.path.join(os.path.dirname(SMOKE), "paper", "fig7.toml")
+    cfg = load_config(fig7, over)
+    robot = build_robot(cfg, "cable")
+    (cave,) = build_caves(cfg)
+    (task,) = build_tasks(cfg, robot, "single_pose", 0)
+    cache = str(tmp_path)
+    chosen = {}
+    for prefer in ("success", "cone_slack"):
+        c = load_config(fig7, over + [f"planning.robust_prefer='{prefer}'"])
+        chosen[prefer] = plan_robust(c, robot, cave, task, 0, "single_pose", 0, cache)
+    d = chosen["cone_slack"].details
+    pool = np.array(d["pool_of_candidate"])
+    assert d["cone_margins"] == [0.0, 0.35] and set(pool) == {0, 1}
+    wide = plan_stance(robot, cave, task, "optimal", cache_dir=cache, **candidate_args(cfg, 0.35))
+    slack = np.array(d["cone_slack"])
+    assert np.all(slack[pool == 1] >= 0.35 - 1e-9) and slack[pool == 0].min() < 0.35
+    assert (pool == 1).sum() == len({tuple(c["assignment"]) for c in wide.candidates}
+                                    - {tuple(c["assignment"]) for c in chosen["success"].candidates})
+    assert cone_slack(robot, cave, task, [{"assignment": chosen["cone_slack"].assignment}])[0] == pytest.approx(
+        slack[d["chosen"]], abs=1e-12)  # the recorded slack is the chosen stance's
+    assert d["resolved"] and d["prefer"] == "cone_slack"
+    plain = chosen["success"].details
+    # on this cave a largest-slack candidate (a margin stance) is tolerance-good: it is chosen, the
+    # plain selection's choice (a tighter stance) is not, and the estimates are within the tolerance
+    assert slack[d["chosen"]] == slack.max() > slack[plain["chosen"]]
+    assert d["estimate"] >= plain["estimate"] - cfg.planning.robust_tolerance

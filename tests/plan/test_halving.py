@@ -230,3 +230,50 @@ def test_batched_rounds_on_equal_certain_arms_need_only_the_leader_certified():
     res = successive_halving(ones, 64, max_trials=4096, first=64, tolerance=0.02, batch=4096)
     assert res.resolved and res.chosen == 0 and res.trials[0] == 1024
     assert res.total_trials <= 5 * 4096 < 64 * 1024
+
+
+# prefer: arm 0 is the most preferred but 0.10 below the best; arms 1 and 2 are eps-good
+# (0.99, 0.985 with eps = 0.02) and arm 2 is preferred over arm 1; arm 3 is 0.04 short.
+P_PREFER = [0.89, 0.99, 0.985, 0.95]
+PREFER = [3.0, 0.0, 2.0, 1.0]
+
+
+@pytest.mark.parametrize("batch", [None, 512])
+def test_prefer_returns_the_most_preferred_eps_good_arm(batch):
+    """With a preference, the result is within eps of the best arm at the stated confidence, and
+    it is the most preferred eps-good arm (2) in most runs; without one it is mostly arm 1 or 2,
+    chosen by the lower bound alone."""
+    confidence, eps, reps = 0.9, 0.02, 100
+    not_good, preferred, plain_preferred = 0, 0, 0
+    for seed in range(reps):
+        score, _ = bernoulli_arms(P_PREFER, 8192, seed)
+        res = successive_halving(score, 4, max_trials=8192, confidence=confidence, first=64, tolerance=eps,
+                                 batch=batch, prefer=PREFER)
+        assert res.resolved
+        not_good += P_PREFER[res.chosen] < max(P_PREFER) - eps
+        preferred += res.chosen == 2
+        score, _ = bernoulli_arms(P_PREFER, 8192, seed)
+        plain = successive_halving(score, 4, max_trials=8192, confidence=confidence, first=64, tolerance=eps,
+                                   batch=batch)
+        plain_preferred += plain.chosen == 2
+    assert not_good <= stats.binom.ppf(0.999, reps, 1 - confidence)
+    assert preferred >= 0.9 * reps, preferred
+    assert plain_preferred < preferred  # the preference, not the intervals, picked arm 2
+
+
+def test_prefer_without_a_certifiable_arm_returns_the_highest_lower_bound_unresolved():
+    """Two arms 0.03 apart with eps = 0.02 and too few trials to separate them: the preferred
+    (worse) arm cannot be certified, nor dropped; the result is the lower-bound leader, unresolved."""
+    score, _ = bernoulli_arms([0.90, 0.93], 256, 0)
+    res = successive_halving(score, 2, max_trials=256, confidence=0.9, first=64, tolerance=0.02, prefer=[1.0, 0.0])
+    assert not res.resolved
+    lo = [wilson(int(res.successes[i]), int(res.trials[i]), res.z)[0] for i in range(2)]
+    assert res.chosen == int(np.argmax(lo))
+
+
+def test_prefer_is_validated():
+    score, _ = bernoulli_arms(P, 64, 0)
+    with pytest.raises(InputError, match="prefer"):
+        successive_halving(score, len(P), max_trials=64, prefer=[1.0, 2.0])
+    with pytest.raises(InputError, match="prefer"):
+        successive_halving(score, len(P), max_trials=64, prefer=[math.nan] * len(P))

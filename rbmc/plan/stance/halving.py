@@ -40,6 +40,15 @@ at every level: only the leader must reach the trials its tolerance-good certifi
 A callback with a ``pairs(candidates (m,), trials (m,)) -> (m,) bool`` method is then called once
 per round with every (candidate, trial) pair of the round.
 
+With a ``prefer`` score per arm (higher is preferred, e.g. a stance's cone slack), the leader is
+not the survivor with the highest lower bound but the most preferred survivor that can still be
+certified (one that is not at ``max_trials`` while still blocked), and the stop certifies that
+leader eps-good exactly as above. An arm that is not eps-good is dropped once the intervals
+separate it from the best (its hi falls below the best lower bound), and the next preferred arm
+leads. So among the arms that the schedule can certify eps-good, the result is the most preferred
+one the drops leave; with probability >= confidence it is within eps of the best arm. When no
+survivor can be certified, the highest lower bound is returned unresolved, as without ``prefer``.
+
 The chosen arm's estimate k / n is biased upwards (it won a selection on these very trials):
 evaluate it on a disjoint trial stream. Its ``ci`` is the plain Wilson interval at ``confidence``
 (no selection correction).
@@ -133,6 +142,25 @@ def _leader(alive: np.ndarray, k: np.ndarray, t: np.ndarray, z: float) -> int:
     return int(alive[int(np.argmax(lo))])
 
 
+def _blockers(ci: np.ndarray, lead: int, tolerance: float) -> np.ndarray:
+    """Positions (into ``ci``) of the survivors that keep ``lead`` from being certified."""
+    others = np.delete(np.arange(ci.shape[0]), lead)
+    return others[ci[others, 1] - tolerance > ci[lead, 0]] if tolerance > 0 else others
+
+
+def _lead(alive, ci, t, top: int, tolerance: float, max_trials: int, prefer):
+    """(leader position, its blockers) among the survivors: without ``prefer`` the highest lower
+    bound (``top``); with it the most preferred survivor that is certified or can still advance
+    (higher lower bound first among equal scores); (None, None) when none can."""
+    if prefer is None:
+        return top, _blockers(ci, top, tolerance)
+    for pos in np.lexsort((-ci[:, 0], -prefer[alive])):
+        blockers = _blockers(ci, int(pos), tolerance)
+        if blockers.size == 0 or t[alive[pos]] < max_trials:
+            return int(pos), blockers
+    return None, None
+
+
 def _fill(order: np.ndarray, t: np.ndarray, levels: list[int], batch: int) -> np.ndarray:
     """The first arms of ``order`` whose next-level trials fit ``batch`` pairs in all (the
     first two always, so that the leader and its strongest challenger advance)."""
@@ -171,7 +199,7 @@ def _score_round(score, arms: np.ndarray, start: np.ndarray, stop: np.ndarray, k
 
 def successive_halving(score, n_candidates: int, *, max_trials: int, confidence: float = 0.95, first: int = 64,
                        growth: float = 2.0, budget: int | None = None, metric=None,
-                       tolerance: float = 0.0, batch: int | None = None) -> HalvingResult:
+                       tolerance: float = 0.0, batch: int | None = None, prefer=None) -> HalvingResult:
     """Best-arm identification by successive halving (module docstring).
 
     Args:
@@ -188,6 +216,8 @@ def successive_halving(score, n_candidates: int, *, max_trials: int, confidence:
       batch: None (every survivor advances each round, all on the same trials) or the most
         candidate-trials per round after the first: the leader and the survivors that block the
         stop, highest upper bound first, advance one schedule level each (module docstring).
+      prefer: None, or a finite score per candidate (n_candidates,), higher preferred: the leader
+        is the most preferred survivor that can still be certified (module docstring).
     Returns:
       HalvingResult.
     """
@@ -205,6 +235,10 @@ def successive_halving(score, n_candidates: int, *, max_trials: int, confidence:
         metric = np.asarray(metric, float).ravel()
         if metric.size != n:
             raise InputError(f"metric: {metric.size} values for {n} candidates")
+    if prefer is not None:
+        prefer = np.asarray(prefer, float).ravel()
+        if prefer.size != n or not np.all(np.isfinite(prefer)):
+            raise InputError(f"prefer: expected {n} finite values (one per candidate), got {prefer.size}")
     levels = schedule(first, growth, max_trials)
     z = z_two_sided(1.0 - (1.0 - confidence) / (len(levels) * n))
     k = np.zeros(n, np.int64)
@@ -214,14 +248,16 @@ def successive_halving(score, n_candidates: int, *, max_trials: int, confidence:
     while True:
         if spent:  # after a round: drop, stop, or choose the next round's arms
             ci = np.array([wilson(int(k[i]), int(t[i]), z) for i in alive])
-            lead = int(np.argmax(ci[:, 0]))
-            keep = ci[:, 1] >= ci[lead, 0]
-            alive, ci, lead = alive[keep], ci[keep], int(np.sum(keep[:lead]))
+            top = int(np.argmax(ci[:, 0]))
+            keep = ci[:, 1] >= ci[top, 0]
+            alive, ci, top = alive[keep], ci[keep], int(np.sum(keep[:top]))
             survivors.append(alive.copy())
-            others = np.delete(np.arange(alive.size), lead)
-            blockers = others[ci[others, 1] - tolerance > ci[lead, 0]] if tolerance > 0 else others
+            lead, blockers = _lead(alive, ci, t, top, tolerance, max_trials, prefer)
+            if lead is None:  # prefer: no survivor can be certified any more
+                break
             if blockers.size == 0:  # one arm left, or the leader is tolerance-good
                 resolved = True
+                chosen = int(alive[lead])
                 break
             if batch is None:
                 advance = alive
@@ -238,7 +274,8 @@ def successive_halving(score, n_candidates: int, *, max_trials: int, confidence:
         _score_round(score, advance, t[advance].copy(), nxt, k)
         t[advance] = nxt
         spent += cost
-    chosen = _leader(alive, k, t, z)
+    if not resolved:
+        chosen = _leader(alive, k, t, z)
     nc = int(t[chosen])
     est = k[chosen] / nc if nc else math.nan
     rate = np.where(t > 0, k / np.maximum(t, 1), np.nan)
