@@ -3,8 +3,9 @@
 For each model variant of experiments/fig7.py (paper, unit-quality, cone-checked), and
 "cone-margin" (cone-checked, with the stance optimisation's cone margin from the task's pose
 uncertainty, planning.pose_confidence = 0.99, for the optimal planner and the robust planner's
-candidates alike) and "cone-margin-20" (as cone-margin, with a fixed 20-degree cone margin
-beside it), one ``rbmc run``
+candidates alike), "cone-margin-20" (as cone-margin, with a fixed 20-degree cone margin
+beside it) and "cone-margin-ladder" (as cone-margin; the robust planner also draws candidates
+planned with the 20-degree margin and prefers, among the near-best, the most cone slack), one ``rbmc run``
 of configs/paper/fig7.toml with ``planning.planners = ["optimal", "robust"]``: the robust planner
 (rbmc.mc.robust) picks among the top-K optimal stances by successive halving on its own selection
 trials, and the evaluator scores both planners' stances on the cell's evaluation trials, a stream
@@ -60,7 +61,14 @@ VARIANTS = {**FIG7_VARIANTS, "cone-margin": (
         ["evaluation.cone_check=true", "planning.pose_confidence=0.99", "planning.cone_margin=0.35"],
         "as cone-margin, and every boom at least 0.35 rad (20 degrees) inside its cone at the nominal pose "
         "(planning.cone_margin: the margin that makes the cone-checked Fig. 6 workspace at least the naive stance's, "
-        "README Fig. 6 section)")}
+        "README Fig. 6 section)"),
+    "cone-margin-ladder": (
+        ["evaluation.cone_check=true", "planning.pose_confidence=0.99", "planning.robust_cone_margins=[0.35]",
+         "planning.robust_prefer='cone_slack'"],
+        "as cone-margin, and the robust planner also takes the top-K stances planned with the 0.35 rad "
+        "(20-degree) cone margin (planning.robust_cone_margins) and, among the candidates certified within "
+        "robust_tolerance of the best, returns the one furthest inside its cones (planning.robust_prefer = "
+        "'cone_slack'); the optimal planner is cone-margin's")}
 MORPHOLOGIES, FAMILIES = ("cable", "boom"), ("single_pose", "pick_and_place")
 
 
