@@ -449,7 +449,19 @@ def performance_table(r: Results) -> str:
 # --- Fig. 6 -----------------------------------------------------------------------------------
 
 FIG6_ROBUST = ("results/paper/fig6-robust.json", "results/paper/fig6-robust-margin20.json",
-               "results/paper/fig6-robust-margin34.json")
+               "results/paper/fig6-robust-margin34.json", "results/paper/fig6-robust-ladder.json")
+
+
+def _robust_pools(overrides: list[str]) -> str:
+    """How a fig6 --robust run's overrides widen the robust planner's candidates, in words."""
+    sets = dict(o.split("=", 1) for o in overrides or [])
+    text = ""
+    if "planning.robust_cone_margins" in sets:
+        margins = [float(x) for x in sets["planning.robust_cone_margins"].strip("[]").split(",") if x.strip()]
+        text += "; robust also from the " + ", ".join(f"{math.degrees(m):.0f} deg" for m in margins) + " pool"
+    if sets.get("planning.robust_prefer", "").strip("'\"") == "cone_slack":
+        text += ", preferring cone slack among the near-best"
+    return text
 
 
 def fig6_robust_table(r: Results) -> str:
@@ -466,7 +478,7 @@ def fig6_robust_table(r: Results) -> str:
         fixed = d.get("cone_margin_rad") or 0.0
         pose = math.degrees(d["largest_pair_cone_margin_rad"])
         what = (f"pose confidence {d['pose_confidence']:g} (per pair, up to {pose:.1f} deg)"
-                + (f" and {math.degrees(fixed):.0f} deg fixed" if fixed else ""))
+                + (f" and {math.degrees(fixed):.0f} deg fixed" if fixed else "") + _robust_pools(d.get("margin_overrides")))
         for morph, x in d["summary"].items():
             lines.append(f"| {what}{r.mark(rel)} (`{os.path.basename(rel)}`) | {morph} | {x['naive_m3']:.0f} | "
                          f"{x['optimal_m3']:.0f} | {x['optimal_margin_m3']:.0f} | {x['robust_margin_m3']:.0f} | "

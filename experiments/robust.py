@@ -37,6 +37,7 @@ finished cells) and the stance cache (runs/robust/stance-cache) is shared by the
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import sys
@@ -101,9 +102,16 @@ def selections(run_dir: str) -> list[dict]:
             if s["planner"] != "robust":
                 continue
             d = s.get("details") or {}
+            metrics = [-math.inf if m is None else m for m in d.get("metrics", [])]
+            rank = (sum(m > metrics[d["chosen"]] for m in metrics)
+                    if d.get("chosen") is not None and d["chosen"] < len(metrics) else None)
+            pool = d.get("pool_of_candidate")
             out.append({"cave": s["cave"], "family": s["family"], "task": s["task"], "status": s["status"],
                         "assignment": s["assignment"], "candidates": len(d.get("metrics", [])),
-                        "chosen": d.get("chosen"), "estimate": d.get("estimate"), "ci": d.get("ci"),
+                        "chosen": d.get("chosen"), "metric_rank": rank,
+                        "pool": pool[d["chosen"]] if pool and d.get("chosen") is not None else None,
+                        "cone_slack": d["cone_slack"][d["chosen"]] if d.get("cone_slack") and d.get("chosen") is not None
+                        else None, "estimate": d.get("estimate"), "ci": d.get("ci"),
                         "trials": d.get("trials"), "trials_chosen": d.get("trials_chosen"),
                         "resolved": d.get("resolved"), "spearman": d.get("spearman"),
                         "candidates_time_s": d.get("candidates_time_s"), "selection_time_s": d.get("selection_time_s"),
@@ -183,7 +191,7 @@ def figure(doc: dict, path: str) -> None:
         ax.set_title(f"{name}: held-out success %")
         ax.legend(loc="lower left", fontsize=8)
         ax = axes[1, j]
-        chosen = [s["chosen"] for s in v["robust_stances"] if s.get("chosen") is not None]
+        chosen = [s.get("metric_rank", s["chosen"]) for s in v["robust_stances"] if s.get("chosen") is not None]
         k = max((s["candidates"] for s in v["robust_stances"]), default=1)
         ax.hist(chosen, bins=np.arange(0, k + 2) - 0.5, color="tab:orange")
         ax.set_xlabel(f"chosen stance's rank by the metric (0 = optimum, of {k})")

@@ -162,7 +162,8 @@ def robust_key(cfg: Config, cave, task, cave_index: int, family: str, task_index
         selection={"score": p.robust_score, "confidence": p.robust_confidence, "first": p.robust_first_trials,
                    "max": p.robust_max_trials, "tolerance": p.robust_tolerance, "growth": GROWTH,
                    "rounds": "lucb-chunk", "chunk": MAX_CHUNK, "dtype": selection_dtype(cfg), "salt": SELECTION_SALT,
-                   **({"prefer": p.robust_prefer} if p.robust_prefer != "success" else {})},
+                   **({"prefer": p.robust_prefer} if p.robust_prefer != "success" else {}),
+                   **({"pools": "joined-v1"} if p.robust_cone_margins else {})},
         seed=[cfg.seed, cave_index, FAMILY_INDEX[family], task_index])
 
 
@@ -295,16 +296,18 @@ def plan_robust(cfg: Config, robot, cave, task, cave_index: int, family: str, ta
         "pool_of_candidate": [int(k) for k in pool_of],
         "candidates_time_s": t1 - t0, "selection_time_s": time.perf_counter() - t1,
     }
-    plan = _as_robust(base, _stance(chosen, robot.t_max), details, time.perf_counter() - t0)
+    plan = _as_robust(base, _stance(chosen, robot.t_max), details, time.perf_counter() - t0, cands)
     if key is not None:
         _cache.store(cache_dir, key, plan.to_dict())
     return plan
 
 
-def _as_robust(base: StancePlan, chosen, details: dict, seconds: float) -> StancePlan:
+def _as_robust(base: StancePlan, chosen, details: dict, seconds: float, cands: list | None = None) -> StancePlan:
     """The robust planner's StancePlan: ``chosen`` (a candidate, or ``base`` itself when it has no
-    stance) with the candidates' plan's solver, quality model and top-K list; status "feasible"
-    where the candidates were proven (the choice claims no metric optimality), else theirs."""
+    stance) with the candidates' plan's solver and quality model, and as its ``candidates`` the
+    joined list it chose from (``cands``; ``details`` index it; without margin pools it is the
+    top-K list itself); status "feasible" where the candidates were proven (the choice claims no
+    metric optimality), else theirs."""
     status = "feasible" if base.status == "optimal" and chosen is not base else base.status
     ro = lambda a, dt: np.array(a, dt)  # noqa: E731
     return StancePlan(
@@ -312,7 +315,9 @@ def _as_robust(base: StancePlan, chosen, details: dict, seconds: float) -> Stanc
         bound=math.nan, solve_time_s=seconds, method="robust", formulation="fast", solver=base.solver,
         incumbent_source="simulation" if chosen is not base else base.incumbent_source,
         quality=ro(chosen.quality, float), upper=ro(chosen.upper, float), quality_model=base.quality_model,
-        details=details, candidates=base.candidates)
+        details=details, candidates=base.candidates if cands is None else tuple(
+            {"assignment": [int(a) for a in c["assignment"]], "metric": float(c["metric"]),
+             "upper": [float(u) for u in c["upper"]]} for c in cands))
 
 
 def _load(cache_dir: str, key: str, cands: list[dict]) -> StancePlan | None:
