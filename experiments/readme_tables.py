@@ -337,6 +337,27 @@ def _program_range(r: Results, rel: str, stage: str, dtype: str | None = None) -
     return f"{min(secs):.1f}-{max(secs):.1f}"
 
 
+FIG6_LADDER = "results/paper/fig6-robust-ladder-099.json"  # the pose confidence of robust.py's variants
+
+
+def robust_ladder(r: Results) -> tuple:
+    """robust.json's cone-margin-ladder variant: hold / pick-and-place tasks whose robust stance came from
+    the margin pool, the largest robust geometric failure %, pick-and-place success % (robust
+    cables, booms; optimal cables, booms) and the range of the robust hold success %."""
+    v = r.get(ROBUST, "variants", "cone-margin-ladder")
+    pool = {f: sum(1 for x in v["robust_stances"] if x["family"] == f and x.get("pool") == 1)
+            for f in ("single_pose", "pick_and_place")}
+    rows = {(x["morphology"], x["family"]): x for x in v["comparison"]}
+    geo = max(x["robust"]["geometric_failure"]["rate"] for x in v["comparison"])
+    pnp = [_p1(rows[m, "pick_and_place"][k]["rate"]) for k in ("robust", "optimal") for m in ("cable", "boom")]
+    hold = sorted(rows[m, "single_pose"]["robust"]["rate"] for m in ("cable", "boom"))
+    return (pool["single_pose"], pool["pick_and_place"], _p1(geo), *pnp, _p1(hold[0]), _p1(hold[-1]))
+
+
+def _fig6_mean(r: Results, variant: str, col: str) -> float:
+    return r.get(FIG6, "summary", variant, "volumes", col, "mean_m3")
+
+
 def _wrench_rows(r: Results, impl: str, dtype: str, rel: str = WRENCH_GPU) -> list[dict]:
     return sorted((x for x in r.get(rel, "rows") if x.get("impl", "facets") == impl and x["dtype"] == dtype),
                   key=lambda x: x["batch"])
@@ -449,7 +470,8 @@ def performance_table(r: Results) -> str:
 # --- Fig. 6 -----------------------------------------------------------------------------------
 
 FIG6_ROBUST = ("results/paper/fig6-robust.json", "results/paper/fig6-robust-margin20.json",
-               "results/paper/fig6-robust-margin34.json", "results/paper/fig6-robust-ladder.json")
+               "results/paper/fig6-robust-margin34.json", "results/paper/fig6-robust-ladder.json",
+               "results/paper/fig6-robust-ladder-099.json")
 
 
 def _robust_pools(overrides: list[str]) -> str:
@@ -1018,6 +1040,28 @@ QUOTES = [
                      sig(r.get(MC_GPU, "runs", "cold", "wall_s"), 3), sig(r.get(MC_GPU_PREV, "runs", "cold", "wall_s"), 3))),
     Quote("with the re-check ({} trials re-checked) all {} are identical too (`agreement-h100.json`)", AGREE_GPU,
           lambda r: (r.get(AGREE_GPU, "n_refined_float64"), f"{r.get(AGREE_GPU, 'n_trials'):,}")),
+    Quote("the 20-degree pool gave the robust stance of {} of 10 hold tasks and {} of 10 pick-and-place tasks. "
+          "Geometric failure stays at or below {} % in every cell, pick-and-place success is {} % (cables) and {} % "
+          "(booms) against the optimal stance's {} % and {} %, and hold success stays at {}-{} %.", ROBUST, robust_ladder),
+    Quote("gives {} m^3 for cables and {} m^3 for booms at pose confidence {}, against the naive stance's {} and {} "
+          "(at least the naive stance's on {} and {} of 5 caves).", FIG6_LADDER,
+          lambda r: (f"{r.get(FIG6_LADDER, 'summary', 'cable', 'robust_margin_m3'):.0f}",
+                     f"{r.get(FIG6_LADDER, 'summary', 'boom', 'robust_margin_m3'):.0f}",
+                     f"{r.get(FIG6_LADDER, 'pose_confidence'):g}",
+                     f"{r.get(FIG6_LADDER, 'summary', 'cable', 'naive_m3'):.0f}",
+                     f"{r.get(FIG6_LADDER, 'summary', 'boom', 'naive_m3'):.0f}",
+                     r.get(FIG6_LADDER, "summary", "cable", "robust_at_least_naive"),
+                     r.get(FIG6_LADDER, "summary", "boom", "robust_at_least_naive"))),
+    Quote("optimisation enlarges the workspace {}x for cables and {}x for booms (paper's data: 4.9x and 1.7x), and "
+          "booms beat cables most in the naive stance ({}x vs {}x;", FIG6,
+          lambda r: tuple(f"{x:.3g}" for x in (
+              _fig6_mean(r, "paper", "optimal_cable") / _fig6_mean(r, "paper", "naive_cable"),
+              _fig6_mean(r, "paper", "optimal_boom") / _fig6_mean(r, "paper", "naive_boom"),
+              _fig6_mean(r, "paper", "naive_boom") / _fig6_mean(r, "paper", "naive_cable"),
+              _fig6_mean(r, "paper", "optimal_boom") / _fig6_mean(r, "paper", "optimal_cable")))),
+    Quote("with cones checked it keeps {} % (cables) and {} % (booms) of its workspace", FIG6,
+          lambda r: tuple(f"{100 * _fig6_mean(r, 'cones', f'optimal_{m}') / _fig6_mean(r, 'paper', f'optimal_{m}'):.0f}"
+                          for m in ("cable", "boom"))),
     Quote("On the H100 float32 alone gives {} of {} outcomes identical to the float64 CPU reference (`{}`), and so "
           "did the previous revision's TF32 products on these trials ({} of {}, `{}`)", AGREE_GPU_ALONE,
           lambda r: (f"{round(r.get(AGREE_GPU_ALONE, 'identical_fraction') * r.get(AGREE_GPU_ALONE, 'n_trials')):,}",

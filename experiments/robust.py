@@ -146,7 +146,8 @@ def merge(paths: list[str]) -> dict:
     variants = {}
     for doc in parts:
         for name, v in doc["variants"].items():
-            variants[name] = {**v, "provenance": doc["provenance"], "machine": doc.get("machine")}
+            # a part that is itself a merge keeps each variant's own provenance and machine
+            variants[name] = {"provenance": doc["provenance"], "machine": doc.get("machine"), **v}
     return {**{k: v for k, v in parts[-1].items() if k != "variants"}, "merged_from": [
         {"path": os.path.basename(p), "provenance": d["provenance"], "machine": d.get("machine"),
          "variants": list(d["variants"])} for p, d in zip(paths, parts)], "variants": variants}
