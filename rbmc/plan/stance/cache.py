@@ -18,9 +18,11 @@ import tempfile
 import numpy as np
 
 #: Bump when a change to the planners can change a plan for the same inputs, or the entry format
-#: changes. 4: entries carry their key and a sha256 of the plan (3: batched level-by-level search
-#: with three cut subsets, ties may resolve differently).
-CODE_VERSION = "stance-4"
+#: changes. 5: the exact search extends 256 items per expansion (eedcfe9), which breaks some ties
+#: between equal-metric stances the other way (the seed-0 Fig. 6 optimum; unit-quality Fig. 7), so
+#: a stance-4 entry may hold the other optimum of a tie (4: entries carry their key and a sha256
+#: of the plan; 3: batched level-by-level search with three cut subsets, ties may resolve differently).
+CODE_VERSION = "stance-5"
 
 
 class BadEntry(ValueError):
