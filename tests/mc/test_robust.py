@@ -258,11 +258,14 @@ def test_margin_pools_and_the_cone_slack_preference(tmp_path):
     d = chosen["cone_slack"].details
     pool = np.array(d["pool_of_candidate"])
     assert d["cone_margins"] == [0.0, 0.35] and set(pool) == {0, 1}
+    own = plan_stance(robot, cave, task, "optimal", cache_dir=cache, **candidate_args(cfg))
     wide = plan_stance(robot, cave, task, "optimal", cache_dir=cache, **candidate_args(cfg, 0.35))
     slack = np.array(d["cone_slack"])
     assert np.all(slack[pool == 1] >= 0.35 - 1e-9) and slack[pool == 0].min() < 0.35
-    assert (pool == 1).sum() == len({tuple(c["assignment"]) for c in wide.candidates}
-                                    - {tuple(c["assignment"]) for c in chosen["success"].candidates})
+    key = lambda plan: [tuple(c["assignment"]) for c in plan.candidates]  # noqa: E731
+    joined = key(own) + [a for a in key(wide) if a not in set(key(own))]
+    assert key(chosen["cone_slack"]) == key(chosen["success"]) == joined  # the list the details index
+    assert (pool == 1).sum() == len(joined) - len(key(own))
     assert cone_slack(robot, cave, task, [{"assignment": chosen["cone_slack"].assignment}])[0] == pytest.approx(
         slack[d["chosen"]], abs=1e-12)  # the recorded slack is the chosen stance's
     assert d["resolved"] and d["prefer"] == "cone_slack"
