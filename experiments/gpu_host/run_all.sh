@@ -27,7 +27,9 @@ fi
 # tension: this tree (lane compaction, auto on the GPU) against .before's planner in one run, if carried
 want tension && step 500 python3 experiments/bench_tension.py ${TENSION_ARGS:---sizes 1000 10000 100000 1000000 --ref-count 100} \
   --chunk 1000000 "${before[@]}" --out "$out/tension-gpu.json"
-want mc && step 300 python3 experiments/bench_mc.py --trials-total 1e6 --cache-dir "$cache" "${before[@]}" \
+# mc: this tree cold + warm and .before's cold + warm take ~250-450 s on one H100 (compile-bound;
+# the host's compile speed varies between leases); give it a call of its own
+want mc && step "${MC_TIMEOUT:-560}" python3 experiments/bench_mc.py --trials-total 1e6 --cache-dir "$cache" "${before[@]}" \
   --set evaluation.chunk_size=262144 --out "$out/mc-gpu.json"
 want grid && step 300 python3 experiments/bench_grid.py --stances runs/grid/stance-cache "${before[@]}" \
   --out "$out/grid-gpu.json"
