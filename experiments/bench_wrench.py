@@ -77,7 +77,8 @@ class ExactPath:
         self.f32 = jax.jit(one_pass_check).lower(*args32).compile()
         self.inputs64, self.band, self.piece = inputs64, band, piece
         idx = jnp.zeros(piece, jnp.int32)
-        self.gather = jax.jit(lambda xs, i: [x if x.ndim == 2 and x.shape[0] == 8 else x[i] for x in xs])
+        # inputs: [attachments (shared, n x 3), then per-trial arrays]: gather the per-trial ones
+        self.gather = jax.jit(lambda xs, i: [xs[0]] + [x[i] for x in xs[1:]])
         self.f64 = jax.jit(one_pass_check).lower(*self.gather(inputs64, idx)).compile()
 
     def __call__(self, *args32):

@@ -1038,8 +1038,10 @@ QUOTES = [
           lambda r: (_program_range(r, MC_GPU, "tensions", "float32"), _program_range(r, MC_GPU_PREV, "tensions", "float32"),
                      _program_range(r, MC_GPU, "sampling"), _program_range(r, MC_GPU_PREV, "sampling"),
                      sig(r.get(MC_GPU, "runs", "cold", "wall_s"), 3), sig(r.get(MC_GPU_PREV, "runs", "cold", "wall_s"), 3))),
-    Quote("with the re-check ({} trials re-checked) all {} are identical too (`agreement-h100.json`)", AGREE_GPU,
-          lambda r: (r.get(AGREE_GPU, "n_refined_float64"), f"{r.get(AGREE_GPU, 'n_trials'):,}")),
+    Quote("with the re-check ({} trials re-checked) {} {} are identical too (`agreement-h100.json`)", AGREE_GPU,
+          lambda r: (r.get(AGREE_GPU, "n_refined_float64"),
+                     "all" if r.get(AGREE_GPU, "identical_fraction") == 1.0 else "not all",
+                     f"{r.get(AGREE_GPU, 'n_trials'):,}")),
     Quote("the 20-degree pool gave the robust stance of {} of 10 hold tasks and {} of 10 pick-and-place tasks. "
           "Geometric failure stays at or below {} % in every cell, pick-and-place success is {} % (cables) and {} % "
           "(booms) against the optimal stance's {} % and {} %, and hold success stays at {}-{} %.", ROBUST, robust_ladder),

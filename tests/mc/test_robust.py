@@ -238,7 +238,7 @@ def test_margin_pools_and_the_cone_slack_preference(tmp_path):
     Fig. 7's first cave (whose hold succeeds in ~99-100 % of trials for most candidates: the
     near-ties the preference is for) it is a candidate of the largest slack, where the plain
     selection picks a tighter stance."""
-    from rbmc.mc.robust import candidate_args, cone_slack
+    from rbmc.mc.robust import candidate_args
     from rbmc.plan.stance import plan_stance
 
     over = ["caves.count=1", "tasks.families=['single_pose']", "robot.morphologies=['cable']",
@@ -266,8 +266,23 @@ def test_margin_pools_and_the_cone_slack_preference(tmp_path):
     joined = key(own) + [a for a in key(wide) if a not in set(key(own))]
     assert key(chosen["cone_slack"]) == key(chosen["success"]) == joined  # the list the details index
     assert (pool == 1).sum() == len(joined) - len(key(own))
-    assert cone_slack(robot, cave, task, [{"assignment": chosen["cone_slack"].assignment}])[0] == pytest.approx(
-        slack[d["chosen"]], abs=1e-12)  # the recorded slack is the chosen stance's
+    # the recorded slack against the geometry computed here with scipy's rotations: per boom, the
+    # cone half-angle minus the angle between (site - attachment at the pose) and the rotated axis
+    from scipy.spatial.transform import Rotation
+
+    def slack_of(assignment):
+        worst = np.inf
+        for pos, q in zip(task.positions, task.quats):
+            rot = Rotation.from_quat([float(q[1]), float(q[2]), float(q[3]), float(q[0])])  # wxyz -> xyzw
+            d = cave.positions[np.asarray(assignment)] - (pos + rot.apply(np.array(robot.attachments)))
+            d /= np.linalg.norm(d, axis=1, keepdims=True)
+            angle = np.arccos(np.clip(np.sum(d * rot.apply(np.array(robot.cone_axes)), axis=1), -1, 1))
+            worst = min(worst, float(np.min(robot.cone_half_angle - angle)))
+        return worst
+
+    cands = chosen["cone_slack"].candidates
+    assert [slack_of(c["assignment"]) for c in cands] == pytest.approx(list(slack), abs=1e-9)
+    assert slack_of(chosen["cone_slack"].assignment) == pytest.approx(slack[d["chosen"]], abs=1e-9)
     assert d["resolved"] and d["prefer"] == "cone_slack"
     plain = chosen["success"].details
     # on this cave a largest-slack candidate (a margin stance) is tolerance-good: it is chosen, the
