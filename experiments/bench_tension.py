@@ -68,7 +68,7 @@ def loop_kernels(hlo_text: str) -> list[int]:
     return sorted(sum(1 for ln in comps.get(b, []) if kinds.search(ln)) for b in bodies)
 
 
-def bench_jax(inst, dtype, size, chunk, boom, compact="auto", keep=None, threads=1, fused="auto"):
+def bench_jax(inst, dtype, size, chunk, boom, compact="auto", keep=None, threads=1):
     """One (morphology, dtype, batch) row; `keep` (dict) receives the first 4096 plans' status and
     log_p for the --before comparison. compact: "auto" / "on" / "off" (trees without the option:
     only "auto"). threads: host threads, each running the compiled planner on its own chunks
@@ -81,8 +81,6 @@ def bench_jax(inst, dtype, size, chunk, boom, compact="auto", keep=None, threads
     data = {k: np.concatenate([v] * reps)[:size].astype(dtype) for k, v in inst.items()}
     c = min(chunk, -(-size // threads))
     kw = {} if compact == "auto" else dict(compact=compact == "on")
-    if fused != "auto":  # (trees before the one-kernel loop: only "auto")
-        kw["fused"] = fused == "on"
     fn = jax.jit(lambda G, w, u, m, s, sh: solve_tensions(G, w, u, m, s, sh if boom else None, **kw))
     args0 = [jax.device_put(data[k][:c]) for k in ("G", "w", "upper", "mu", "sigma", "shoulder")]
     t0 = time.perf_counter()
@@ -200,10 +198,6 @@ def main(argv=None):
     ap.add_argument("--compact-stages", type=int, default=0,
                     help="compaction stages (rbmc.plan.tension.solver.COMPACT_STAGES; 0: the tree's own), "
                          "each compiles its own copy of the iteration: the compile-time vs throughput trade")
-    ap.add_argument("--fused", choices=["auto", "on", "off"], default="auto",
-                    help="the one-kernel GPU loop of this tree's planner (solve_tensions(fused=...))")
-    ap.add_argument("--fused-block", type=int, nargs=2, default=None, metavar=("BLOCK", "WARPS"),
-                    help="instances per kernel program and its warps (rbmc.plan.tension.fused.BLOCK, NUM_WARPS)")
     ap.add_argument("--before", default=None, help="source tree of an earlier rbmc revision to measure too")
     ap.add_argument("--threads", type=int, default=0,
                     help="host threads running chunks side by side (0: as the evaluator, "
@@ -214,9 +208,6 @@ def main(argv=None):
     if args.compact_stages:
         from rbmc.plan.tension import solver
         solver.COMPACT_STAGES = args.compact_stages  # read when a program is traced
-    if args.fused_block:
-        from rbmc.plan.tension import fused
-        fused.BLOCK, fused.NUM_WARPS = args.fused_block  # read when a program is traced
     if "float64" in args.dtypes:
         jax.config.update("jax_enable_x64", True)  # the benchmark's choice, not the library's
     rng = np.random.default_rng(0)
@@ -240,7 +231,7 @@ def main(argv=None):
             rows = []
             for size in args.sizes:
                 keep = {} if (args.keep_plans or args.before) else None
-                r = bench_jax(inst, np.dtype(dt), size, args.chunk, boom, args.compact, keep, args.threads, args.fused)
+                r = bench_jax(inst, np.dtype(dt), size, args.chunk, boom, args.compact, keep, args.threads)
                 if keep is not None:
                     r["plans"] = keep
                 rows.append(r)
@@ -254,9 +245,6 @@ def main(argv=None):
             result["reference"][morph] = ref
             print(f"reference {morph}: {ref['s_per_solve'] * 1e3:.2f} ms/solve", flush=True)
     result["compact"] = args.compact
-    result["fused"] = args.fused
-    if args.fused_block:
-        result["fused_block"] = args.fused_block
     from rbmc.plan.tension import solver
     result["compact_stages"] = getattr(solver, "COMPACT_STAGES", None)
     if args.before:

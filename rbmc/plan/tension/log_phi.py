@@ -52,42 +52,7 @@ def _cf_tail(z):
     return 1.0 / (z + acc)
 
 
-# Cephes' single-precision erfc (S. L. Moshier), the polynomials XLA's float32 erfc uses too,
-# highest degree first: erf(y) = y T(y^2) for y < 1; erfc(y) = exp(-y^2) P(1/y^2) / y for
-# 1 <= y < 2 and exp(-y^2) R(1/y^2) / y for y >= 2.
-_ERF_T = (7.853861353153693e-5, -8.010193625184903e-4, 5.188327685732524e-3, -2.685381193529856e-2,
-          1.128358514861418e-1, -3.761262582423300e-1, 1.128379165726710e+0)
-_ERFC_P = (2.326819970068386e-2, -1.387039388740657e-1, 3.687424674597105e-1, -5.824733027278666e-1,
-           6.210004621745983e-1, -4.944515323274145e-1, 3.404879937665872e-1, -2.741127028184656e-1,
-           5.638259427386472e-1)
-_ERFC_R = (-1.047766399936249e+1, 1.297719955372516e+1, -7.495518717768503e+0, 2.921019019210786e+0,
-           -1.015265279202700e+0, 4.218463358204948e-1, -2.820767439740514e-1, 5.641895067754075e-1)
-
-
-def _horner(coeffs, t):
-    acc = jnp.zeros_like(t)
-    for c in coeffs:
-        acc = acc * t + c
-    return acc
-
-
-def erfcx_poly(y):
-    """erfcx(y) = exp(y^2) erfc(y) for y >= 0, to float32 accuracy, from Cephes' single-precision
-    erfc polynomials: y < 1: exp(y^2) (1 - erf(y)) (erfc(1) = 0.16, so no cancellation beyond
-    a few float32 ulps); y >= 1: P(1/y^2) / y or R(1/y^2) / y, with no exponential. Python-float
-    coefficients only (no array constants), so it also runs inside a Pallas kernel
-    (`rbmc.plan.tension.fused`). Checked against scipy in tests/plan/test_tension_fused.py."""
-    small = y < 1.0
-    ys = jnp.where(small, y, 0.5)
-    below = jnp.exp(ys * ys) * (1.0 - ys * _horner(_ERF_T, ys * ys))
-    yl = jnp.where(small, 1.0, y)
-    q = 1.0 / yl
-    t = q * q
-    above = q * jnp.where(yl < 2.0, _horner(_ERFC_P, t), _horner(_ERFC_R, t))
-    return jnp.where(small, below, above)
-
-
-def _mills_and_xplus(x, erfcx_fn=erfcx):
+def _mills_and_xplus(x):
     """(lambda(x), x + lambda(x)), both stable for all finite x; one erfcx and one exp.
 
     With y = |x|/sqrt(2) and E = erfcx(y): lambda = sqrt(2/pi) / E for x < 0, and for x >= 0
@@ -95,7 +60,7 @@ def _mills_and_xplus(x, erfcx_fn=erfcx):
     """
     x = _clamp(x)
     neg = x < 0
-    E = erfcx_fn(jnp.abs(x) / math.sqrt(2.0))
+    E = erfcx(jnp.abs(x) / math.sqrt(2.0))
     g = jnp.exp(-0.5 * x * x)
     lam_neg = _SQRT_2_OVER_PI / E
     lam_pos = g * (1.0 / math.sqrt(2.0 * math.pi)) / (1.0 - 0.5 * E * g)
@@ -108,11 +73,10 @@ def _mills_and_xplus(x, erfcx_fn=erfcx):
     return lam, xplus
 
 
-def mills_and_xplus(x, erfcx=erfcx):
+def mills_and_xplus(x):
     """(lambda(x), x + lambda(x)) elementwise: d/dx log Phi and the factor of its 2nd derivative,
-    d2/dx2 log Phi = -lambda (x + lambda). erfcx: the scaled complementary error function used
-    (jax's, or `erfcx_poly` inside a kernel)."""
-    return _mills_and_xplus(_as_float(x), erfcx)
+    d2/dx2 log Phi = -lambda (x + lambda)."""
+    return _mills_and_xplus(_as_float(x))
 
 
 @jax.custom_jvp

@@ -400,37 +400,17 @@ def _compacted_loop(d, st, *, phase1: bool, boom: bool, tol, max_iter: int):
     return jax.vmap(lambda d1, s1: ipm.finish(d1, s1, phase1=phase1, boom=boom, tol=tol))(d, st)
 
 
-def _solve_whole_batch(G, w, upper, mu, sigma, shoulder, *, boom: bool, max_iter: tuple[int, int],
-                       fused: bool, phase2: bool = True):
-    """`_solve_one` over a batch (leading axis), each phase's loop over the whole batch: the
-    one-kernel loop of `rbmc.plan.tension.fused` (fused) or the compacted XLA loop."""
-    from rbmc.plan.tension import fused as fused_loop
-
+def _solve_compacted(G, w, upper, mu, sigma, shoulder, *, boom: bool, max_iter: tuple[int, int],
+                     phase2: bool = True):
+    """`_solve_one` over a batch (leading axis), each phase's loop compacted."""
     tol = ipm.tolerances(G.dtype)
-    loop = fused_loop.interior_point if fused else _compacted_loop
     ctx, d, st1 = jax.vmap(lambda *a: _stage1(*a, boom=boom))(G, w, upper, mu, sigma, shoulder)
-    st1 = loop(d, st1, phase1=True, boom=boom, tol=tol, max_iter=max_iter[0])
+    st1 = _compacted_loop(d, st1, phase1=True, boom=boom, tol=tol, max_iter=max_iter[0])
     ctx, d2, st2 = jax.vmap(lambda c, d1, s1: _stage2(c, d1, s1, boom=boom))(ctx, d, st1)
     if not phase2:
         return ctx["feasible"], ctx["margin"]
-    st2 = loop(d2, st2, phase1=False, boom=boom, tol=tol, max_iter=max_iter[1])
+    st2 = _compacted_loop(d2, st2, phase1=False, boom=boom, tol=tol, max_iter=max_iter[1])
     return jax.vmap(lambda c, d1, s1, s2: _stage3(c, d1, s1, s2, boom=boom))(ctx, d2, st1, st2)
-
-
-FUSED_MIN_BATCH = 1024
-"""`fused="auto"` runs the one-kernel loop for float32 batches of at least this many instances
-on a GPU."""
-
-
-def _use_fused(fused, chunk_size, dtype, B: int) -> bool:
-    if fused == "auto":
-        return (jax.default_backend() == "gpu" and dtype == jnp.float32 and chunk_size in ("auto", None)
-                and B >= FUSED_MIN_BATCH)
-    if not isinstance(fused, bool):
-        raise InputError(f"fused: expected True, False or 'auto', got {fused!r}")
-    if fused and dtype != jnp.float32:
-        raise InputError(f"fused: the one-kernel loop is float32 only, got {jnp.dtype(dtype).name} inputs")
-    return fused
 
 
 def _use_compaction(compact, chunk_size, B: int) -> bool:
@@ -443,7 +423,7 @@ def _use_compaction(compact, chunk_size, B: int) -> bool:
 
 @full_precision
 def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: int = 40,
-                   max_iter_phase2: int = 60, chunk_size="auto", compact="auto", fused="auto") -> TensionPlan:
+                   max_iter_phase2: int = 60, chunk_size="auto", compact="auto") -> TensionPlan:
     """Tensions maximising P(no grasp fails) for a fixed stance: paper eq. 10-12, batched.
 
     Main arguments (batch axes `...` broadcast; all world frame, SI units):
@@ -479,12 +459,6 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
             counts), 6.6e6 vs 3.4e6 for booms. Every instance takes the same iterations either
             way; results agree to rounding (on the CPU some float32 boom tensions moved by up to
             3.9 N). Overrides `chunk_size`.
-        fused: the one-kernel loop (`rbmc.plan.tension.fused`: each block of 128 instances
-            iterated in registers by one GPU kernel program until all of them are done; the
-            unrolled step of `rbmc.plan.tension.lanes`): True, False, or "auto" (the default:
-            float32 batches of at least FUSED_MIN_BATCH on a GPU, where `compact` is then moot).
-            float32 only; elsewhere than on a GPU it runs in Pallas' interpreter (slow: tests).
-            Plans agree with the XLA loop's to float32 rounding.
 
     Returns:
         `TensionPlan` with batch shape `...` (see its field docs). Infeasible instances are
@@ -498,9 +472,8 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
     G, w, upper, mu, sigma, sh, boom, batch = _prepare(G, w, upper, mu, sigma, shoulder, True)
 
     max_iter = (max_iter_phase1, max_iter_phase2)
-    use_fused = _use_fused(fused, chunk_size, G.dtype, G.shape[0])
-    if use_fused or _use_compaction(compact, chunk_size, G.shape[0]):
-        plan = _solve_whole_batch(G, w, upper, mu, sigma, sh, boom=boom, max_iter=max_iter, fused=use_fused)
+    if _use_compaction(compact, chunk_size, G.shape[0]):
+        plan = _solve_compacted(G, w, upper, mu, sigma, sh, boom=boom, max_iter=max_iter)
         return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), plan)
 
     def one(G, w, upper, mu, sigma, sh):
@@ -530,8 +503,8 @@ def wrench_feasible(G, w, upper, shoulder=None, *, max_iter: int = 40, chunk_siz
 
     if _use_compaction(compact, chunk_size, G.shape[0]):
         B = G.shape[0]
-        feasible, margin = _solve_whole_batch(G, w, upper, jnp.ones((B, n), G.dtype), jnp.ones((B, n), G.dtype), sh,
-                                              boom=boom, max_iter=(max_iter, 0), fused=False, phase2=False)
+        feasible, margin = _solve_compacted(G, w, upper, jnp.ones((B, n), G.dtype), jnp.ones((B, n), G.dtype), sh,
+                                            boom=boom, max_iter=(max_iter, 0), phase2=False)
         return feasible.reshape(batch), margin.reshape(batch)
 
     def one(G, w, upper, sh):
