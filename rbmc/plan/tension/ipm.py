@@ -41,6 +41,34 @@ from rbmc.wrench.spd import cholesky_solve
 Y_STEP = 1.0  # largest change of any (mu_i - x_i) / sigma_i in one phase-2 step
 
 
+# ----------------------------------------------------------------------------------------------
+# Products of the tiny per-instance vectors and matrices, as elementwise products summed over the
+# small axis. Under vmap a `dot` of a 8 x 2 matrix becomes a batched GEMM of tiny matrices: on the
+# CPU a library call per instance (measured: ~0.9 us per instance and iteration, most of the
+# iteration's cost) and on a GPU a kernel of its own; a multiply-and-sum fuses with its
+# neighbours into the iteration's elementwise loops.
+
+
+def mv(M, z):
+    """M z for M (p, q), z (q,)."""
+    return jnp.sum(M * z[None, :], axis=1)
+
+
+def tmv(M, y):
+    """M^T y for M (p, q), y (p,)."""
+    return jnp.sum(M * y[:, None], axis=0)
+
+
+def vdot(a, b):
+    """a . b for vectors a, b (k,)."""
+    return jnp.sum(a * b)
+
+
+def gram(M, w):
+    """M^T diag(w) M for M (p, q), w (p,): (q, q)."""
+    return jnp.sum(M[:, :, None] * (w[:, None, None] * M[:, None, :]), axis=0)
+
+
 class Tol(NamedTuple):
     gap1: float  # phase-1 complementarity sum (scaled margin units) at convergence
     gap2: float  # phase-2 complementarity sum (log-probability units): bounds suboptimality
@@ -139,9 +167,9 @@ def null_space(A, b, act, rank_tol):
 def ball_step(a, tau, da, dtau):
     """Largest al in (0, inf] with (a, tau) + al (da, dtau) in the cone a >= |tau|, for a > |tau|:
     the smallest positive root of q(al) = (a + al da)^2 - |tau + al dtau|^2, without cancellation."""
-    q0 = a * a - jnp.dot(tau, tau)
-    q1 = a * da - jnp.dot(tau, dtau)
-    q2 = da * da - jnp.dot(dtau, dtau)
+    q0 = a * a - vdot(tau, tau)
+    q1 = a * da - vdot(tau, dtau)
+    q2 = da * da - vdot(dtau, dtau)
     disc = q1 * q1 - q0 * q2
     den = -q1 + jnp.sqrt(jnp.maximum(disc, 0.0))
     hit = ((q2 < 0) | ((q1 < 0) & (disc >= 0))) & (den > 0)
@@ -189,7 +217,7 @@ def terms(d: Problem, v, *, phase1: bool, boom: bool):
     """Slacks, objective derivatives and the ball's value / derivatives at v."""
     K = d.N.shape[1]
     z, m = _split(v, K, phase1)
-    x = d.x0 + d.N @ z
+    x = d.x0 + mv(d.N, z)
     attached = d.act > 0
     sl = jnp.where(attached, x - m, 1.0)
     su = jnp.where(attached, d.u - x - m, 1.0)
@@ -203,15 +231,16 @@ def terms(d: Problem, v, *, phase1: bool, boom: bool):
         hx = d.fs * d.act * lam * xplus / (d.sig * d.sig)
     out = dict(x=x, m=m, sl=sl, su=su, sc=sc, gx=gx, hx=hx)
     if boom:
-        tau = d.tau0 - d.E @ z
+        tau = d.tau0 - mv(d.E, z)
         a = d.s - d.kap * m if phase1 else d.s
-        tt = jnp.dot(tau, tau)
+        tt = vdot(tau, tau)
         h = a - tt / a
-        gz = 2.0 * (d.E.T @ tau) / a  # dh/dz
-        Hzz = 2.0 * (d.E.T @ d.E) / a  # d2(-h)/dz2
+        Et = tmv(d.E, tau)
+        gz = 2.0 * Et / a  # dh/dz
+        Hzz = 2.0 * gram(d.E, jnp.ones_like(tau)) / a  # d2(-h)/dz2
         if phase1:
             gm = -d.kap * (1.0 + tt / (a * a))
-            Hzm = -2.0 * d.kap * (d.E.T @ tau) / (a * a)
+            Hzm = -2.0 * d.kap * Et / (a * a)
             Hmm = 2.0 * d.kap * d.kap * tt / (a * a * a)
             gh = jnp.concatenate([gz, gm[None]])
             Hh = jnp.block([[Hzz, Hzm[:, None]], [Hzm[None, :], Hmm[None, None]]])
@@ -222,12 +251,12 @@ def terms(d: Problem, v, *, phase1: bool, boom: bool):
 
 
 def _grad_f(d: Problem, T, *, phase1: bool):
-    g = d.N.T @ T["gx"]
+    g = tmv(d.N, T["gx"])
     return jnp.concatenate([g, -jnp.ones((1,), g.dtype)]) if phase1 else g
 
 
 def _dual_residual(d: Problem, st: State, T, *, phase1: bool, boom: bool):
-    r = d.N.T @ (T["gx"] - d.act * (st.ll - st.lu))
+    r = tmv(d.N, T["gx"] - d.act * (st.ll - st.lu))
     if phase1:
         rm = -1.0 + jnp.sum(d.act * (st.ll + st.lu)) + st.lc
         r = jnp.concatenate([r, rm[None]])
@@ -307,21 +336,21 @@ def step(d: Problem, st: State, *, phase1: bool, boom: bool, tol: Tol) -> State:
         wl = d.act * st.ll / sl
         wu = d.act * st.lu / su
         Dx = T["hx"] + wl + wu
-        H = (d.N.T * Dx[None, :]) @ d.N + jnp.diag(1.0 - d.free)  # unused slots: dz = 0
+        H = gram(d.N, Dx) + jnp.diag(1.0 - d.free)  # unused slots: dz = 0
         if phase1:
             wc = st.lc / sc
-            hzm = d.N.T @ (wu - wl)
+            hzm = tmv(d.N, wu - wl)
             hmm = jnp.sum(wl + wu) + wc
             H = jnp.block([[H, hzm[:, None]], [hzm[None, :], hmm[None, None]]])
         if boom:
             h = T["h"]
-            H = H + st.lb * T["Hh"] + (st.lb / h) * jnp.outer(T["gh"], T["gh"])
+            H = H + st.lb * T["Hh"] + (st.lb / h) * (T["gh"][:, None] * T["gh"][None, :])
         gf = _grad_f(d, T, phase1=phase1)
 
         def rhs(sigma_mu, cl, cu, cc, cb):
             pl = d.act * (sigma_mu - cl) / sl
             pu = d.act * (sigma_mu - cu) / su
-            r = d.N.T @ (pl - pu)
+            r = tmv(d.N, pl - pu)
             if phase1:
                 pc = (sigma_mu - cc) / sc
                 r = jnp.concatenate([r, (-jnp.sum(pl + pu) - pc)[None]])
@@ -334,7 +363,7 @@ def step(d: Problem, st: State, *, phase1: bool, boom: bool, tol: Tol) -> State:
 
         def directions(dv, pl, pu, pc, pb):
             dz, dm = _split(dv, K, phase1)
-            dx = d.N @ dz
+            dx = mv(d.N, dz)
             dsl = dx - dm
             dsu = -dx - dm
             dll = d.act * (pl - st.ll - wl * dsl)
@@ -342,9 +371,9 @@ def step(d: Problem, st: State, *, phase1: bool, boom: bool, tol: Tol) -> State:
             dsc = -dm
             dlc = (pc - st.lc - (st.lc / sc) * dsc) if phase1 else jnp.zeros((), dtype)
             if boom:
-                dh = jnp.dot(T["gh"], dv)
+                dh = vdot(T["gh"], dv)
                 dlb = pb - st.lb - (st.lb / T["h"]) * dh
-                dtau = -(d.E @ dz)
+                dtau = -mv(d.E, dz)
                 da = -d.kap * dm if phase1 else jnp.zeros((), dtype)
             else:
                 dh = dlb = da = jnp.zeros((), dtype)
@@ -394,7 +423,7 @@ def step(d: Problem, st: State, *, phase1: bool, boom: bool, tol: Tol) -> State:
             # measured too: the primal-dual direction is often not a descent direction for it
             # far from the central path, and it jammed more instances than it saved.)
             dz, _ = _split(dv, K, phase1)
-            dx = d.N @ dz
+            dx = mv(d.N, dz)
             dy = jnp.max(jnp.abs(d.act * dx / d.sig))
             al = jnp.minimum(al, Y_STEP / jnp.maximum(dy, jnp.finfo(dtype).tiny))
         v_new = st.v + al * dv
@@ -436,7 +465,7 @@ def gap_bound(d: Problem, st: State, *, boom: bool):
     T = terms(d, st.v, phase1=False, boom=boom)
     sl, su = T["sl"], T["su"]
     r = _dual_residual(d, st, T, phase1=False, boom=boom)
-    delta = d.act * (d.N @ r)
+    delta = d.act * mv(d.N, r)
     pos = jnp.maximum(delta, 0.0)  # raise ll - lu: lower lu first, then raise ll
     neg = jnp.maximum(-delta, 0.0)  # lower ll - lu: lower ll first, then raise lu
     lu_cut = jnp.minimum(st.lu, pos)
