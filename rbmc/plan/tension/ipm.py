@@ -42,31 +42,40 @@ Y_STEP = 1.0  # largest change of any (mu_i - x_i) / sigma_i in one phase-2 step
 
 
 # ----------------------------------------------------------------------------------------------
-# Products of the tiny per-instance vectors and matrices, as elementwise products summed over the
-# small axis. Under vmap a `dot` of a 8 x 2 matrix becomes a batched GEMM of tiny matrices: on the
-# CPU a library call per instance (measured: ~0.9 us per instance and iteration, most of the
-# iteration's cost) and on a GPU a kernel of its own; a multiply-and-sum fuses with its
-# neighbours into the iteration's elementwise loops.
+# Products of the tiny per-instance vectors and matrices. Under vmap a `dot` of an 8 x 2 matrix
+# becomes a batched GEMM of tiny matrices: on the CPU that is a library call per instance, so
+# there they are traced as elementwise products summed over the small axis, which fuse with
+# their neighbours into the iteration's loops (measured, 2-core CPU, float32, one thread, chunk
+# 64: 5.75e4 -> 8.9e4 cable and 1.7e4 -> 2.9e4 boom solves/s). On a GPU XLA already handles the
+# dots well and the multiply-and-sum ran 0.88-0.98x (one H100, batches 1e5 and 1e6, same call),
+# so accelerators keep `dot`. Chosen when traced, by the default backend (as `CPU_CHUNK` is).
+
+
+def _summed() -> bool:
+    return jax.default_backend() == "cpu"
 
 
 def mv(M, z):
     """M z for M (p, q), z (q,)."""
-    return jnp.sum(M * z[None, :], axis=1)
+    return jnp.sum(M * z[None, :], axis=1) if _summed() else M @ z
 
 
 def tmv(M, y):
     """M^T y for M (p, q), y (p,)."""
-    return jnp.sum(M * y[:, None], axis=0)
+    return jnp.sum(M * y[:, None], axis=0) if _summed() else M.T @ y
 
 
 def vdot(a, b):
     """a . b for vectors a, b (k,)."""
-    return jnp.sum(a * b)
+    return jnp.sum(a * b) if _summed() else jnp.dot(a, b)
 
 
-def gram(M, w):
-    """M^T diag(w) M for M (p, q), w (p,): (q, q)."""
-    return jnp.sum(M[:, :, None] * (w[:, None, None] * M[:, None, :]), axis=0)
+def gram(M, w=None):
+    """M^T diag(w) M for M (p, q), w (p,) (None: M^T M): (q, q)."""
+    if _summed():
+        Mw = M if w is None else w[:, None] * M
+        return jnp.sum(M[:, :, None] * Mw[:, None, :], axis=0)
+    return M.T @ M if w is None else (M.T * w[None, :]) @ M
 
 
 class Tol(NamedTuple):
@@ -237,7 +246,7 @@ def terms(d: Problem, v, *, phase1: bool, boom: bool):
         h = a - tt / a
         Et = tmv(d.E, tau)
         gz = 2.0 * Et / a  # dh/dz
-        Hzz = 2.0 * gram(d.E, jnp.ones_like(tau)) / a  # d2(-h)/dz2
+        Hzz = 2.0 * gram(d.E) / a  # d2(-h)/dz2
         if phase1:
             gm = -d.kap * (1.0 + tt / (a * a))
             Hzm = -2.0 * d.kap * Et / (a * a)
@@ -344,7 +353,7 @@ def step(d: Problem, st: State, *, phase1: bool, boom: bool, tol: Tol) -> State:
             H = jnp.block([[H, hzm[:, None]], [hzm[None, :], hmm[None, None]]])
         if boom:
             h = T["h"]
-            H = H + st.lb * T["Hh"] + (st.lb / h) * (T["gh"][:, None] * T["gh"][None, :])
+            H = H + st.lb * T["Hh"] + (st.lb / h) * jnp.outer(T["gh"], T["gh"])
         gf = _grad_f(d, T, phase1=phase1)
 
         def rhs(sigma_mu, cl, cu, cc, cb):
