@@ -111,3 +111,31 @@ def test_compaction_gives_the_uncompacted_plans(boom, monkeypatch):
     short = [TensionStatus.OPTIMAL, TensionStatus.NEAR_OPTIMAL, TensionStatus.MAX_ITERATIONS]
     assert np.all(np.isin(a.status[~same], short) & np.isin(b.status[~same], short))
     np.testing.assert_allclose(b.margin, a.margin, atol=1e-9)
+
+
+@pytest.mark.parametrize("boom", [False, True], ids=["cables", "booms"])
+def test_refilled_lanes_give_the_blocked_plans(boom, monkeypatch):
+    # The CPU's refilled loop (chunk_size="auto") on 7 lanes over 300 instances, against blocks of
+    # 64 (every instance in its own vmapped while-loop): every instance is written out once, after
+    # its own iterations (rounding of the other batch shapes may move one across its convergence
+    # test, by an iteration).
+    from rbmc.plan.tension import solver
+
+    monkeypatch.setattr(solver, "REFILL_LANES", 7)
+    c = instances(41 + boom, 300, boom, n_detached_max=2)
+    args = [jnp.asarray(c[k]) for k in ("G", "w", "upper", "mu", "sigma")]
+    sh = jnp.asarray(c["shoulder"]) if boom else None
+    plans = [jax.device_get(jax.jit(lambda G, w, u, m, s, sh: solve_tensions(
+        G, w, u, m, s, sh, chunk_size=chunk))(*args, sh)) for chunk in (64, "auto")]
+    a, b = plans
+    np.testing.assert_array_equal(a.feasible, b.feasible)
+    assert np.mean(a.iterations == b.iterations) >= 0.99
+    assert np.max(np.abs(a.iterations - b.iterations)) <= 2
+    both = a.feasible & (a.status == TensionStatus.OPTIMAL) & (b.status == TensionStatus.OPTIMAL)
+    assert np.mean(both) >= 0.9
+    assert np.max(np.abs(a.log_p[both] - b.log_p[both])) <= 1e-8
+    np.testing.assert_allclose(b.margin, a.margin, atol=1e-9)
+    same = a.status == b.status
+    assert np.mean(same) >= 0.99
+    short = [TensionStatus.OPTIMAL, TensionStatus.NEAR_OPTIMAL, TensionStatus.MAX_ITERATIONS]
+    assert np.all(np.isin(a.status[~same], short) & np.isin(b.status[~same], short))

@@ -318,6 +318,13 @@ def finish(d: Problem, st: State, *, phase1: bool, boom: bool, tol: Tol) -> Stat
     return st._replace(converged=kkt <= 1.0, kkt=kkt)
 
 
+def masked_step(d: Problem, st: State, *, phase1: bool, boom: bool, tol: Tol, max_iter: int) -> State:
+    """`step` where the instance is `running`, else st unchanged."""
+    new = step(d, st, phase1=phase1, boom=boom, tol=tol)
+    go = running(st, max_iter)
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(go, a, b), new, st)
+
+
 def interior_point(d: Problem, st: State, *, phase1: bool, boom: bool, max_iter: int, tol: Tol) -> State:
     """Mehrotra predictor-corrector from the strictly feasible `st` (see module doc): `step`
     until converged, frozen or `max_iter` iterations, then `finish`."""

@@ -17,7 +17,7 @@ bounds (the torque ball shrinks in proportion, so that the phase-1 optimum never
 cone's apex); margin < 0 means infeasible and -margin is the smallest uniform violation. Phase 2
 maximises eq. 10 from phase 1's strictly interior point. Both run in the reduced coordinates of
 the equality's null space by the primal-dual interior point of `rbmc.plan.tension.ipm`, written
-for ONE instance; `solve_tensions` vmaps it (on the CPU, chunk by chunk: see `chunk_size`).
+for ONE instance; `solve_tensions` vmaps it (on the CPU, on refilled lanes: see `chunk_size`).
 """
 
 from __future__ import annotations
@@ -377,12 +377,7 @@ def _compacted_loop(d, st, *, phase1: bool, boom: bool, tol, max_iter: int):
     B = st.it.shape[0]
     tmap = jax.tree_util.tree_map
 
-    def masked(d1, s1):
-        new = ipm.step(d1, s1, phase1=phase1, boom=boom, tol=tol)
-        go = ipm.running(s1, max_iter)
-        return tmap(lambda a, b: jnp.where(go, a, b), new, s1)
-
-    step = jax.vmap(masked)
+    step = jax.vmap(lambda d1, s1: ipm.masked_step(d1, s1, phase1=phase1, boom=boom, tol=tol, max_iter=max_iter))
     alive = jax.vmap(lambda s1: ipm.running(s1, max_iter))
     sizes = _stage_sizes(B)
     for j, W in enumerate(sizes):
@@ -400,16 +395,62 @@ def _compacted_loop(d, st, *, phase1: bool, boom: bool, tol, max_iter: int):
     return jax.vmap(lambda d1, s1: ipm.finish(d1, s1, phase1=phase1, boom=boom, tol=tol))(d, st)
 
 
-def _solve_compacted(G, w, upper, mu, sigma, shoulder, *, boom: bool, max_iter: tuple[int, int],
-                     phase2: bool = True):
-    """`_solve_one` over a batch (leading axis), each phase's loop compacted."""
+REFILL_LANES = 64
+"""Lanes of the CPU's refilled loop (`_refill_loop`, `chunk_size="auto"` on the CPU): as many
+instances iterate side by side; small enough that their arrays stay in cache (the blocks of
+`CPU_CHUNK` were measured fastest at 64 too)."""
+
+
+def _refill_loop(d, st, *, phase1: bool, boom: bool, tol, max_iter: int, lanes: int = REFILL_LANES):
+    """`ipm.interior_point` over a batch (leading axis of d and st) on `lanes` lanes that are
+    refilled: every iteration steps the lanes' instances (the same masked `ipm.step` as the
+    vmapped while-loop, so each instance takes exactly its own iterations), writes each finished
+    instance's iterate out and loads the next unstarted instance into its lane. So the work
+    follows the instances' mean iteration count, not a block's slowest instance (on the
+    benchmark's instances blocks of 64 run 1.7x (cables) and 2.1x (booms) the mean iterations;
+    measured, 2-core CPU, float32, one thread, batch 8192, medians of 6 interleaved runs: 8.5e4 ->
+    1.0e5 cable and 1.7e4 -> 2.7e4 boom solves/s; refilling every 2 or 3 iterations was no
+    better). Every instance's own iterations are as in the vmapped while-loop, to rounding.
+    """
+    B = st.it.shape[0]
+    W = min(lanes, B)
+    tmap = jax.tree_util.tree_map
+    step = jax.vmap(lambda d1, s1: ipm.masked_step(d1, s1, phase1=phase1, boom=boom, tol=tol, max_iter=max_iter))
+
+    def pick(tree, rows):
+        return tmap(lambda a: a[rows], tree)
+
+    def put(fresh, old, mask):
+        return tmap(lambda a, b: jnp.where(mask.reshape(mask.shape + (1,) * (a.ndim - 1)), a, b), fresh, old)
+
+    def body(c):
+        ld, ls, idx, nxt, out = c
+        ls = step(ld, ls)
+        fin = ~ipm.running(ls, max_iter) & (idx < B)
+        out = tmap(lambda o, v: o.at[jnp.where(fin, idx, B)].set(v, mode="drop"), out, ls)
+        new = jnp.where(fin, nxt + jnp.cumsum(fin) - 1, idx)
+        new = jnp.where(fin & (new >= B), B, new)  # nothing left to load: the lane idles
+        rows = jnp.minimum(new, B - 1)
+        load = fin & (new < B)
+        return put(pick(d, rows), ld, load), put(pick(st, rows), ls, load), new, nxt + jnp.sum(fin), out
+
+    first = jnp.arange(W)
+    carry = (pick(d, first), pick(st, first), first, jnp.asarray(W, first.dtype), st)
+    out = jax.lax.while_loop(lambda c: jnp.any(c[2] < B), body, carry)[4]
+    return jax.vmap(lambda d1, s1: ipm.finish(d1, s1, phase1=phase1, boom=boom, tol=tol))(d, out)
+
+
+def _solve_whole_batch(G, w, upper, mu, sigma, shoulder, *, boom: bool, max_iter: tuple[int, int], loop,
+                       phase2: bool = True):
+    """`_solve_one` over a batch (leading axis): the set-up and read-out vmapped over the whole
+    batch, each phase's iteration by `loop` (`_compacted_loop` or `_refill_loop`)."""
     tol = ipm.tolerances(G.dtype)
     ctx, d, st1 = jax.vmap(lambda *a: _stage1(*a, boom=boom))(G, w, upper, mu, sigma, shoulder)
-    st1 = _compacted_loop(d, st1, phase1=True, boom=boom, tol=tol, max_iter=max_iter[0])
+    st1 = loop(d, st1, phase1=True, boom=boom, tol=tol, max_iter=max_iter[0])
     ctx, d2, st2 = jax.vmap(lambda c, d1, s1: _stage2(c, d1, s1, boom=boom))(ctx, d, st1)
     if not phase2:
         return ctx["feasible"], ctx["margin"]
-    st2 = _compacted_loop(d2, st2, phase1=False, boom=boom, tol=tol, max_iter=max_iter[1])
+    st2 = loop(d2, st2, phase1=False, boom=boom, tol=tol, max_iter=max_iter[1])
     return jax.vmap(lambda c, d1, s1, s2: _stage3(c, d1, s1, s2, boom=boom))(ctx, d2, st1, st2)
 
 
@@ -444,16 +485,18 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
     Other arguments:
         max_iter_phase1, max_iter_phase2: fixed interior-point budgets (per-instance masks stop
             converged instances; a block runs until all are done or the budget is spent).
-        chunk_size: instances per vmapped block: "auto" (default) is `CPU_CHUNK` on the CPU and
-            the whole batch on accelerators; None is always the whole batch; an int forces it.
-            Each instance is solved on its own, but XLA's rounding differs between block
-            shapes, so results agree across chunkings to rounding (labels of instances at the
-            convergence threshold may differ).
+        chunk_size: instances per vmapped block: "auto" (default) is the whole batch on
+            accelerators and, on the CPU, `REFILL_LANES` lanes that are refilled as their
+            instances finish (`_refill_loop`; batches of at most REFILL_LANES: one block); None
+            is always the whole batch; an int forces blocks of that size. Each instance is
+            solved on its own, but XLA's rounding differs between block shapes, so results
+            agree across chunkings to rounding (labels of instances at the convergence
+            threshold may differ).
         compact: lane compaction (`_compacted_loop`: unfinished instances are re-packed every
             COMPACT_BUDGET iterations, so the loop's work follows the unfinished instances, not
             the slowest one): True, False, or "auto" (the default: on accelerators for
             whole-batch solves of at least COMPACT_MIN_BATCH instances; never on the CPU, whose
-            blocks of `chunk_size` already stop at their own slowest instance). Measured on one
+            refilled lanes already follow the instances' own iterations). Measured on one
             H100, float32, batch 1e6 (results/bench/tension-h100.json, compacted, against
             tension-h100-uncompacted.json): 8.8e6 vs 6.4e6 solves/s for cables (the same status
             counts), 6.6e6 vs 3.4e6 for booms. Every instance takes the same iterations either
@@ -472,8 +515,10 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
     G, w, upper, mu, sigma, sh, boom, batch = _prepare(G, w, upper, mu, sigma, shoulder, True)
 
     max_iter = (max_iter_phase1, max_iter_phase2)
-    if _use_compaction(compact, chunk_size, G.shape[0]):
-        plan = _solve_compacted(G, w, upper, mu, sigma, sh, boom=boom, max_iter=max_iter)
+    compacted = _use_compaction(compact, chunk_size, G.shape[0])
+    if compacted or (chunk_size == "auto" and jax.default_backend() == "cpu" and G.shape[0] > REFILL_LANES):
+        plan = _solve_whole_batch(G, w, upper, mu, sigma, sh, boom=boom, max_iter=max_iter,
+                                  loop=_compacted_loop if compacted else _refill_loop)
         return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), plan)
 
     def one(G, w, upper, mu, sigma, sh):
@@ -503,8 +548,8 @@ def wrench_feasible(G, w, upper, shoulder=None, *, max_iter: int = 40, chunk_siz
 
     if _use_compaction(compact, chunk_size, G.shape[0]):
         B = G.shape[0]
-        feasible, margin = _solve_compacted(G, w, upper, jnp.ones((B, n), G.dtype), jnp.ones((B, n), G.dtype), sh,
-                                            boom=boom, max_iter=(max_iter, 0), phase2=False)
+        feasible, margin = _solve_whole_batch(G, w, upper, jnp.ones((B, n), G.dtype), jnp.ones((B, n), G.dtype), sh,
+                                              boom=boom, max_iter=(max_iter, 0), loop=_compacted_loop, phase2=False)
         return feasible.reshape(batch), margin.reshape(batch)
 
     def one(G, w, upper, sh):
