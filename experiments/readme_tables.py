@@ -244,23 +244,29 @@ def tension_table(r: Results) -> str:
 
 
 def tension_cpu_targets(r: Results) -> tuple:
-    """The CPU rows against the 1e5/s target, the threads' gain over the previous revision (same
-    run), the plans' agreement, and the H100's float32 shortfall at its largest batch."""
+    """The CPU rows against the 1e5/s target (batches of 1e4 and more), the gain over the previous
+    revision (same run), the plans' agreement, and the H100's float32 shortfall at its largest batch."""
     rows = r.get(TENSION_CPU, "jax")
-    met = [x for x in rows["cable/float32"] if x["solves_per_s"] > 1e5]
+    label = {"cable/float32": "float32 cables", "cable/float64": "float64 cables",
+             "boom/float32": "float32 booms", "boom/float64": "float64 booms"}
     e = lambda v: sci(v).replace("1.0e", "1e")  # noqa: E731
-    met_text = (f"float32 cables at batch {' and '.join(e(x['batch']) for x in met)} "
-                f"({' and '.join(sci(x['solves_per_s']) for x in met)} solves/s)")
-    f64 = [x["solves_per_s"] for x in rows["cable/float64"]]
-    booms = [x["solves_per_s"] for k in ("boom/float32", "boom/float64") for x in rows[k]]
+    parts = []
+    for k, name in label.items():
+        big = [x for x in rows[k] if x["batch"] >= 1e4]
+        rate = [x["solves_per_s"] for x in big]
+        met = [e(x["batch"]) for x in big if x["solves_per_s"] > 1e5]
+        parts.append(f"{name} {span(rate, sci)} " + (f"(> 1e5/s at batch {' and '.join(met)})" if met
+                                                    else f"({span([1e5 / v for v in rate])}x short)"))
     before = r.get(TENSION_CPU, "before")
     gain = [x["solves_per_s"] / b["solves_per_s"] for k in rows for x, b in zip(rows[k], before[k])]
-    agree = r.get(TENSION_CPU, "agreement").values()
-    assert all(a["max_abs_log_p_diff"] == 0 for a in agree), "README says log_p equal"
+    agree = list(r.get(TENSION_CPU, "agreement").values())
+    phase2 = {"0", "3", "6"}  # OPTIMAL, MAX_ITERATIONS, NEAR_OPTIMAL: the labels rounding may move between
+    assert all(set(p.split("->")) <= phase2 for a in agree for p in a["pairs"]), "README says phase-2 labels only"
     gpu = [1e7 / x["solves_per_s"] for m in ("cable", "boom") for x in r.get(TENSION_GPU, "jax", f"{m}/float32")
            if x["batch"] == max(y["batch"] for y in r.get(TENSION_GPU, "jax", f"{m}/float32"))]
-    return (met_text, span(f64, sci), span(booms, sci), span([1e5 / v for v in booms]), span(gain),
-            sum(a["status_differs"] for a in agree), sum(a["n"] for a in agree), span(gpu))
+    return (", ".join(parts), span(gain),
+            sum(a["status_differs"] for a in agree), sum(a["n"] for a in agree),
+            small(max(a["max_abs_log_p_diff"] for a in agree)), span(gpu))
 
 
 def tension_max_iterations(r: Results, rel: str, morph: str, part: str = "jax") -> str:
@@ -993,10 +999,10 @@ QUOTES = [
           lambda r: sig(r.get(TENSION_CPU, "paper_baseline", "s_per_solve") * 1e3)),
     Quote("the batched planner is {}x that on 2 CPU cores", TENSION_CPU,
           lambda r: f"{r.get(TENSION_CPU, 'headline', 'speedup_vs_paper_baseline'):.0f}"),
-    Quote("on 2 cores, > 1e5/s is met by {}, not by float64 cables ({}) or booms ({}, {}x short); the two host "
-          "threads give {}x the previous revision's one thread in the same run, with the same plans ({} of {} "
-          "compared statuses differ, log_p equal). On an H100, > 1e7/s is {}x short for float32", TENSION_CPU,
-          tension_cpu_targets),
+    Quote("on 2 cores, batches of 1e4 and more, against > 1e5/s: {}; against the previous revision "
+          "(blocks of 64, dot products) in the same run, {}x, with the same plans to rounding ({} of {} compared "
+          "statuses differ, each between OPTIMAL, NEAR_OPTIMAL and MAX_ITERATIONS; |log_p difference| at most {}). "
+          "On an H100, > 1e7/s is {}x short for float32", TENSION_CPU, tension_cpu_targets),
     Quote("and {}x on the H100 (against the same re-solve on the GPU host's CPU)", TENSION_GPU,
           lambda r: f"{r.get(TENSION_GPU, 'headline', 'speedup_vs_paper_baseline'):,.0f}"),
     Quote("check compiles ~10 s longer per program) runs {}/s in float32 and {}/s in float64 at batch 1e6 against "
