@@ -135,6 +135,12 @@ def test_refilled_lanes_give_the_blocked_plans(boom, monkeypatch):
     assert np.mean(both) >= 0.9
     assert np.max(np.abs(a.log_p[both] - b.log_p[both])) <= 1e-8
     np.testing.assert_allclose(b.margin, a.margin, atol=1e-9)
+    # Independently: the refilled plans against the reference solver (HiGHS / Clarabel, SLSQP),
+    # which may stop short of the optimum but never beats an OPTIMAL plan.
+    for i in np.flatnonzero(b.status == TensionStatus.OPTIMAL)[:40]:
+        ref = solve_tensions_reference(c["G"][i], c["w"][i], c["upper"][i], c["mu"][i], c["sigma"][i],
+                                       c["shoulder"][i] if boom else None)
+        assert ref.feasible and b.log_p[i] >= ref.log_p - 1e-8, i
     same = a.status == b.status
     assert np.mean(same) >= 0.99
     short = [TensionStatus.OPTIMAL, TensionStatus.NEAR_OPTIMAL, TensionStatus.MAX_ITERATIONS]
