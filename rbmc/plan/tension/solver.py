@@ -401,7 +401,34 @@ instances iterate side by side; small enough that their arrays stay in cache (th
 `CPU_CHUNK` were measured fastest at 64 too)."""
 
 
-def _refill_loop(d, st, *, phase1: bool, boom: bool, tol, max_iter: int, lanes: int = REFILL_LANES):
+ACCEL_REFILL_MIN_BATCH = 4096
+"""On an accelerator, uncompacted solves (`compact` False) of at least this many instances run
+on refilled lanes (`_refill_lanes`); smaller batches are one vmapped while-loop."""
+ACCEL_LANE_SHARE = 16
+"""On an accelerator the refilled loop has ceil(B / ACCEL_LANE_SHARE) lanes (at least
+ACCEL_MIN_LANES): wide enough that a step is not launch-bound, narrow enough that the tail (the
+last instances loaded, which run while most lanes idle) stays small."""
+ACCEL_MIN_LANES = 1024
+
+
+def _refill_lanes(B: int) -> int:
+    """Lanes of the refilled loop for a batch of B instances on the default backend."""
+    if jax.default_backend() == "cpu":
+        return REFILL_LANES
+    return max(ACCEL_MIN_LANES, -(-B // ACCEL_LANE_SHARE))
+
+
+def _use_refill(compacted: bool, chunk_size, B: int) -> bool:
+    """`chunk_size="auto"` without compaction: refilled lanes on the CPU for batches of more than
+    REFILL_LANES, on an accelerator from ACCEL_REFILL_MIN_BATCH."""
+    if compacted or chunk_size != "auto":
+        return False
+    if jax.default_backend() == "cpu":
+        return B > REFILL_LANES
+    return B >= ACCEL_REFILL_MIN_BATCH
+
+
+def _refill_loop(d, st, *, phase1: bool, boom: bool, tol, max_iter: int, lanes: int | None = None):
     """`ipm.interior_point` over a batch (leading axis of d and st) on `lanes` lanes that are
     refilled: every iteration steps the lanes' instances (the same masked `ipm.step` as the
     vmapped while-loop, so each instance takes exactly its own iterations), writes each finished
@@ -413,7 +440,7 @@ def _refill_loop(d, st, *, phase1: bool, boom: bool, tol, max_iter: int, lanes: 
     better). Every instance's own iterations are as in the vmapped while-loop, to rounding.
     """
     B = st.it.shape[0]
-    W = min(lanes, B)
+    W = min(_refill_lanes(B) if lanes is None else lanes, B)
     tmap = jax.tree_util.tree_map
     step = jax.vmap(lambda d1, s1: ipm.masked_step(d1, s1, phase1=phase1, boom=boom, tol=tol, max_iter=max_iter))
 
@@ -516,7 +543,7 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
 
     max_iter = (max_iter_phase1, max_iter_phase2)
     compacted = _use_compaction(compact, chunk_size, G.shape[0])
-    if compacted or (chunk_size == "auto" and jax.default_backend() == "cpu" and G.shape[0] > REFILL_LANES):
+    if compacted or _use_refill(compacted, chunk_size, G.shape[0]):
         plan = _solve_whole_batch(G, w, upper, mu, sigma, sh, boom=boom, max_iter=max_iter,
                                   loop=_compacted_loop if compacted else _refill_loop)
         return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), plan)
