@@ -110,7 +110,8 @@ def stage_rows(cell, dtype_name: str, chunk: int) -> list[dict]:
         row, geo = measure(f"geometry/{morphology}{tag}", mc_batch._geometry, (morphology,), (groups, gi, samples))
         rows.append(dict(row, stage="geometry", family=family, morphology=morphology, dtype=dtype_name,
                          trials=per_chunk, steps=n_steps))
-        row, _ = measure(f"tensions/{morphology}{tag}", mc_batch._tensions, (morphology,),
+        compact = batch.compaction(block.group_of.size, n_steps)  # the evaluator's choice for this pass
+        row, _ = measure(f"tensions/{morphology}{tag}", mc_batch._tensions, (morphology, compact),
                          (groups, gi, geo, samples))
         rows.append(dict(row, stage="tensions", family=family, morphology=morphology, dtype=dtype_name,
                          trials=per_chunk, steps=n_steps))

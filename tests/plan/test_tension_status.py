@@ -145,3 +145,53 @@ def test_refilled_lanes_give_the_blocked_plans(boom, monkeypatch):
     assert np.mean(same) >= 0.99
     short = [TensionStatus.OPTIMAL, TensionStatus.NEAR_OPTIMAL, TensionStatus.MAX_ITERATIONS]
     assert np.all(np.isin(a.status[~same], short) & np.isin(b.status[~same], short))
+
+
+def test_accelerator_lane_policy(monkeypatch):
+    # Which loop a solve runs is decided when it is traced, from the default backend: on an
+    # accelerator, uncompacted batches of >= ACCEL_REFILL_MIN_BATCH run on ceil(B / ACCEL_LANE_SHARE)
+    # refilled lanes (at least ACCEL_MIN_LANES); smaller ones, compacted ones and explicit chunkings
+    # do not; the CPU keeps REFILL_LANES lanes from REFILL_LANES + 1 instances.
+    from rbmc.plan.tension import solver
+
+    monkeypatch.setattr(solver.jax, "default_backend", lambda: "gpu")
+    assert solver._refill_lanes(1_000_000) == 62_500
+    assert solver._refill_lanes(262_144) == 16_384
+    assert solver._refill_lanes(4096) == solver.ACCEL_MIN_LANES == 1024
+    assert solver._use_refill(False, "auto", 4096) and not solver._use_refill(False, "auto", 4095)
+    assert not solver._use_refill(True, "auto", 1 << 20)
+    assert not solver._use_refill(False, None, 1 << 20) and not solver._use_refill(False, 4096, 1 << 20)
+    monkeypatch.setattr(solver.jax, "default_backend", lambda: "cpu")
+    assert solver._refill_lanes(1_000_000) == solver.REFILL_LANES
+    assert solver._use_refill(False, "auto", solver.REFILL_LANES + 1)
+    assert not solver._use_refill(False, "auto", solver.REFILL_LANES)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("boom", [False, True])
+def test_accelerator_program_refills_to_the_plain_plans(boom, monkeypatch):
+    # The program an accelerator builds for an uncompacted solve (refilled lanes, products as dots),
+    # traced here on the CPU: 64 lanes (ACCEL_MIN_LANES lowered) over 600 instances, against one
+    # vmapped while-loop over the whole batch (chunk_size=None), which an accelerator ran before.
+    from rbmc.plan.tension import solver
+
+    monkeypatch.setattr(solver.jax, "default_backend", lambda: "gpu")
+    monkeypatch.setattr(solver, "ACCEL_REFILL_MIN_BATCH", 256)
+    monkeypatch.setattr(solver, "ACCEL_MIN_LANES", 64)
+    c = instances(57 + boom, 600, boom, n_detached_max=2)
+    args = [jnp.asarray(c[k]) for k in ("G", "w", "upper", "mu", "sigma")]
+    sh = jnp.asarray(c["shoulder"]) if boom else None
+    a, b = [jax.device_get(jax.jit(lambda G, w, u, m, s, sh: solve_tensions(
+        G, w, u, m, s, sh, chunk_size=chunk, compact=False))(*args, sh)) for chunk in (None, "auto")]
+    hlo = jax.jit(lambda G, w, u, m, s, sh: solve_tensions(G, w, u, m, s, sh, compact=False)).lower(*args, sh).as_text()
+    assert "scatter" in hlo  # the refilled loop writes finished lanes out; the plain loop has no scatter
+    np.testing.assert_array_equal(a.feasible, b.feasible)
+    assert np.mean(a.iterations == b.iterations) >= 0.99
+    both = a.feasible & (a.status == TensionStatus.OPTIMAL) & (b.status == TensionStatus.OPTIMAL)
+    assert np.mean(both) >= 0.9
+    assert np.max(np.abs(a.log_p[both] - b.log_p[both])) <= 1e-8
+    np.testing.assert_allclose(b.margin, a.margin, atol=1e-9)
+    same = a.status == b.status
+    assert np.mean(same) >= 0.99
+    short = [TensionStatus.OPTIMAL, TensionStatus.NEAR_OPTIMAL, TensionStatus.MAX_ITERATIONS]
+    assert np.all(np.isin(a.status[~same], short) & np.isin(b.status[~same], short))

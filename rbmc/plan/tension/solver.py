@@ -512,10 +512,12 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
     Other arguments:
         max_iter_phase1, max_iter_phase2: fixed interior-point budgets (per-instance masks stop
             converged instances; a block runs until all are done or the budget is spent).
-        chunk_size: instances per vmapped block: "auto" (default) is the whole batch on
-            accelerators and, on the CPU, `REFILL_LANES` lanes that are refilled as their
-            instances finish (`_refill_loop`; batches of at most REFILL_LANES: one block); None
-            is always the whole batch; an int forces blocks of that size. Each instance is
+        chunk_size: instances per vmapped block: "auto" (default) is lanes that are refilled
+            as their instances finish (`_refill_loop`): on the CPU `REFILL_LANES` of them (batches
+            of at most REFILL_LANES: one block), on an accelerator ceil(B / ACCEL_LANE_SHARE), at
+            least ACCEL_MIN_LANES, for batches of at least ACCEL_REFILL_MIN_BATCH (smaller ones:
+            one vmapped while-loop); None is always one vmapped while-loop over the whole batch
+            (it runs to the batch's slowest instance); an int forces blocks of that size. Each instance is
             solved on its own, but XLA's rounding differs between block shapes, so results
             agree across chunkings to rounding (labels of instances at the convergence
             threshold may differ).
