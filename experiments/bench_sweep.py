@@ -165,9 +165,15 @@ def _before(args, tree: str, work: str) -> dict:
         raise RuntimeError(f"before: exit {p.returncode}\n{p.stderr[-3000:]}")
     with open(out) as f:
         old = json.load(f)
-    row = {"wall_s": old["local"]["wall_s"], "planning_s": old["local"]["sum_planning_s"],
-           "compile_s": old["local"]["sum_compile_s"], "warmup_s": old["warmup_cell_s"],
-           "process_s": time.perf_counter() - t, "provenance": old.get("provenance")}
+    if "runs" in old:  # this script's own format: one row per run under "runs"
+        local = old["runs"]["local"]
+        planning, compile_s, warmup = local["planning_s"], local["compile_s"], local["warmup_s"]
+    else:  # the earliest one's (8fa3277): flat, with sums
+        local = old["local"]
+        planning, compile_s, warmup = local["sum_planning_s"], local["sum_compile_s"], old["warmup_cell_s"]
+    row = {"wall_s": local["wall_s"], "planning_s": planning, "compile_s": compile_s, "warmup_s": warmup,
+           "kernels_s": local.get("kernels_s"), "process_s": time.perf_counter() - t,
+           "provenance": old.get("provenance")}
     print(f"before: sweep {row['wall_s']:.1f} s (planning {row['planning_s']:.1f} s, compile {row['compile_s']:.1f} s)",
           flush=True)
     return row
