@@ -9,9 +9,8 @@ Schedules (each a fresh ``jax.jit`` of ``solve_tensions`` on ``bench_tension``'s
   the batch's slowest instance has finished;
 - ``compacted``: lane compaction (``compact=True``: unfinished instances re-packed every
   COMPACT_BUDGET iterations onto shrinking stages);
-- ``refill/S``: refilled lanes (``compact=False``, ``chunk_size="auto"``) with
-  ``solver.ACCEL_LANE_SHARE = S`` (ceil(B / S) lanes, at least ACCEL_MIN_LANES; on a CPU the lanes
-  are REFILL_LANES whatever S).
+- ``refill/S``: refilled lanes (``compact="refill"``) with ``solver.ACCEL_LANE_SHARE = S``
+  (ceil(B / S) lanes, at least ACCEL_MIN_LANES; on a CPU the lanes are REFILL_LANES whatever S).
 Each row: compile seconds, best-of-``--repeats`` run seconds, solves/s, status counts, and the
 plans' agreement with the first schedule's (status differences and their pairs, max |log_p|
 and |t| differences): every schedule takes each instance through the same iterations, so plans
@@ -42,7 +41,7 @@ def run_schedule(data, schedule: str, boom: bool, repeats: int) -> tuple[dict, d
         kw = dict(compact=True)
     elif schedule.startswith("refill/"):
         solver.ACCEL_LANE_SHARE = int(schedule.split("/")[1])
-        kw = dict(compact=False)
+        kw = dict(compact="refill")
     else:
         raise SystemExit(f"--schedules: unknown schedule {schedule!r}")
     fn = jax.jit(lambda G, w, u, m, s, sh: solve_tensions(G, w, u, m, s, sh if boom else None, **kw))

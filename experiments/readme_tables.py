@@ -789,6 +789,7 @@ def reliability_table(r: Results) -> str:
 PHYSICS = "results/paper/physics.json"
 SIM_GPU = "results/bench/sim-h100.json"
 SIM_CPU = "results/bench/sim.json"
+SIM_SUMMED, SIM_PREV = "results/bench/sim-cfd6c60.json", "results/bench/sim-c030a72.json"
 
 
 def physics_table(r: Results) -> str:
@@ -984,14 +985,19 @@ QUOTES = [
           "1e6 (previous revision -> true float32 products)", TENSION_GPU,
           lambda r: tuple(sci(_tension_rows(r, TENSION_GPU, f"{m}/float32", part)[1000000])
                           for m in ("cable", "boom") for part in ("before", "jax"))),
-    Quote("the chunk loops took {} s against {} s for the previous revision (one thread, one chunk of 65536 poses "
-          "per block); the whole evaluation {} s against {} s with a warm compilation cache, {} s against {} s cold",
-          MC_CPU,
+    Quote("the chunk loops took {} s against {} s for the previous revision (c030a72: blocks of 64 lanes, `dot` "
+          "products; two host threads as here); the whole evaluation {} s against {} s with a warm compilation "
+          "cache, {} s against {} s cold", MC_CPU,
           lambda r: (sig(r.get(MC_CPU, "runs", "warm", "timings_s", "evaluating")),
-                     sig(sum(r.get(MC_CPU, "runs", "before", "warm", "timings_s", k)
-                             for k in ("sampling", "geometry", "tensions", "transfer"))),
+                     sig(r.get(MC_CPU, "runs", "before", "warm", "timings_s", "evaluating")),
                      sig(r.get(MC_CPU, "runs", "warm", "wall_s")), sig(r.get(MC_CPU, "runs", "before", "warm", "wall_s")),
                      sig(r.get(MC_CPU, "runs", "cold", "wall_s")), sig(r.get(MC_CPU, "runs", "before", "cold", "wall_s")))),
+    Quote("the physics rollouts' planner (one instance per trial, vmapped over 1000 trials) ran {} body-steps/s "
+          "with the summed form in every loop (`sim-cfd6c60.json`), {} now (`sim.json`) and {} for the revision "
+          "before both changes (`sim-c030a72.json`)", SIM_CPU,
+          lambda r: tuple(sci(next(x["body_steps_per_s"] for x in r.get(rel, "rows")
+                                   if x["kind"] == "planner" and x["batch"] == 1000))
+                          for rel in (SIM_SUMMED, SIM_CPU, SIM_PREV))),
     Quote("In the same run the reference takes {} ms per cable solve and {} ms per boom solve", TENSION_CPU,
           lambda r: (sig(r.get(TENSION_CPU, "reference", "cable", "s_per_solve") * 1e3),
                      sig(r.get(TENSION_CPU, "reference", "boom", "s_per_solve") * 1e3, 3))),

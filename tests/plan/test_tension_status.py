@@ -11,6 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from rbmc.errors import InputError
+
 jax.config.update("jax_enable_x64", True)
 
 from rbmc.mc.kernels import worst_status  # noqa: E402
@@ -118,7 +120,8 @@ def test_refilled_lanes_give_the_blocked_plans(boom, monkeypatch):
     # The CPU's refilled loop (chunk_size="auto") on 7 lanes over 300 instances, against blocks of
     # 64 (every instance in its own vmapped while-loop): every instance is written out once, after
     # its own iterations (rounding of the other batch shapes may move one across its convergence
-    # test, by an iteration).
+    # test, by an iteration). (Until the lane count was read when traced, this test ran 64 lanes:
+    # the patched REFILL_LANES was not the loop's default argument.)
     from rbmc.plan.tension import solver
 
     monkeypatch.setattr(solver, "REFILL_LANES", 7)
@@ -130,8 +133,10 @@ def test_refilled_lanes_give_the_blocked_plans(boom, monkeypatch):
     a, b = plans
     np.testing.assert_array_equal(a.feasible, b.feasible)
     assert np.mean(a.iterations == b.iterations) >= 0.99
-    assert np.max(np.abs(a.iterations - b.iterations)) <= 2
     both = a.feasible & (a.status == TensionStatus.OPTIMAL) & (b.status == TensionStatus.OPTIMAL)
+    # (a plan that freezes short of the tolerance, MAX_ITERATIONS in both, may stop a few
+    # iterations apart: its last steps are rounding-sized)
+    assert np.max(np.abs(a.iterations - b.iterations)[both]) <= 2
     assert np.mean(both) >= 0.9
     assert np.max(np.abs(a.log_p[both] - b.log_p[both])) <= 1e-8
     np.testing.assert_allclose(b.margin, a.margin, atol=1e-9)
@@ -149,45 +154,57 @@ def test_refilled_lanes_give_the_blocked_plans(boom, monkeypatch):
 
 def test_accelerator_lane_policy(monkeypatch):
     # Which loop a solve runs is decided when it is traced, from the default backend: on an
-    # accelerator, uncompacted batches of >= ACCEL_REFILL_MIN_BATCH run on ceil(B / ACCEL_LANE_SHARE)
-    # refilled lanes (at least ACCEL_MIN_LANES); smaller ones, compacted ones and explicit chunkings
-    # do not; the CPU keeps REFILL_LANES lanes from REFILL_LANES + 1 instances.
+    # accelerator refilled lanes only on request (compact="refill"), ceil(B / ACCEL_LANE_SHARE) of
+    # them, at least ACCEL_MIN_LANES, and only for batches wider than that; never with compaction or
+    # an explicit chunking. The CPU refills REFILL_LANES lanes by default, from REFILL_LANES + 1
+    # instances.
     from rbmc.plan.tension import solver
 
     monkeypatch.setattr(solver.jax, "default_backend", lambda: "gpu")
     assert solver._refill_lanes(1_000_000) == 62_500
     assert solver._refill_lanes(262_144) == 16_384
     assert solver._refill_lanes(4096) == solver.ACCEL_MIN_LANES == 1024
-    assert solver._use_refill(False, "auto", 4096) and not solver._use_refill(False, "auto", 4095)
+    assert solver._use_refill("refill", "auto", 1025) and not solver._use_refill("refill", "auto", 1024)
+    assert not solver._use_refill(False, "auto", 1 << 20) and not solver._use_refill("auto", "auto", 1 << 20)
     assert not solver._use_refill(True, "auto", 1 << 20)
-    assert not solver._use_refill(False, None, 1 << 20) and not solver._use_refill(False, 4096, 1 << 20)
+    assert not solver._use_refill("refill", None, 1 << 20) and not solver._use_refill("refill", 4096, 1 << 20)
+    assert not solver._use_compaction("refill", "auto", 1 << 20) and solver._use_compaction("auto", "auto", 4096)
     monkeypatch.setattr(solver.jax, "default_backend", lambda: "cpu")
     assert solver._refill_lanes(1_000_000) == solver.REFILL_LANES
-    assert solver._use_refill(False, "auto", solver.REFILL_LANES + 1)
-    assert not solver._use_refill(False, "auto", solver.REFILL_LANES)
+    for compact in (False, "auto", "refill"):
+        assert solver._use_refill(compact, "auto", solver.REFILL_LANES + 1)
+        assert not solver._use_refill(compact, "auto", solver.REFILL_LANES)
+    with pytest.raises(InputError, match="compact"):
+        solver._use_compaction("yes", "auto", 10)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("boom", [False, True])
 def test_accelerator_program_refills_to_the_plain_plans(boom, monkeypatch):
-    # The program an accelerator builds for an uncompacted solve (refilled lanes, products as dots),
+    # The program an accelerator builds for compact="refill" (refilled lanes, products as dots),
     # traced here on the CPU: 64 lanes (ACCEL_MIN_LANES lowered) over 600 instances, against one
-    # vmapped while-loop over the whole batch (chunk_size=None), which an accelerator ran before.
-    from rbmc.plan.tension import solver
+    # vmapped while-loop over the whole batch (chunk_size=None), what an uncompacted accelerator
+    # solve runs; and the phase-1-only check (wrench_feasible) the same way.
+    from rbmc.plan.tension import solver, wrench_feasible
 
     monkeypatch.setattr(solver.jax, "default_backend", lambda: "gpu")
-    monkeypatch.setattr(solver, "ACCEL_REFILL_MIN_BATCH", 256)
     monkeypatch.setattr(solver, "ACCEL_MIN_LANES", 64)
     c = instances(57 + boom, 600, boom, n_detached_max=2)
     args = [jnp.asarray(c[k]) for k in ("G", "w", "upper", "mu", "sigma")]
     sh = jnp.asarray(c["shoulder"]) if boom else None
     a, b = [jax.device_get(jax.jit(lambda G, w, u, m, s, sh: solve_tensions(
-        G, w, u, m, s, sh, chunk_size=chunk, compact=False))(*args, sh)) for chunk in (None, "auto")]
-    hlo = jax.jit(lambda G, w, u, m, s, sh: solve_tensions(G, w, u, m, s, sh, compact=False)).lower(*args, sh).as_text()
+        G, w, u, m, s, sh, chunk_size=chunk, compact=compact))(*args, sh))
+        for chunk, compact in ((None, False), ("auto", "refill"))]
+    hlo = jax.jit(lambda G, w, u, m, s, sh: solve_tensions(G, w, u, m, s, sh, compact="refill")).lower(*args, sh).as_text()
     assert "scatter" in hlo  # the refilled loop writes finished lanes out; the plain loop has no scatter
+    fa, ma = jax.device_get(jax.jit(lambda G, w, u, sh: wrench_feasible(G, w, u, sh, chunk_size=None))(*args[:3], sh))
+    fb, mb = jax.device_get(jax.jit(lambda G, w, u, sh: wrench_feasible(G, w, u, sh, compact="refill"))(*args[:3], sh))
+    np.testing.assert_array_equal(fa, fb)
+    np.testing.assert_allclose(mb, ma, atol=1e-9)
     np.testing.assert_array_equal(a.feasible, b.feasible)
     assert np.mean(a.iterations == b.iterations) >= 0.99
     both = a.feasible & (a.status == TensionStatus.OPTIMAL) & (b.status == TensionStatus.OPTIMAL)
+    assert np.max(np.abs(a.iterations - b.iterations)[both]) <= 2
     assert np.mean(both) >= 0.9
     assert np.max(np.abs(a.log_p[both] - b.log_p[both])) <= 1e-8
     np.testing.assert_allclose(b.margin, a.margin, atol=1e-9)

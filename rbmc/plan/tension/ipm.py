@@ -29,6 +29,7 @@ convex problem the final complementarity sum bounds the objective's suboptimalit
 
 from __future__ import annotations
 
+import contextlib
 from typing import NamedTuple
 
 import jax
@@ -48,11 +49,28 @@ Y_STEP = 1.0  # largest change of any (mu_i - x_i) / sigma_i in one phase-2 step
 # their neighbours into the iteration's loops (measured, 2-core CPU, float32, one thread, chunk
 # 64: 5.75e4 -> 8.9e4 cable and 1.7e4 -> 2.9e4 boom solves/s). On a GPU XLA already handles the
 # dots well and the multiply-and-sum ran 0.88-0.98x (one H100, batches 1e5 and 1e6, same call),
-# so accelerators keep `dot`. Chosen when traced, by the default backend (as `CPU_CHUNK` is).
+# so accelerators keep `dot`. Nor does the summed form pay in a loop over many lanes on the CPU:
+# the physics rollouts' planner (one instance, vmapped over 1000 trials) ran at 5.4e4 body-steps/s
+# with it against 9.3e4 with `dot` (bench_sim --sizes 1000, 2 idle cores, one run). So it is
+# traced only inside `narrow_lanes()`, which the solver enters for its loops of at most 64 lanes
+# (refilled lanes, blocks of CPU_CHUNK), and only on the CPU. Chosen when traced.
+
+_NARROW = [False]
+
+
+@contextlib.contextmanager
+def narrow_lanes():
+    """Trace the products below as multiply-and-sum (on the CPU) while inside."""
+    before = _NARROW[0]
+    _NARROW[0] = True
+    try:
+        yield
+    finally:
+        _NARROW[0] = before
 
 
 def _summed() -> bool:
-    return jax.default_backend() == "cpu"
+    return _NARROW[0] and jax.default_backend() == "cpu"
 
 
 def mv(M, z):

@@ -22,6 +22,8 @@ for ONE instance; `solve_tensions` vmaps it (on the CPU, on refilled lanes: see 
 
 from __future__ import annotations
 
+import contextlib
+
 import dataclasses
 
 import jax
@@ -335,14 +337,15 @@ def _batched(fn, args, chunk_size):
     if chunk_size is not None and (not isinstance(chunk_size, int) or chunk_size < 1):
         raise InputError(f"chunk_size: expected a positive int, 'auto' or None, got {chunk_size!r}")
     if chunk_size is None or B <= chunk_size:
-        return jax.vmap(fn)(*args)
+        return jax.vmap(fn)(*args)  # a loop as wide as the caller's batch: `dot` products
     # Pad to whole blocks with copies of instance 0 (valid data), so that one block program is
     # compiled (lax.map's batch_size would compile a second one for the remainder).
     nb = -(-B // chunk_size)
     pad = nb * chunk_size - B
     blocks = [jnp.concatenate([a, jnp.broadcast_to(a[:1], (pad,) + a.shape[1:])]) if pad else a for a in args]
     blocks = [a.reshape((nb, chunk_size) + a.shape[1:]) for a in blocks]
-    out = jax.lax.map(lambda a: jax.vmap(fn)(*a), blocks)
+    with ipm.narrow_lanes():
+        out = jax.lax.map(lambda a: jax.vmap(fn)(*a), blocks)
     return jax.tree_util.tree_map(lambda x: x.reshape((nb * chunk_size,) + x.shape[2:])[:B], out)
 
 
@@ -401,13 +404,10 @@ instances iterate side by side; small enough that their arrays stay in cache (th
 `CPU_CHUNK` were measured fastest at 64 too)."""
 
 
-ACCEL_REFILL_MIN_BATCH = 4096
-"""On an accelerator, uncompacted solves (`compact` False) of at least this many instances run
-on refilled lanes (`_refill_lanes`); smaller batches are one vmapped while-loop."""
 ACCEL_LANE_SHARE = 16
-"""On an accelerator the refilled loop has ceil(B / ACCEL_LANE_SHARE) lanes (at least
-ACCEL_MIN_LANES): wide enough that a step is not launch-bound, narrow enough that the tail (the
-last instances loaded, which run while most lanes idle) stays small."""
+"""On an accelerator the refilled loop (`compact="refill"`) has ceil(B / ACCEL_LANE_SHARE) lanes (at
+least ACCEL_MIN_LANES): wide enough that a step is not launch-bound, narrow enough that the tail
+(the last instances loaded, which run while most lanes idle) stays small."""
 ACCEL_MIN_LANES = 1024
 
 
@@ -418,14 +418,21 @@ def _refill_lanes(B: int) -> int:
     return max(ACCEL_MIN_LANES, -(-B // ACCEL_LANE_SHARE))
 
 
-def _use_refill(compacted: bool, chunk_size, B: int) -> bool:
-    """`chunk_size="auto"` without compaction: refilled lanes on the CPU for batches of more than
-    REFILL_LANES, on an accelerator from ACCEL_REFILL_MIN_BATCH."""
-    if compacted or chunk_size != "auto":
+def _use_refill(compact, chunk_size, B: int) -> bool:
+    """Refilled lanes (`_refill_loop`) for a batch of B (`chunk_size="auto"` only): with
+    `compact="refill"` on any backend, and without compaction on the CPU, whenever the batch has
+    more instances than lanes."""
+    if chunk_size != "auto" or compact is True:
         return False
-    if jax.default_backend() == "cpu":
-        return B > REFILL_LANES
-    return B >= ACCEL_REFILL_MIN_BATCH
+    if compact == "refill" or jax.default_backend() == "cpu":
+        return B > _refill_lanes(B)
+    return False
+
+
+def _lane_products(B: int):
+    """The context the refilled loop of a batch of B is traced in: `ipm.narrow_lanes()` (summed
+    products on the CPU) when it has at most CPU_CHUNK lanes."""
+    return ipm.narrow_lanes() if _refill_lanes(B) <= CPU_CHUNK else contextlib.nullcontext()
 
 
 def _refill_loop(d, st, *, phase1: bool, boom: bool, tol, max_iter: int, lanes: int | None = None):
@@ -484,8 +491,10 @@ def _solve_whole_batch(G, w, upper, mu, sigma, shoulder, *, boom: bool, max_iter
 def _use_compaction(compact, chunk_size, B: int) -> bool:
     if compact == "auto":
         return jax.default_backend() != "cpu" and chunk_size in ("auto", None) and B >= COMPACT_MIN_BATCH
+    if compact == "refill":
+        return False
     if not isinstance(compact, bool):
-        raise InputError(f"compact: expected True, False or 'auto', got {compact!r}")
+        raise InputError(f"compact: expected True, False, 'auto' or 'refill', got {compact!r}")
     return compact
 
 
@@ -512,12 +521,11 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
     Other arguments:
         max_iter_phase1, max_iter_phase2: fixed interior-point budgets (per-instance masks stop
             converged instances; a block runs until all are done or the budget is spent).
-        chunk_size: instances per vmapped block: "auto" (default) is lanes that are refilled
-            as their instances finish (`_refill_loop`): on the CPU `REFILL_LANES` of them (batches
-            of at most REFILL_LANES: one block), on an accelerator ceil(B / ACCEL_LANE_SHARE), at
-            least ACCEL_MIN_LANES, for batches of at least ACCEL_REFILL_MIN_BATCH (smaller ones:
-            one vmapped while-loop); None is always one vmapped while-loop over the whole batch
-            (it runs to the batch's slowest instance); an int forces blocks of that size. Each instance is
+        chunk_size: instances per vmapped block: "auto" (default) is the whole batch on
+            accelerators and, on the CPU, `REFILL_LANES` lanes that are refilled as their
+            instances finish (`_refill_loop`; batches of at most REFILL_LANES: one block); None
+            is always one vmapped while-loop over the whole batch (it runs to the batch's
+            slowest instance); an int forces blocks of that size. Each instance is
             solved on its own, but XLA's rounding differs between block shapes, so results
             agree across chunkings to rounding (labels of instances at the convergence
             threshold may differ).
@@ -530,7 +538,12 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
             tension-h100-uncompacted.json): 8.8e6 vs 6.4e6 solves/s for cables (the same status
             counts), 6.6e6 vs 3.4e6 for booms. Every instance takes the same iterations either
             way; results agree to rounding (on the CPU some float32 boom tensions moved by up to
-            3.9 N). Overrides `chunk_size`.
+            3.9 N). Overrides `chunk_size`. "refill": refilled lanes on any backend (with
+            chunk_size "auto"): REFILL_LANES on the CPU (its default anyway), ceil(B /
+            ACCEL_LANE_SHARE), at least ACCEL_MIN_LANES, on an accelerator, whose loop then has
+            one copy of the iteration (compaction compiles one per stage) and follows the
+            instances' mean iterations plus a tail of one lane width
+            (`experiments/bench_tension_schedule.py` measures the schedules against each other).
 
     Returns:
         `TensionPlan` with batch shape `...` (see its field docs). Infeasible instances are
@@ -544,10 +557,12 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
     G, w, upper, mu, sigma, sh, boom, batch = _prepare(G, w, upper, mu, sigma, shoulder, True)
 
     max_iter = (max_iter_phase1, max_iter_phase2)
-    compacted = _use_compaction(compact, chunk_size, G.shape[0])
-    if compacted or _use_refill(compacted, chunk_size, G.shape[0]):
-        plan = _solve_whole_batch(G, w, upper, mu, sigma, sh, boom=boom, max_iter=max_iter,
-                                  loop=_compacted_loop if compacted else _refill_loop)
+    if _use_compaction(compact, chunk_size, G.shape[0]):
+        plan = _solve_whole_batch(G, w, upper, mu, sigma, sh, boom=boom, max_iter=max_iter, loop=_compacted_loop)
+        return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), plan)
+    if _use_refill(compact, chunk_size, G.shape[0]):
+        with _lane_products(G.shape[0]):
+            plan = _solve_whole_batch(G, w, upper, mu, sigma, sh, boom=boom, max_iter=max_iter, loop=_refill_loop)
         return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), plan)
 
     def one(G, w, upper, mu, sigma, sh):
@@ -575,10 +590,14 @@ def wrench_feasible(G, w, upper, shoulder=None, *, max_iter: int = 40, chunk_siz
     n = G.shape[-1]
     ones = jnp.ones((n,), G.dtype)
 
-    if _use_compaction(compact, chunk_size, G.shape[0]):
-        B = G.shape[0]
-        feasible, margin = _solve_whole_batch(G, w, upper, jnp.ones((B, n), G.dtype), jnp.ones((B, n), G.dtype), sh,
-                                              boom=boom, max_iter=(max_iter, 0), loop=_compacted_loop, phase2=False)
+    B = G.shape[0]
+    compacted = _use_compaction(compact, chunk_size, B)
+    refill = compact == "refill" and _use_refill(compact, chunk_size, B)  # else the CPU keeps blocks of CPU_CHUNK
+    if compacted or refill:
+        with _lane_products(B) if refill else contextlib.nullcontext():
+            feasible, margin = _solve_whole_batch(G, w, upper, jnp.ones((B, n), G.dtype), jnp.ones((B, n), G.dtype), sh,
+                                                  boom=boom, max_iter=(max_iter, 0),
+                                                  loop=_refill_loop if refill else _compacted_loop, phase2=False)
         return feasible.reshape(batch), margin.reshape(batch)
 
     def one(G, w, upper, sh):
