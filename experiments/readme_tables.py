@@ -956,6 +956,15 @@ def _time_limit_row(r: Results, sites: int, limit: float) -> dict:
     return row
 
 
+SCHEDULE_MODEL = "results/bench/tension-schedule-model.json"
+
+
+def _schedule(r: Results, morphology: str, schedule: str, batch: int = 262144) -> dict:
+    (row,) = [x for x in r.get(SCHEDULE_MODEL, "rows")
+              if x["morphology"] == morphology and x["schedule"] == schedule and x["batch"] == batch]
+    return row
+
+
 QUOTES = [
     Quote("it takes {} s per stance median ({} s max) on the 20-site Fig. 7 inputs against {} s for the cvxpy MILP",
           "results/bench/naive.json",
@@ -998,6 +1007,18 @@ QUOTES = [
           lambda r: tuple(sci(next(x["body_steps_per_s"] for x in r.get(rel, "rows")
                                    if x["kind"] == "planner" and x["batch"] == 1000))
                           for rel in (SIM_SUMMED, SIM_CPU, SIM_PREV))),
+    Quote("at batch 262,144 the lane-iterations per instance, phases 1 + 2, are: cables {} for one vmapped loop "
+          "(the evaluator's Fig. 7 passes, which do not compact), {} compacted, {} refilled on B/16 lanes (mean {}); "
+          "booms {}, {} and {} (mean {}), in {} and {} sequential loop iterations refilled against {} and {} "
+          "compacted", SCHEDULE_MODEL,
+          lambda r: (*(f"{_schedule(r, m, s)['lane_iterations_per_instance']:.1f}" for m in ("cable",)
+                       for s in ("plain", "compacted", "refill/16")),
+                     f"{_schedule(r, 'cable', 'plain')['mean_iterations']:.1f}",
+                     *(f"{_schedule(r, 'boom', s)['lane_iterations_per_instance']:.1f}"
+                       for s in ("plain", "compacted", "refill/16")),
+                     f"{_schedule(r, 'boom', 'plain')['mean_iterations']:.1f}",
+                     *(str(_schedule(r, m, s)["loop_iterations"]) for s in ("refill/16", "compacted")
+                       for m in ("cable", "boom")))),
     Quote("In the same run the reference takes {} ms per cable solve and {} ms per boom solve", TENSION_CPU,
           lambda r: (sig(r.get(TENSION_CPU, "reference", "cable", "s_per_solve") * 1e3),
                      sig(r.get(TENSION_CPU, "reference", "boom", "s_per_solve") * 1e3, 3))),
