@@ -115,6 +115,26 @@ def test_compaction_gives_the_uncompacted_plans(boom, monkeypatch):
     np.testing.assert_allclose(b.margin, a.margin, atol=1e-9)
 
 
+def _assert_same_plans(a, b):
+    """Plans of one batch by two schedules agree: same feasibility and margins, iterations equal on
+    >= 99 % (within 2 where both converged: a plan that freezes short of the tolerance,
+    MAX_ITERATIONS in both, may stop a few iterations apart, its last steps being rounding-sized),
+    log_p to 1e-8 where both are OPTIMAL, statuses equal on >= 99 % and otherwise only among
+    OPTIMAL / NEAR_OPTIMAL / MAX_ITERATIONS. Returns the both-OPTIMAL mask."""
+    np.testing.assert_array_equal(a.feasible, b.feasible)
+    assert np.mean(a.iterations == b.iterations) >= 0.99
+    both = a.feasible & (a.status == TensionStatus.OPTIMAL) & (b.status == TensionStatus.OPTIMAL)
+    assert np.max(np.abs(a.iterations - b.iterations)[both]) <= 2
+    assert np.mean(both) >= 0.9
+    assert np.max(np.abs(a.log_p[both] - b.log_p[both])) <= 1e-8
+    np.testing.assert_allclose(b.margin, a.margin, atol=1e-9)
+    same = a.status == b.status
+    assert np.mean(same) >= 0.99
+    short = [TensionStatus.OPTIMAL, TensionStatus.NEAR_OPTIMAL, TensionStatus.MAX_ITERATIONS]
+    assert np.all(np.isin(a.status[~same], short) & np.isin(b.status[~same], short))
+    return both
+
+
 @pytest.mark.parametrize("boom", [False, True], ids=["cables", "booms"])
 def test_refilled_lanes_give_the_blocked_plans(boom, monkeypatch):
     # The CPU's refilled loop (chunk_size="auto") on 7 lanes over 300 instances, against blocks of
@@ -131,25 +151,13 @@ def test_refilled_lanes_give_the_blocked_plans(boom, monkeypatch):
     plans = [jax.device_get(jax.jit(lambda G, w, u, m, s, sh: solve_tensions(
         G, w, u, m, s, sh, chunk_size=chunk))(*args, sh)) for chunk in (64, "auto")]
     a, b = plans
-    np.testing.assert_array_equal(a.feasible, b.feasible)
-    assert np.mean(a.iterations == b.iterations) >= 0.99
-    both = a.feasible & (a.status == TensionStatus.OPTIMAL) & (b.status == TensionStatus.OPTIMAL)
-    # (a plan that freezes short of the tolerance, MAX_ITERATIONS in both, may stop a few
-    # iterations apart: its last steps are rounding-sized)
-    assert np.max(np.abs(a.iterations - b.iterations)[both]) <= 2
-    assert np.mean(both) >= 0.9
-    assert np.max(np.abs(a.log_p[both] - b.log_p[both])) <= 1e-8
-    np.testing.assert_allclose(b.margin, a.margin, atol=1e-9)
+    _assert_same_plans(a, b)
     # Independently: the refilled plans against the reference solver (HiGHS / Clarabel, SLSQP),
     # which may stop short of the optimum but never beats an OPTIMAL plan.
     for i in np.flatnonzero(b.status == TensionStatus.OPTIMAL)[:40]:
         ref = solve_tensions_reference(c["G"][i], c["w"][i], c["upper"][i], c["mu"][i], c["sigma"][i],
                                        c["shoulder"][i] if boom else None)
         assert ref.feasible and b.log_p[i] >= ref.log_p - 1e-8, i
-    same = a.status == b.status
-    assert np.mean(same) >= 0.99
-    short = [TensionStatus.OPTIMAL, TensionStatus.NEAR_OPTIMAL, TensionStatus.MAX_ITERATIONS]
-    assert np.all(np.isin(a.status[~same], short) & np.isin(b.status[~same], short))
 
 
 def test_accelerator_lane_policy(monkeypatch):
@@ -201,14 +209,4 @@ def test_accelerator_program_refills_to_the_plain_plans(boom, monkeypatch):
     fb, mb = jax.device_get(jax.jit(lambda G, w, u, sh: wrench_feasible(G, w, u, sh, compact="refill"))(*args[:3], sh))
     np.testing.assert_array_equal(fa, fb)
     np.testing.assert_allclose(mb, ma, atol=1e-9)
-    np.testing.assert_array_equal(a.feasible, b.feasible)
-    assert np.mean(a.iterations == b.iterations) >= 0.99
-    both = a.feasible & (a.status == TensionStatus.OPTIMAL) & (b.status == TensionStatus.OPTIMAL)
-    assert np.max(np.abs(a.iterations - b.iterations)[both]) <= 2
-    assert np.mean(both) >= 0.9
-    assert np.max(np.abs(a.log_p[both] - b.log_p[both])) <= 1e-8
-    np.testing.assert_allclose(b.margin, a.margin, atol=1e-9)
-    same = a.status == b.status
-    assert np.mean(same) >= 0.99
-    short = [TensionStatus.OPTIMAL, TensionStatus.NEAR_OPTIMAL, TensionStatus.MAX_ITERATIONS]
-    assert np.all(np.isin(a.status[~same], short) & np.isin(b.status[~same], short))
+    _assert_same_plans(a, b)

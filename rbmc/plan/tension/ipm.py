@@ -50,8 +50,9 @@ Y_STEP = 1.0  # largest change of any (mu_i - x_i) / sigma_i in one phase-2 step
 # 64: 5.75e4 -> 8.9e4 cable and 1.7e4 -> 2.9e4 boom solves/s). On a GPU XLA already handles the
 # dots well and the multiply-and-sum ran 0.88-0.98x (one H100, batches 1e5 and 1e6, same call),
 # so accelerators keep `dot`. Nor does the summed form pay in a loop over many lanes on the CPU:
-# the physics rollouts' planner (one instance, vmapped over 1000 trials) ran at 5.4e4 body-steps/s
-# with it against 9.3e4 with `dot` (bench_sim --sizes 1000, 2 idle cores, one run). So it is
+# the physics rollouts' planner (one instance, vmapped over 1000 trials) ran at 4.7e4 body-steps/s
+# with it against 9.5e4 with `dot` (results/bench/sim-cfd6c60.json against sim.json, 2 idle cores,
+# one sitting). So it is
 # traced only inside `narrow_lanes()`, which the solver enters for its loops of at most 64 lanes
 # (refilled lanes, blocks of CPU_CHUNK), and only on the CPU. Chosen when traced.
 

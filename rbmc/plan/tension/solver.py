@@ -23,7 +23,6 @@ for ONE instance; `solve_tensions` vmaps it (on the CPU, on refilled lanes: see 
 from __future__ import annotations
 
 import contextlib
-
 import dataclasses
 
 import jax
@@ -542,8 +541,9 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
             chunk_size "auto"): REFILL_LANES on the CPU (its default anyway), ceil(B /
             ACCEL_LANE_SHARE), at least ACCEL_MIN_LANES, on an accelerator, whose loop then has
             one copy of the iteration (compaction compiles one per stage) and follows the
-            instances' mean iterations plus a tail of one lane width
-            (`experiments/bench_tension_schedule.py` measures the schedules against each other).
+            instances' mean iterations plus a tail of one lane width (modelled in
+            results/bench/tension-schedule-model.json; not yet timed on a GPU, which
+            `experiments/bench_tension_schedule.py` does, so no default uses it there).
 
     Returns:
         `TensionPlan` with batch shape `...` (see its field docs). Infeasible instances are
