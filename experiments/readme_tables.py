@@ -965,6 +965,22 @@ def _schedule(r: Results, morphology: str, schedule: str, batch: int = 262144) -
     return row
 
 
+SCHEDULE_GPU_262K = "results/bench/tension-schedule-h100-262144.json"
+SCHEDULE_GPU_1E6 = "results/bench/tension-schedule-h100-1e6.json"
+PROFILE_GPU = "results/bench/tension-profile-h100.json"
+
+
+def _timed_schedule(r: Results, rel: str, morphology: str, schedule: str) -> dict:
+    (row,) = [x for x in r.get(rel, "rows") if x["morphology"] == morphology and x["schedule"] == schedule]
+    return row
+
+
+def _profile(r: Results, morphology: str) -> tuple:
+    (run,) = [x for x in r.get(PROFILE_GPU, "runs") if x["morphology"] == morphology]
+    return (f"{run['launches_per_run']:,.0f}", f"{run['kernel_ms_per_run']:.1f}",
+            f"{1e3 * run['kernel_ms_per_run'] / run['launches_per_run']:.0f}")
+
+
 QUOTES = [
     Quote("it takes {} s per stance median ({} s max) on the 20-site Fig. 7 inputs against {} s for the cvxpy MILP",
           "results/bench/naive.json",
@@ -1019,6 +1035,15 @@ QUOTES = [
                      f"{_schedule(r, 'boom', 'plain')['mean_iterations']:.1f}",
                      *(str(_schedule(r, m, s)["loop_iterations"]) for s in ("refill/16", "compacted")
                        for m in ("cable", "boom")))),
+    Quote("at batch 262,144, cables {} solves/s in one vmapped loop, {} compacted and {} refilled; booms {}, {} and "
+          "{}; at batch 1e6, cables {} compacted against {} refilled, booms {} against {}", SCHEDULE_GPU_262K,
+          lambda r: (*(sci(_timed_schedule(r, SCHEDULE_GPU_262K, m, s)["solves_per_s"]) for m in ("cable", "boom")
+                       for s in ("plain", "compacted", "refill/16")),
+                     *(sci(_timed_schedule(r, SCHEDULE_GPU_1E6, m, s)["solves_per_s"]) for m in ("cable", "boom")
+                       for s in ("compacted", "refill/16")))),
+    Quote("its device ran {} kernels per cable solve call ({} ms of kernel time, {} us each on average) and {} per "
+          "boom call ({} ms, {} us)", PROFILE_GPU,
+          lambda r: tuple(v for m in ("cable", "boom") for v in _profile(r, m))),
     Quote("In the same run the reference takes {} ms per cable solve and {} ms per boom solve", TENSION_CPU,
           lambda r: (sig(r.get(TENSION_CPU, "reference", "cable", "s_per_solve") * 1e3),
                      sig(r.get(TENSION_CPU, "reference", "boom", "s_per_solve") * 1e3, 3))),

@@ -405,8 +405,9 @@ instances iterate side by side; small enough that their arrays stay in cache (th
 
 ACCEL_LANE_SHARE = 16
 """On an accelerator the refilled loop (`compact="refill"`) has ceil(B / ACCEL_LANE_SHARE) lanes (at
-least ACCEL_MIN_LANES): wide enough that a step is not launch-bound, narrow enough that the tail
-(the last instances loaded, which run while most lanes idle) stays small."""
+least ACCEL_MIN_LANES), so that the tail (the last instances loaded, which run while most lanes
+idle) stays small; each of its iterations is then ~1/16 of the batch wide, and on one H100 such
+iterations are launch-bound (results/bench/tension-schedule-h100-*.json)."""
 ACCEL_MIN_LANES = 1024
 
 
@@ -542,8 +543,11 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
             ACCEL_LANE_SHARE), at least ACCEL_MIN_LANES, on an accelerator, whose loop then has
             one copy of the iteration (compaction compiles one per stage) and follows the
             instances' mean iterations plus a tail of one lane width (modelled in
-            results/bench/tension-schedule-model.json; not yet timed on a GPU, which
-            `experiments/bench_tension_schedule.py` does, so no default uses it there).
+            results/bench/tension-schedule-model.json). Timed on one H100 it loses to compaction
+            (batch 262,144: 9.6e6 vs 1.4e7 cable and 4.9e6 vs 8.3e6 boom solves/s; about even
+            at 1e6; results/bench/tension-schedule-h100-*.json): there the kernels are short
+            and their count per solve sets the pace, and refilled lanes run more, narrower
+            iterations. So no default uses it on an accelerator.
 
     Returns:
         `TensionPlan` with batch shape `...` (see its field docs). Infeasible instances are
