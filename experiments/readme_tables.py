@@ -956,6 +956,11 @@ def _time_limit_row(r: Results, sites: int, limit: float) -> dict:
     return row
 
 
+def _and(items: list[str]) -> str:
+    """'a, b, c and d'."""
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
 SCHEDULE_MODEL = "results/bench/tension-schedule-model.json"
 
 
@@ -1017,6 +1022,15 @@ QUOTES = [
                      sig(r.get(MC_CPU, "runs", "before", "warm", "timings_s", "evaluating")),
                      sig(r.get(MC_CPU, "runs", "warm", "wall_s")), sig(r.get(MC_CPU, "runs", "before", "warm", "wall_s")),
                      sig(r.get(MC_CPU, "runs", "cold", "wall_s")), sig(r.get(MC_CPU, "runs", "before", "cold", "wall_s")))),
+    Quote("its cold run compiled for {} s against {} s (the four tension programs {} s against {} s), and its chunk "
+          "loops are within this machine's run-to-run spread (the previous revision's own cold and warm runs took {} s "
+          "and {} s)", MC_CPU,
+          lambda r: (sig(r.get(MC_CPU, "runs", "cold", "timings_s", "compile")),
+                     sig(r.get(MC_CPU, "runs", "before", "cold", "timings_s", "compile")),
+                     *(_and([f"{p['seconds']:.1f}" for p in r.get(MC_CPU, *path, "programs")
+                             if p["program"].startswith("tensions")]) for path in (("runs", "cold"), ("runs", "before", "cold"))),
+                     sig(r.get(MC_CPU, "runs", "before", "cold", "timings_s", "evaluating")),
+                     sig(r.get(MC_CPU, "runs", "before", "warm", "timings_s", "evaluating")))),
     Quote("the physics rollouts' planner (one instance per trial, vmapped over 1000 trials) ran {} body-steps/s "
           "with the summed form in every loop (`sim-cfd6c60.json`), {} now (`sim.json`) and {} for the revision "
           "before both changes (`sim-c030a72.json`)", SIM_CPU,
