@@ -8,8 +8,9 @@ For each (morphology, dtype): the planner of ``bench_tension`` (same instances, 
 ``jax.profiler.trace(create_perfetto_trace=True)``. The trace's device-side events (CUDA kernels
 and memcpys, on the tracks of the ``/device:...`` processes) are summed by kernel name, and the
 ``--top`` heaviest are written with their share of the device time, their launch count, and the
-HLO of the fusion each one runs (from the compiled module's text, truncated) so that a reader can
-see which part of an iteration a kernel is. The wall time of the traced runs is recorded beside
+HLO of the fusion each one runs where the kernel's name matches an instruction of the compiled
+module's text (truncated; null where it does not: XLA's GPU kernel names often differ from the
+module's instruction names, as in results/bench/tension-profile-h100.json). The wall time of the traced runs is recorded beside
 the summed kernel time, so launch gaps show. On a CPU the trace has no device tracks; the script
 then records the host-side XLA events instead (their names are the thunks' names).
 """

@@ -135,6 +135,15 @@ def _assert_same_plans(a, b):
     return both
 
 
+def _assert_not_beaten_by_reference(c, plan, boom, count=40):
+    """Independently: up to ``count`` OPTIMAL plans against the reference solver (HiGHS / Clarabel,
+    SLSQP), which may stop short of the optimum but never beats an OPTIMAL plan."""
+    for i in np.flatnonzero(plan.status == TensionStatus.OPTIMAL)[:count]:
+        ref = solve_tensions_reference(c["G"][i], c["w"][i], c["upper"][i], c["mu"][i], c["sigma"][i],
+                                       c["shoulder"][i] if boom else None)
+        assert ref.feasible and plan.log_p[i] >= ref.log_p - 1e-8, i
+
+
 @pytest.mark.parametrize("boom", [False, True], ids=["cables", "booms"])
 def test_refilled_lanes_give_the_blocked_plans(boom, monkeypatch):
     # The CPU's refilled loop (chunk_size="auto") on 7 lanes over 300 instances, against blocks of
@@ -152,12 +161,7 @@ def test_refilled_lanes_give_the_blocked_plans(boom, monkeypatch):
         G, w, u, m, s, sh, chunk_size=chunk))(*args, sh)) for chunk in (64, "auto")]
     a, b = plans
     _assert_same_plans(a, b)
-    # Independently: the refilled plans against the reference solver (HiGHS / Clarabel, SLSQP),
-    # which may stop short of the optimum but never beats an OPTIMAL plan.
-    for i in np.flatnonzero(b.status == TensionStatus.OPTIMAL)[:40]:
-        ref = solve_tensions_reference(c["G"][i], c["w"][i], c["upper"][i], c["mu"][i], c["sigma"][i],
-                                       c["shoulder"][i] if boom else None)
-        assert ref.feasible and b.log_p[i] >= ref.log_p - 1e-8, i
+    _assert_not_beaten_by_reference(c, b, boom)
 
 
 def test_accelerator_lane_policy(monkeypatch):
@@ -210,3 +214,4 @@ def test_accelerator_program_refills_to_the_plain_plans(boom, monkeypatch):
     np.testing.assert_array_equal(fa, fb)
     np.testing.assert_allclose(mb, ma, atol=1e-9)
     _assert_same_plans(a, b)
+    _assert_not_beaten_by_reference(c, b, boom, count=20)
