@@ -10,9 +10,7 @@ Schedules (each a fresh ``jax.jit`` of ``solve_tensions`` on ``bench_tension``'s
 - ``compacted``: lane compaction (``compact=True``: unfinished instances re-packed every
   COMPACT_BUDGET iterations onto shrinking stages);
 - ``refill/S``: refilled lanes (``compact="refill"``) with ``solver.ACCEL_LANE_SHARE = S``
-  (ceil(B / S) lanes, at least ACCEL_MIN_LANES; on a CPU the lanes are REFILL_LANES whatever S);
-- any of them with ``+FORM`` appended (``compacted+unrolled``): traced with
-  ``solver.ACCEL_PRODUCTS = FORM`` (``ipm.product_form``; accelerators only, "dot" otherwise).
+  (ceil(B / S) lanes, at least ACCEL_MIN_LANES; on a CPU the lanes are REFILL_LANES whatever S).
 Each row: compile seconds, best-of-``--repeats`` run seconds, solves/s, status counts, and the
 plans' agreement with the first schedule's (status differences and their pairs, max |log_p|
 and |t| differences): every schedule takes each instance through the same iterations, so plans
@@ -37,8 +35,6 @@ from bench_tension import make_instances  # noqa: E402
 def run_schedule(data, schedule: str, boom: bool, repeats: int) -> tuple[dict, dict]:
     from rbmc.plan.tension import solve_tensions, solver
 
-    schedule, _, form = schedule.partition("+")
-    solver.ACCEL_PRODUCTS = form or "dot"
     if schedule == "plain":
         kw = dict(chunk_size=None, compact=False)
     elif schedule == "compacted":
@@ -61,7 +57,7 @@ def run_schedule(data, schedule: str, boom: bool, repeats: int) -> tuple[dict, d
         times.append(time.perf_counter() - t0)
     B = len(data["G"])
     st = np.asarray(plan.status)
-    row = dict(schedule=schedule + (f"+{form}" if form else ""), products=solver.ACCEL_PRODUCTS, batch=B, compile_s=compile_s, run_s=min(times), run_s_all=times,
+    row = dict(schedule=schedule, batch=B, compile_s=compile_s, run_s=min(times), run_s_all=times,
                solves_per_s=B / min(times), status_counts=np.bincount(st, minlength=7).tolist(),
                median_iterations=float(np.median(np.asarray(plan.iterations))),
                max_iterations=int(np.asarray(plan.iterations).max()))

@@ -1,7 +1,7 @@
 """Where the batched tension planner spends its device time: a kernel-by-kernel profile.
 
     python experiments/profile_tension.py [--size 1000000] [--dtypes float32] [--morphologies cable boom]
-        [--forms dot unrolled] [--reps 3] [--top 25] [--out results/bench/tension-profile.json]
+        [--reps 3] [--top 25] [--out results/bench/tension-profile.json]
 
 For each (morphology, dtype): the planner of ``bench_tension`` (same instances, jit of
 ``solve_tensions`` with its defaults) is compiled, warmed up, then run ``--reps`` times under
@@ -61,10 +61,8 @@ def _device_events(trace: dict):
     return host, False
 
 
-def profile_one(inst, morph: str, dtype, size: int, reps: int, top: int, form: str = "dot") -> dict:
-    from rbmc.plan.tension import solve_tensions, solver
-
-    solver.ACCEL_PRODUCTS = form
+def profile_one(inst, morph: str, dtype, size: int, reps: int, top: int) -> dict:
+    from rbmc.plan.tension import solve_tensions
 
     boom = morph == "boom"
     reps_inst = int(np.ceil(size / len(inst["G"])))
@@ -94,7 +92,7 @@ def profile_one(inst, morph: str, dtype, size: int, reps: int, top: int, form: s
     for name, dur in total.most_common(top):
         rows.append(dict(kernel=name, ms_per_run=dur / reps / 1e3, share=dur / max(sum(total.values()), 1e-9),
                          launches_per_run=count[name] / reps, hlo=_fusion_hlo(hlo, name)))
-    return dict(morphology=morph, dtype=np.dtype(dtype).name, products=form, batch=size, reps=reps, device_tracks=on_device,
+    return dict(morphology=morph, dtype=np.dtype(dtype).name, batch=size, reps=reps, device_tracks=on_device,
                 wall_ms_per_run=wall * 1e3, kernel_ms_per_run=busy / 1e3, distinct_kernels=len(total),
                 launches_per_run=sum(count.values()) / reps, solves_per_s_traced=size / wall, top=rows)
 
@@ -106,7 +104,6 @@ def main(argv=None):
     ap.add_argument("--morphologies", nargs="+", default=["cable", "boom"])
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--top", type=int, default=25)
-    ap.add_argument("--forms", nargs="+", default=["dot"], help="product forms to trace (solver.ACCEL_PRODUCTS)")
     ap.add_argument("--out", default="results/bench/tension-profile.json")
     args = ap.parse_args(argv)
     if "float64" in args.dtypes:
@@ -116,9 +113,9 @@ def main(argv=None):
     inst = make_instances(np.random.default_rng(0), 20000)
     runs = []
     for morph in args.morphologies:
-        for dt, form in [(dt, form) for dt in args.dtypes for form in args.forms]:
-            r = profile_one(inst, morph, np.dtype(dt).type, args.size, args.reps, args.top, form)
-            print(f"{morph}/{dt}/{form}: wall {r['wall_ms_per_run']:.1f} ms, kernels {r['kernel_ms_per_run']:.1f} ms, "
+        for dt in args.dtypes:
+            r = profile_one(inst, morph, np.dtype(dt).type, args.size, args.reps, args.top)
+            print(f"{morph}/{dt}: wall {r['wall_ms_per_run']:.1f} ms, kernels {r['kernel_ms_per_run']:.1f} ms, "
                   f"{r['launches_per_run']:.0f} launches, {r['distinct_kernels']} distinct", flush=True)
             for row in r["top"][:12]:
                 print(f"   {row['share']:6.1%} {row['ms_per_run']:8.2f} ms x{row['launches_per_run']:6.0f}  {row['kernel'][:90]}")

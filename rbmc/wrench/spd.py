@@ -18,11 +18,7 @@ def cholesky_solve(M, rhs, floor):
     if k == 0:
         return rhs
     tiny = jnp.finfo(M.dtype).tiny
-    # The largest pivot, written out (exact, and no reduction kernel inside a vmapped loop).
-    dmax = jnp.abs(M[0, 0])
-    for j in range(1, k):
-        dmax = jnp.maximum(dmax, jnp.abs(M[j, j]))
-    pmin = floor * dmax + tiny
+    pmin = floor * jnp.max(jnp.abs(jnp.diagonal(M))) + tiny
     L = [[None] * k for _ in range(k)]
     for j in range(k):
         d = M[j, j] - sum((L[j][q] * L[j][q] for q in range(j)), jnp.zeros((), M.dtype))

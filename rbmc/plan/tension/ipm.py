@@ -56,137 +56,45 @@ Y_STEP = 1.0  # largest change of any (mu_i - x_i) / sigma_i in one phase-2 step
 # traced only inside `narrow_lanes()`, which the solver enters for its loops of at most 64 lanes
 # (refilled lanes, blocks of CPU_CHUNK), and only on the CPU. Chosen when traced.
 
-_FORM = ["dot"]
+_NARROW = [False]
 
 
 @contextlib.contextmanager
-def product_form(form: str):
-    """Trace the products and reductions below in `form` while inside: "dot" (XLA's dot and
-    reductions), "summed" (multiply-and-sum over the small axis) or "unrolled" (every entry of a
-    product and every reduction over an instance's few booms written out as elementwise adds,
-    mins and maxes of its entries, so that under vmap an iteration has no dot or reduction
-    over the small axes left: the elementwise graph XLA can fuse into few kernels)."""
-    if form not in FORMS:
-        raise ValueError(f"product form: expected one of {FORMS}, got {form!r}")
-    before = _FORM[0]
-    _FORM[0] = form
+def narrow_lanes():
+    """Trace the products below as multiply-and-sum (on the CPU) while inside."""
+    before = _NARROW[0]
+    _NARROW[0] = True
     try:
         yield
     finally:
-        _FORM[0] = before
+        _NARROW[0] = before
 
 
-FORMS = ("dot", "summed", "unrolled")
-
-
-def narrow_lanes():
-    """Trace the products below as multiply-and-sum on the CPU while inside (no change elsewhere)."""
-    return product_form("summed") if jax.default_backend() == "cpu" else contextlib.nullcontext()
-
-
-def _form() -> str:
-    return _FORM[0]
-
-
-def _entries(a):
-    """The entries of a per-instance vector (a scalar counts as one entry)."""
-    return [a] if a.ndim == 0 else [a[i] for i in range(a.shape[0])]
-
-
-def _unrolled_sum(terms):
-    out = terms[0]
-    for t in terms[1:]:
-        out = out + t
-    return out
+def _summed() -> bool:
+    return _NARROW[0] and jax.default_backend() == "cpu"
 
 
 def mv(M, z):
     """M z for M (p, q), z (q,)."""
-    f = _form()
-    if f == "unrolled":
-        p, q = M.shape
-        if q == 0:
-            return jnp.zeros((p,), M.dtype)
-        return jnp.stack([_unrolled_sum([M[i, j] * z[j] for j in range(q)]) for i in range(p)])
-    return jnp.sum(M * z[None, :], axis=1) if f == "summed" else M @ z
+    return jnp.sum(M * z[None, :], axis=1) if _summed() else M @ z
 
 
 def tmv(M, y):
     """M^T y for M (p, q), y (p,)."""
-    f = _form()
-    if f == "unrolled":
-        p, q = M.shape
-        if q == 0:
-            return jnp.zeros((0,), M.dtype)
-        return jnp.stack([_unrolled_sum([M[i, j] * y[i] for i in range(p)]) for j in range(q)])
-    return jnp.sum(M * y[:, None], axis=0) if f == "summed" else M.T @ y
+    return jnp.sum(M * y[:, None], axis=0) if _summed() else M.T @ y
 
 
 def vdot(a, b):
     """a . b for vectors a, b (k,)."""
-    f = _form()
-    if f == "unrolled":
-        return _unrolled_sum([a[i] * b[i] for i in range(a.shape[0])]) if a.shape[0] else jnp.zeros((), a.dtype)
-    return jnp.sum(a * b) if f == "summed" else jnp.dot(a, b)
+    return jnp.sum(a * b) if _summed() else jnp.dot(a, b)
 
 
 def gram(M, w=None):
     """M^T diag(w) M for M (p, q), w (p,) (None: M^T M): (q, q)."""
-    f = _form()
-    if f == "unrolled":
-        p, q = M.shape
-        if q == 0:
-            return jnp.zeros((0, 0), M.dtype)
-        Mw = [[M[i, j] if w is None else w[i] * M[i, j] for j in range(q)] for i in range(p)]
-        G = [[None] * q for _ in range(q)]
-        for a in range(q):
-            for b in range(a, q):
-                G[a][b] = G[b][a] = _unrolled_sum([Mw[i][a] * M[i, b] for i in range(p)])
-        return jnp.stack([jnp.stack(row) for row in G])
-    if f == "summed":
+    if _summed():
         Mw = M if w is None else w[:, None] * M
         return jnp.sum(M[:, :, None] * Mw[:, None, :], axis=0)
     return M.T @ M if w is None else (M.T * w[None, :]) @ M
-
-
-def vsum(a):
-    """sum of a vector a (k,): ()."""
-    if _form() == "unrolled":
-        return _unrolled_sum(_entries(a)) if a.size else jnp.zeros((), a.dtype)
-    return jnp.sum(a)
-
-
-def vmax(a, initial=None):
-    """max of a vector a (k,), `initial` if empty or larger: ()."""
-    if _form() == "unrolled":
-        terms = _entries(a) + ([] if initial is None else [jnp.asarray(initial, a.dtype)])
-        out = terms[0]
-        for t in terms[1:]:
-            out = jnp.maximum(out, t)
-        return out
-    return jnp.max(a, initial=initial)
-
-
-def vmin(a, initial=None):
-    """min of a vector a (k,), `initial` if empty or smaller: ()."""
-    if _form() == "unrolled":
-        terms = _entries(a) + ([] if initial is None else [jnp.asarray(initial, a.dtype)])
-        out = terms[0]
-        for t in terms[1:]:
-            out = jnp.minimum(out, t)
-        return out
-    return jnp.min(a, initial=initial)
-
-
-def vall(a):
-    """all of a bool vector a (k,): ()."""
-    if _form() == "unrolled":
-        terms = _entries(a)
-        out = terms[0] if terms else jnp.ones((), bool)
-        for t in terms[1:]:
-            out = out & t
-        return out
-    return jnp.all(a)
 
 
 class Tol(NamedTuple):
@@ -378,7 +286,7 @@ def _grad_f(d: Problem, T, *, phase1: bool):
 def _dual_residual(d: Problem, st: State, T, *, phase1: bool, boom: bool):
     r = tmv(d.N, T["gx"] - d.act * (st.ll - st.lu))
     if phase1:
-        rm = -1.0 + vsum(d.act * (st.ll + st.lu)) + st.lc
+        rm = -1.0 + jnp.sum(d.act * (st.ll + st.lu)) + st.lc
         r = jnp.concatenate([r, rm[None]])
     if boom:
         r = r - st.lb * T["gh"]
@@ -386,7 +294,7 @@ def _dual_residual(d: Problem, st: State, T, *, phase1: bool, boom: bool):
 
 
 def _comp(d: Problem, st: State, T, *, phase1: bool, boom: bool):
-    c = vsum(d.act * (T["sl"] * st.ll + T["su"] * st.lu))
+    c = jnp.sum(d.act * (T["sl"] * st.ll + T["su"] * st.lu))
     if phase1:
         c = c + T["sc"] * st.lc
     if boom:
@@ -395,7 +303,7 @@ def _comp(d: Problem, st: State, T, *, phase1: bool, boom: bool):
 
 
 def barrier_count(d: Problem, *, phase1: bool, boom: bool):
-    nu = 2.0 * vsum(d.act) + (1.0 if phase1 else 0.0) + (1.0 if boom else 0.0)
+    nu = 2.0 * jnp.sum(d.act) + (1.0 if phase1 else 0.0) + (1.0 if boom else 0.0)
     return jnp.maximum(nu, 1.0)
 
 
@@ -403,13 +311,13 @@ def _measures(d: Problem, st: State, T, *, phase1: bool, boom: bool, tol: Tol):
     """(complementarity sum, scaled KKT measure: <= 1 means converged)."""
     gap_tol = tol.gap1 if phase1 else tol.gap2
     gf = _grad_f(d, T, phase1=phase1)
-    rd = vmax(jnp.abs(_dual_residual(d, st, T, phase1=phase1, boom=boom)), initial=0.0)
+    rd = jnp.max(jnp.abs(_dual_residual(d, st, T, phase1=phase1, boom=boom)), initial=0.0)
     # Relative to the largest term of the sum (rounding of N^T (g - l_l + l_u) with large
     # multipliers, e.g. nearly parallel active bounds of a sliver, is that large).
-    scale = jnp.maximum(vmax(jnp.abs(gf), initial=0.0),
-                        jnp.maximum(vmax(st.ll), vmax(st.lu)))
+    scale = jnp.maximum(jnp.max(jnp.abs(gf), initial=0.0),
+                        jnp.maximum(jnp.max(st.ll), jnp.max(st.lu)))
     if boom:
-        scale = jnp.maximum(scale, st.lb * vmax(jnp.abs(T["gh"]), initial=0.0))
+        scale = jnp.maximum(scale, st.lb * jnp.max(jnp.abs(T["gh"]), initial=0.0))
     rd = rd / (1.0 + scale)
     comp = _comp(d, st, T, phase1=phase1, boom=boom)
     kkt = jnp.maximum(rd / tol.res, comp / gap_tol)
@@ -467,7 +375,7 @@ def step(d: Problem, st: State, *, phase1: bool, boom: bool, tol: Tol) -> State:
         if phase1:
             wc = st.lc / sc
             hzm = tmv(d.N, wu - wl)
-            hmm = vsum(wl + wu) + wc
+            hmm = jnp.sum(wl + wu) + wc
             H = jnp.block([[H, hzm[:, None]], [hzm[None, :], hmm[None, None]]])
         if boom:
             h = T["h"]
@@ -480,7 +388,7 @@ def step(d: Problem, st: State, *, phase1: bool, boom: bool, tol: Tol) -> State:
             r = tmv(d.N, pl - pu)
             if phase1:
                 pc = (sigma_mu - cc) / sc
-                r = jnp.concatenate([r, (-vsum(pl + pu) - pc)[None]])
+                r = jnp.concatenate([r, (-jnp.sum(pl + pu) - pc)[None]])
             else:
                 pc = jnp.zeros((), dtype)
             pb = (sigma_mu - cb) / T["h"] if boom else jnp.zeros((), dtype)
@@ -510,7 +418,7 @@ def step(d: Problem, st: State, *, phase1: bool, boom: bool, tol: Tol) -> State:
 
         def ratio(s, ds, mask):
             ok = (ds < 0) & mask
-            return vmin(jnp.where(ok, -s / jnp.where(ok, ds, -1.0), jnp.inf), initial=jnp.inf)
+            return jnp.min(jnp.where(ok, -s / jnp.where(ok, ds, -1.0), jnp.inf), initial=jnp.inf)
 
         def max_step(D):
             ap = jnp.minimum(ratio(sl, D["dsl"], attached), ratio(su, D["dsu"], attached))
@@ -531,7 +439,7 @@ def step(d: Problem, st: State, *, phase1: bool, boom: bool, tol: Tol) -> State:
         dv_aff = cholesky_solve(H, r_aff[:, None], tol.floor)[:, 0]
         Da = directions(dv_aff, pl, pu, pc, pb)
         al = jnp.minimum(1.0, max_step(Da))
-        comp_aff = vsum(d.act * ((sl + al * Da["dsl"]) * (st.ll + al * Da["dll"])
+        comp_aff = jnp.sum(d.act * ((sl + al * Da["dsl"]) * (st.ll + al * Da["dll"])
                                     + (su + al * Da["dsu"]) * (st.lu + al * Da["dlu"])))
         if phase1:
             comp_aff = comp_aff + (sc + al * Da["dsc"]) * (st.lc + al * Da["dlc"])
@@ -551,18 +459,18 @@ def step(d: Problem, st: State, *, phase1: bool, boom: bool, tol: Tol) -> State:
             # far from the central path, and it jammed more instances than it saved.)
             dz, _ = _split(dv, K, phase1)
             dx = mv(d.N, dz)
-            dy = vmax(jnp.abs(d.act * dx / d.sig))
+            dy = jnp.max(jnp.abs(d.act * dx / d.sig))
             al = jnp.minimum(al, Y_STEP / jnp.maximum(dy, jnp.finfo(dtype).tiny))
         v_new = st.v + al * dv
         # Rounding can put a slack on the boundary when a step is ~eps from it: such an
         # instance is frozen at its last (strictly interior) iterate.
         Tn = terms(d, v_new, phase1=phase1, boom=boom)
-        interior = vall(Tn["sl"] > 0) & vall(Tn["su"] > 0)
+        interior = jnp.all(Tn["sl"] > 0) & jnp.all(Tn["su"] > 0)
         if phase1:
             interior = interior & (Tn["sc"] > 0)
         if boom:
             interior = interior & (Tn["h"] > 0)
-        finite = jnp.isfinite(al) & vall(jnp.isfinite(dv)) & interior
+        finite = jnp.isfinite(al) & jnp.all(jnp.isfinite(dv)) & interior
         move = ~conv & finite
         upd = lambda x, dx: jnp.where(move, x + al * dx, x)  # noqa: E731 (0 * NaN is NaN)
         return State(

@@ -488,17 +488,6 @@ def _solve_whole_batch(G, w, upper, mu, sigma, shoulder, *, boom: bool, max_iter
     return jax.vmap(lambda c, d1, s1, s2: _stage3(c, d1, s1, s2, boom=boom))(ctx, d2, st1, st2)
 
 
-ACCEL_PRODUCTS = "dot"
-"""Product form (`ipm.product_form`) the planner is traced in on an accelerator."""
-
-
-def _accel_products():
-    """`ipm.product_form(ACCEL_PRODUCTS)` on an accelerator; the CPU keeps its own forms."""
-    if jax.default_backend() == "cpu":
-        return contextlib.nullcontext()
-    return ipm.product_form(ACCEL_PRODUCTS)
-
-
 def _use_compaction(compact, chunk_size, B: int) -> bool:
     if compact == "auto":
         return jax.default_backend() != "cpu" and chunk_size in ("auto", None) and B >= COMPACT_MIN_BATCH
@@ -570,13 +559,8 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
     naming the argument; traced input is not value-checked.
     """
     G, w, upper, mu, sigma, sh, boom, batch = _prepare(G, w, upper, mu, sigma, shoulder, True)
-    with _accel_products():
-        return _solve_prepared(G, w, upper, mu, sigma, sh, boom, batch, (max_iter_phase1, max_iter_phase2),
-                               chunk_size, compact)
 
-
-def _solve_prepared(G, w, upper, mu, sigma, sh, boom, batch, max_iter, chunk_size, compact) -> TensionPlan:
-    """`solve_tensions` after its checks: (B, ...) inputs, the plan reshaped to `batch`."""
+    max_iter = (max_iter_phase1, max_iter_phase2)
     if _use_compaction(compact, chunk_size, G.shape[0]):
         plan = _solve_whole_batch(G, w, upper, mu, sigma, sh, boom=boom, max_iter=max_iter, loop=_compacted_loop)
         return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), plan)
@@ -607,12 +591,6 @@ def wrench_feasible(G, w, upper, shoulder=None, *, max_iter: int = 40, chunk_siz
     interior). chunk_size and compact: as in `solve_tensions`.
     """
     G, w, upper, _, _, sh, boom, batch = _prepare(G, w, upper, None, None, shoulder, False)
-    with _accel_products():
-        return _feasible_prepared(G, w, upper, sh, boom, batch, max_iter, chunk_size, compact)
-
-
-def _feasible_prepared(G, w, upper, sh, boom, batch, max_iter, chunk_size, compact):
-    """`wrench_feasible` after its checks: (feasible, margin) reshaped to `batch`."""
     n = G.shape[-1]
     ones = jnp.ones((n,), G.dtype)
 
