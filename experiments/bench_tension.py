@@ -2,8 +2,11 @@
 
     python experiments/bench_tension.py [--sizes 1000 10000 100000] [--dtypes float32 float64]
         [--ref-count 200] [--chunk 100000] [--compact auto|on|off] [--compact-stages K] [--threads T]
-        [--before TREE]
+        [--before TREE] [--repeats R]
         [--out results/bench/tension.json]
+
+--repeats R: R timed passes over each batch after the warm-up; the fastest is reported
+(run_s; every pass in run_s_all).
 
 --threads T: T host threads run the compiled planner side by side, each on its own chunks of
 batch / T (default: as the evaluator does, the usable cores on a CPU, one on an accelerator).
@@ -68,7 +71,7 @@ def loop_kernels(hlo_text: str) -> list[int]:
     return sorted(sum(1 for ln in comps.get(b, []) if kinds.search(ln)) for b in bodies)
 
 
-def bench_jax(inst, dtype, size, chunk, boom, compact="auto", keep=None, threads=1):
+def bench_jax(inst, dtype, size, chunk, boom, compact="auto", keep=None, threads=1, repeats=1):
     """One (morphology, dtype, batch) row; `keep` (dict) receives the first 4096 plans' status and
     log_p for the --before comparison. compact: "auto" / "on" / "off" (trees without the option:
     only "auto"). threads: host threads, each running the compiled planner on its own chunks
@@ -91,21 +94,24 @@ def bench_jax(inst, dtype, size, chunk, boom, compact="auto", keep=None, threads
     chunks = [[jax.device_put(data[k][i:i + c]) for k in ("G", "w", "upper", "mu", "sigma",
                                                           "shoulder")]
               for i in range(0, size - c + 1, c)]
-    t0 = time.perf_counter()
-    if threads > 1:
-        with ThreadPoolExecutor(threads) as pool:
-            outs = list(pool.map(lambda a: jax.block_until_ready(compiled(*a)), chunks))
-    else:
-        outs = [compiled(*a) for a in chunks]
-    jax.block_until_ready(outs)
-    t_run = time.perf_counter() - t0
+    runs = []
+    for _ in range(repeats):  # the fastest of `repeats` timed passes over the chunks
+        t0 = time.perf_counter()
+        if threads > 1:
+            with ThreadPoolExecutor(threads) as pool:
+                outs = list(pool.map(lambda a: jax.block_until_ready(compiled(*a)), chunks))
+        else:
+            outs = [compiled(*a) for a in chunks]
+        jax.block_until_ready(outs)
+        runs.append(time.perf_counter() - t0)
+    t_run = min(runs)
     solved = c * len(chunks)
     st = np.concatenate([np.asarray(o.status) for o in outs])
     if keep is not None:
         keep["status"] = st[:4096].tolist()
         keep["log_p"] = np.concatenate([np.asarray(o.log_p) for o in outs])[:4096].astype(float).tolist()
     return dict(batch=size, chunk=c, threads=threads, compile_s=t_compile, loop_kernels=kernels,
-                run_s=t_run, solves_per_s=solved / t_run,
+                run_s=t_run, run_s_all=runs, solves_per_s=solved / t_run,
                 optimal_share=float(np.mean(st == 0)),
                 status_counts=np.bincount(st, minlength=7).tolist(),
                 max_iterations_share=float(np.mean(st == 3)),
@@ -157,7 +163,7 @@ def _run_before(args, tree: str) -> dict:
         out = os.path.join(tmp, "before.json")
         cmd = [sys.executable, os.path.abspath(__file__), "--sizes", *map(str, args.sizes), "--dtypes",
                *args.dtypes, "--morphologies", *args.morphologies, "--chunk", str(args.chunk),
-               "--ref-count", "0", "--out", out, "--keep-plans"]
+               "--ref-count", "0", "--repeats", str(args.repeats), "--out", out, "--keep-plans"]
         env = dict(os.environ, PYTHONPATH=os.path.abspath(tree))
         p = subprocess.run(cmd, env=env, capture_output=True, text=True)
         print(p.stdout, end="", flush=True)
@@ -202,6 +208,8 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=0,
                     help="host threads running chunks side by side (0: as the evaluator, "
                          "rbmc.mc.devices.host_threads: the usable cores on a CPU, 1 on an accelerator)")
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="timed passes over the batch; the fastest is reported (all in run_s_all)")
     ap.add_argument("--keep-plans", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     load_start = os.getloadavg()
@@ -231,7 +239,8 @@ def main(argv=None):
             rows = []
             for size in args.sizes:
                 keep = {} if (args.keep_plans or args.before) else None
-                r = bench_jax(inst, np.dtype(dt), size, args.chunk, boom, args.compact, keep, args.threads)
+                r = bench_jax(inst, np.dtype(dt), size, args.chunk, boom, args.compact, keep, args.threads,
+                              args.repeats)
                 if keep is not None:
                     r["plans"] = keep
                 rows.append(r)

@@ -10,7 +10,10 @@ Schedules (each a fresh ``jax.jit`` of ``solve_tensions`` on ``bench_tension``'s
 - ``compacted``: lane compaction (``compact=True``: unfinished instances re-packed every
   COMPACT_BUDGET iterations onto shrinking stages);
 - ``refill/S``: refilled lanes (``compact="refill"``) with ``solver.ACCEL_LANE_SHARE = S``
-  (ceil(B / S) lanes, at least ACCEL_MIN_LANES; on a CPU the lanes are REFILL_LANES whatever S).
+  (ceil(B / S) lanes, at least ACCEL_MIN_LANES; on a CPU the lanes are REFILL_LANES whatever S);
+- ``compacted@B,S,N,L``: compaction with COMPACT_BUDGET B, COMPACT_SHRINK S, COMPACT_STAGES N and
+  COMPACT_MIN_LANES L (a prefix of them may be given; the others keep their current values: set
+  by the previous schedule that named them, so list the defaults again to restore them).
 Each row: compile seconds, best-of-``--repeats`` run seconds, solves/s, status counts, and the
 plans' agreement with the first schedule's (status differences and their pairs, max |log_p|
 and |t| differences): every schedule takes each instance through the same iterations, so plans
@@ -35,6 +38,11 @@ from bench_tension import make_instances  # noqa: E402
 def run_schedule(data, schedule: str, boom: bool, repeats: int) -> tuple[dict, dict]:
     from rbmc.plan.tension import solve_tensions, solver
 
+    schedule, _, knobs = schedule.partition("@")
+    if knobs:  # compaction constants for this schedule: budget,shrink,stages,min_lanes
+        values = [int(v) for v in knobs.split(",")]
+        for name, v in zip(("COMPACT_BUDGET", "COMPACT_SHRINK", "COMPACT_STAGES", "COMPACT_MIN_LANES"), values):
+            setattr(solver, name, v)
     if schedule == "plain":
         kw = dict(chunk_size=None, compact=False)
     elif schedule == "compacted":
@@ -57,7 +65,9 @@ def run_schedule(data, schedule: str, boom: bool, repeats: int) -> tuple[dict, d
         times.append(time.perf_counter() - t0)
     B = len(data["G"])
     st = np.asarray(plan.status)
-    row = dict(schedule=schedule, batch=B, compile_s=compile_s, run_s=min(times), run_s_all=times,
+    row = dict(schedule=schedule + (f"@{knobs}" if knobs else ""),
+               compaction={k: getattr(solver, k) for k in ("COMPACT_BUDGET", "COMPACT_SHRINK", "COMPACT_STAGES",
+                                                             "COMPACT_MIN_LANES")}, batch=B, compile_s=compile_s, run_s=min(times), run_s_all=times,
                solves_per_s=B / min(times), status_counts=np.bincount(st, minlength=7).tolist(),
                median_iterations=float(np.median(np.asarray(plan.iterations))),
                max_iterations=int(np.asarray(plan.iterations).max()))
