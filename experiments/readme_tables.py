@@ -202,6 +202,9 @@ TENSION_CPU = "results/bench/tension.json"
 TENSION_GPU = "results/bench/tension-h100.json"  # lane compaction on; "before": the TF32-product tree, same run
 TENSION_GPU_PLAIN = "results/bench/tension-h100-uncompacted.json"  # compaction off (d39cdc8, one H100 call)
 TENSION_GPU_COMPACTED = "results/bench/tension-h100-compacted-d39cdc8.json"  # compaction on, the next call
+#: float32, the fastest of 3 timed passes per program (bench_tension --repeats 3; a52caf0, one H100 call)
+TENSION_GPU_REPEATS = "results/bench/tension-h100-repeats.json"
+TENSION_GPU_BUDGET = "results/bench/tension-h100-compaction-budget.json"  # compaction variants, booms, same call
 
 
 def _tension_rows(r: Results, rel: str, key: str, part: str = "jax") -> dict[int, float]:
@@ -214,9 +217,10 @@ def tension_table(r: Results) -> str:
     """Solves/s per (morphology, dtype) and batch: the CPU file's sizes, then the H100's (compacted,
     the default there; and uncompacted, as before issue 21's compaction); '-' where not measured."""
     cpu_sizes = [row["batch"] for row in r.get(TENSION_CPU, "jax", "cable/float32")]
-    gpu_sizes = sorted({row["batch"] for rel in (TENSION_GPU, TENSION_GPU_PLAIN)
+    gpu_sizes = sorted({row["batch"] for rel in (TENSION_GPU, TENSION_GPU_PLAIN, TENSION_GPU_REPEATS)
                         for row in r.get(rel, "jax", "cable/float32")})
     mc, mg, mp = r.mark(TENSION_CPU), r.mark(TENSION_GPU), r.mark(TENSION_GPU_PLAIN)
+    mr = r.mark(TENSION_GPU_REPEATS)
     e = lambda s: sci(s).replace("1.0e", "1e")  # noqa: E731
     head = [f"CPU {e(cpu_sizes[0])}{mc}"] + [e(s) for s in cpu_sizes[1:]]
     head += [f"H100 {e(gpu_sizes[0])}"] + [e(s) for s in gpu_sizes[1:]]
@@ -237,6 +241,9 @@ def tension_table(r: Results) -> str:
                 cells = ["-" for _ in cpu_sizes] + [cell(g, s) for s in gpu_sizes]
                 lines.append(f"| {morph}s {dt}, H100 previous revision (TF32 products) | " + " | ".join(cells) + " |")
             if dt == "float32":
+                g = _tension_rows(r, TENSION_GPU_REPEATS, key)  # another call: warm-up excluded
+                cells = ["-" for _ in cpu_sizes] + [cell(g, s) for s in gpu_sizes]
+                lines.append(f"| {morph}s {dt}, H100 fastest of 3 passes{mr} | " + " | ".join(cells) + " |")
                 g = _tension_rows(r, TENSION_GPU_PLAIN, key)
                 cells = ["-" for _ in cpu_sizes] + [cell(g, s) for s in gpu_sizes]
                 lines.append(f"| {morph}s {dt}, H100 uncompacted{mp} | " + " | ".join(cells) + " |")
@@ -245,7 +252,7 @@ def tension_table(r: Results) -> str:
 
 def tension_cpu_targets(r: Results) -> tuple:
     """The CPU rows against the 1e5/s target (batches of 1e4 and more), the gain over the previous
-    revision (same run), the plans' agreement, and the H100's float32 shortfall at its largest batch."""
+    revision (same run) and the plans' agreement."""
     rows = r.get(TENSION_CPU, "jax")
     label = {"cable/float32": "float32 cables", "cable/float64": "float64 cables",
              "boom/float32": "float32 booms", "boom/float64": "float64 booms"}
@@ -262,11 +269,27 @@ def tension_cpu_targets(r: Results) -> tuple:
     agree = list(r.get(TENSION_CPU, "agreement").values())
     phase2 = {"0", "3", "6"}  # OPTIMAL, MAX_ITERATIONS, NEAR_OPTIMAL: the labels rounding may move between
     assert all(set(p.split("->")) <= phase2 for a in agree for p in a["pairs"]), "README says phase-2 labels only"
-    gpu = [1e7 / x["solves_per_s"] for m in ("cable", "boom") for x in r.get(TENSION_GPU, "jax", f"{m}/float32")
-           if x["batch"] == max(y["batch"] for y in r.get(TENSION_GPU, "jax", f"{m}/float32"))]
     return (", ".join(parts), span(gain),
             sum(a["status_differs"] for a in agree), sum(a["n"] for a in agree),
-            small(max(a["max_abs_log_p_diff"] for a in agree)), span(gpu))
+            small(max(a["max_abs_log_p_diff"] for a in agree)))
+
+
+def tension_gpu_targets(r: Results) -> tuple:
+    """The H100's float32 rows, fastest of 3 passes, against > 1e7/s: per morphology the rate at
+    each batch, the target met or the shortfall; the MAX_ITERATIONS shares; the three passes of
+    booms at 1e6 (s)."""
+    parts = []
+    for m in ("cable", "boom"):
+        rows = r.get(TENSION_GPU_REPEATS, "jax", f"{m}/float32")
+        rates = " and ".join(f"{sci(x['solves_per_s'])} at {x['batch']:,}".replace("1,000,000", "1e6") for x in rows)
+        at = lambda x: f"{x['batch']:,}".replace("1,000,000", "1e6")  # noqa: E731
+        met = [at(x) for x in rows if x["solves_per_s"] > 1e7]
+        short = [f"{1e7 / x['solves_per_s']:.2f}x short at {at(x)}" for x in rows if x["solves_per_s"] <= 1e7]
+        parts.append(f"{m}s {rates} solves/s ("
+                     + "; ".join(([f"> 1e7/s met at {' and '.join(met)}"] if met else []) + short) + ")")
+    (boom,) = [x for x in r.get(TENSION_GPU_REPEATS, "jax", "boom/float32") if x["batch"] == 1000000]
+    return ("; ".join(parts), tension_max_iterations(r, TENSION_GPU_REPEATS, "cable"),
+            tension_max_iterations(r, TENSION_GPU_REPEATS, "boom"), _and([f"{t:.3f}" for t in boom["run_s_all"]]))
 
 
 def tension_max_iterations(r: Results, rel: str, morph: str, part: str = "jax") -> str:
@@ -411,10 +434,11 @@ def performance_table(r: Results) -> str:
          f"{sig(a('pick_and_place/20/fast')['median_s'])} s median{ms}", "-"),
     ]
     cpu = [row["solves_per_s"] for rows_ in r.get(TENSION_CPU, "jax").values() for row in rows_]
-    gpu32 = {m: max(row["solves_per_s"] for row in r.get(TENSION_GPU, "jax", f"{m}/float32")) for m in ("cable", "boom")}
+    gpu32 = {m: _tension_rows(r, TENSION_GPU_REPEATS, f"{m}/float32")[1000000] for m in ("cable", "boom")}
     rows.append(("tension plan, solves/s", "1.4 ms ECOS (714/s)", "> 1e5 CPU, > 1e7 GPU",
                  f"{span(cpu, sci)}{r.mark(TENSION_CPU)}",
-                 f"{sci(gpu32['boom'])} booms, {sci(gpu32['cable'])} cables (float32){r.mark(TENSION_GPU)}"))
+                 f"{sci(gpu32['boom'])} booms, {sci(gpu32['cable'])} cables (float32, batch 1e6, fastest of 3 "
+                 f"passes){r.mark(TENSION_GPU_REPEATS)}"))
     wc = max(r.get(WRENCH_CPU, "rows"), key=lambda x: x["checks_per_s"])
     rows.append(("geometric check (cable zonotope per trial)", "one LP per trial", "> 5e7/s GPU at batch 1e6, exact",
                  f"{sci(wc['checks_per_s'])}/s ({wc['dtype']}, loaded){r.mark(WRENCH_CPU)}",
@@ -447,7 +471,8 @@ def performance_table(r: Results) -> str:
     if "cold" in g:
         n = g["cold"]["n_trials"]
         gpu = (f"cold {_mc_run(g['cold'])}; warm {_mc_run(g['warm'])}; kernels "
-               f"{sci(g['cold']['trials_per_s_kernels'])} trials/s"
+               f"{sci(g['cold']['trials_per_s_kernels'])} trials/s, "
+               f"{sci(n / _trial_seconds(g['cold']['timings_s']))} with the float64 re-check"
                + (f"; earlier revision, cold: {_mc_run(g['before_cold'])}" if "before_cold" in g else "")
                + (f"; the previous revision in the same run (facets, uncompacted tensions): cold "
                   f"{_mc_run(g['before']['cold'])}, warm {_mc_run(g['before']['warm'])}, kernels "
@@ -975,6 +1000,14 @@ SCHEDULE_GPU_1E6 = "results/bench/tension-schedule-h100-1e6.json"
 PROFILE_GPU = "results/bench/tension-profile-h100.json"
 
 
+def _budget_pairs(r: Results) -> list[tuple[dict, dict]]:
+    """(batch 262,144 row, batch 1e6 row) per compaction variant of TENSION_GPU_BUDGET, in run order."""
+    rows = r.get(TENSION_GPU_BUDGET, "rows")
+    names = list(dict.fromkeys(x["schedule"] for x in rows))
+    pick = lambda n, b: next(x for x in rows if x["schedule"] == n and x["batch"] == b)  # noqa: E731
+    return [(pick(n, 262144), pick(n, 1000000)) for n in names]
+
+
 def _timed_schedule(r: Results, rel: str, morphology: str, schedule: str) -> dict:
     (row,) = [x for x in r.get(rel, "rows") if x["morphology"] == morphology and x["schedule"] == schedule]
     return row
@@ -1011,7 +1044,7 @@ QUOTES = [
                            for row in r.get(TENSION_GPU_PLAIN, "jax", k)]),
                      span([row["compile_s"] for k in ("cable/float32", "boom/float32")
                            for row in r.get(TENSION_GPU_COMPACTED, "jax", k)]))),
-    Quote("this session's H100 call ran both trees at {} -> {} solves/s for cables and {} -> {} for booms at batch "
+    Quote("That earlier call ran both trees at {} -> {} solves/s for cables and {} -> {} for booms at batch "
           "1e6 (previous revision -> true float32 products)", TENSION_GPU,
           lambda r: tuple(sci(_tension_rows(r, TENSION_GPU, f"{m}/float32", part)[1000000])
                           for m in ("cable", "boom") for part in ("before", "jax"))),
@@ -1067,8 +1100,23 @@ QUOTES = [
           lambda r: f"{r.get(TENSION_CPU, 'headline', 'speedup_vs_paper_baseline'):.0f}"),
     Quote("on 2 cores, batches of 1e4 and more, against > 1e5/s: {}; against the previous revision "
           "(blocks of 64, dot products) in the same run, {}x, with the same plans to rounding ({} of {} compared "
-          "statuses differ, each between OPTIMAL, NEAR_OPTIMAL and MAX_ITERATIONS; |log_p difference| at most {}). "
-          "On an H100, > 1e7/s is {}x short for float32", TENSION_CPU, tension_cpu_targets),
+          "statuses differ, each between OPTIMAL, NEAR_OPTIMAL and MAX_ITERATIONS; |log_p difference| at most {})",
+          TENSION_CPU, tension_cpu_targets),
+    Quote("On an H100, float32, each program timed as the fastest of 3 passes after its compile "
+          "(`bench_tension.py --repeats 3`, `tension-h100-repeats.json`): {}; `MAX_ITERATIONS` ends {} of cable "
+          "and {} of boom plans. The first timed pass of a program is the slow one (booms at 1e6: {} s)",
+          TENSION_GPU_REPEATS, tension_gpu_targets),
+    Quote("compaction's budget, shrink factor and stages varied for booms (`bench_tension_schedule.py` "
+          "`compacted@BUDGET,SHRINK,STAGES,MIN_LANES`, `tension-h100-compaction-budget.json`, the same call, "
+          "fastest of 3 passes), at batch 262,144 and 1e6: {}", TENSION_GPU_BUDGET,
+          lambda r: "; ".join(
+              f"{'the default ' if row0['schedule'] == 'compacted' else ''}"
+              f"{'@' + ','.join(str(row0['compaction'][k]) for k in ('COMPACT_BUDGET', 'COMPACT_SHRINK', 'COMPACT_STAGES', 'COMPACT_MIN_LANES'))} "
+              f"{sci(row0['solves_per_s'])} and {sci(row1['solves_per_s'])} solves/s "
+              f"(compile {span([row0['compile_s'], row1['compile_s']])} s"
+              + (f", {row0['agreement']['status_differs']} statuses differ from the default at 262,144)"
+                 if row0.get("agreement") else ")")
+              for row0, row1 in _budget_pairs(r))),
     Quote("and {}x on the H100 (against the same re-solve on the GPU host's CPU)", TENSION_GPU,
           lambda r: f"{r.get(TENSION_GPU, 'headline', 'speedup_vs_paper_baseline'):,.0f}"),
     Quote("check compiles ~10 s longer per program) runs {}/s in float32 and {}/s in float64 at batch 1e6 against "
@@ -1084,12 +1132,15 @@ QUOTES = [
                      "met" if (_wrench_rows(r, "exact", "float32")[-1]["checks_per_s"] > 5e7
                                and _wrench_rows(r, "exact", "float32")[-1]["decisions_differ_from_float64_facets"] == 0)
                      else "not met")),
-    Quote("The GPU Monte-Carlo kernels run {} trials/s, short of the 5e6/s target: of their seconds, the float64 "
-          "re-check of near-boundary trials takes {} s and the tension planner {} s. Compile dominates short GPU runs: "
+    Quote("The GPU Monte-Carlo kernels run {} trials/s ({} s of chunk loops, {} s of them in the tension "
+          "planner), {} trials/s with the float64 re-check of near-boundary trials ({} s more, outside the chunk "
+          "loops), short of the 5e6/s target. Compile dominates short GPU runs: "
           "cold, {} of {} s compile; warm, {} of {} s load programs from the persistent cache.", MC_GPU,
           lambda r: (sci(r.get(MC_GPU, "runs", "cold", "trials_per_s_kernels")),
-                     sig(r.get(MC_GPU, "runs", "cold", "timings_s", "refine")),
+                     sig(r.get(MC_GPU, "runs", "cold", "timings_s", "evaluating")),
                      sig(r.get(MC_GPU, "runs", "cold", "timings_s", "tensions")),
+                     sci(r.get(MC_GPU, "runs", "cold", "n_trials") / _trial_seconds(r.get(MC_GPU, "runs", "cold", "timings_s"))),
+                     sig(r.get(MC_GPU, "runs", "cold", "timings_s", "refine")),
                      sig(r.get(MC_GPU, "runs", "cold", "timings_s", "compile"), 3),
                      sig(r.get(MC_GPU, "runs", "cold", "wall_s"), 3),
                      sig(r.get(MC_GPU, "runs", "warm", "timings_s", "compile"), 3),

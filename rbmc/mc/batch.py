@@ -29,7 +29,6 @@ EVALUABLE = ("optimal", "time_limit", "gap_limit", "feasible")  # plan statuses 
 #: that run chunks side by side (``Placement.threads``); "evaluating" is the wall time of the
 #: chunk loops (every block's chunks, brought to the host) less the compile seconds inside them.
 STAGE_TIMES = ("compile", "sampling", "geometry", "tensions", "transfer", "evaluating", "refine")
-REFINE_CHUNK = 1024  # trials re-checked together in float64: one shape, whatever the count
 
 
 def capacity_of(cells: list[PlannedCell]) -> tuple[int, int]:
@@ -199,6 +198,11 @@ class Batch:
         of the device count."""
         poses = self.placement.chunk_poses(self.cells[block.members[0]].cfg.evaluation.chunk_size)
         return self.placement.round(max(1, poses // data.n_steps))
+
+    @property
+    def refine_chunk(self) -> int:
+        """Trials per float64 re-check chunk (``evaluation.refine_chunk``, 0: the platform's)."""
+        return self.placement.refine_trials(self.cells[0].cfg.evaluation.refine_chunk)
 
     def compaction(self, trials: int, n_steps: int) -> bool:
         """Whether a pass over ``trials`` trials of ``n_steps`` poses solves its tension plans with

@@ -46,6 +46,11 @@ class Placement:
         platform's ``AUTO_CHUNK``."""
         return configured or AUTO_CHUNK.get(self.platform, AUTO_CHUNK_ACCELERATOR)
 
+    def refine_trials(self, configured: int) -> int:
+        """Trials per float64 re-check chunk: ``configured`` (``evaluation.refine_chunk``), or for
+        0 the platform's ``AUTO_REFINE_CHUNK``, a multiple of the device count."""
+        return self.round(configured or AUTO_REFINE_CHUNK.get(self.platform, AUTO_REFINE_CHUNK_ACCELERATOR))
+
     def round(self, chunk: int) -> int:
         """Chunk size rounded up to a multiple of the device count."""
         n = self.n_devices
@@ -74,6 +79,12 @@ class Placement:
 #: against 21 s at 65536 and one thread, same records (results/bench/mc.json, one run).
 AUTO_CHUNK = {"cpu": 8192}
 AUTO_CHUNK_ACCELERATOR = 65536
+#: Trials per float64 re-check chunk for ``evaluation.refine_chunk = 0``. A float32 run re-checks
+#: ~2 % of its trials (Fig. 7); on a GPU each call's time is mostly the sequential kernels of the
+#: interior-point loop, nearly independent of its width, so one wide chunk per block replaces
+#: tens of narrow ones; a CPU pays per lane, and narrow chunks waste less on padding.
+AUTO_REFINE_CHUNK = {"cpu": 1024}
+AUTO_REFINE_CHUNK_ACCELERATOR = 16384
 
 
 def host_threads(platform: str) -> int:

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rbmc.config import Config
-from rbmc.mc.batch import EVALUABLE, REFINE_CHUNK, Batch, Block, Data, _concat, capacity_of
+from rbmc.mc.batch import EVALUABLE, Batch, Block, Data, _concat, capacity_of
 from rbmc.mc.devices import Placement
 from rbmc.mc.planning import PlannedCell, plan_cell, plan_stances
 from rbmc.mc.programs import PROGRAMS, ProgramCache, enable_compilation_cache
@@ -65,7 +65,8 @@ def resolve_dtype(cfg: Config) -> str:
 
 def batch_signature(cfg: Config) -> tuple:
     """Cells with equal signatures can be evaluated together (same dtype, boom count, chunking)."""
-    return (resolve_dtype(cfg), cfg.robot.n_booms, cfg.evaluation.chunk_size, cfg.evaluation.shard)
+    return (resolve_dtype(cfg), cfg.robot.n_booms, cfg.evaluation.chunk_size, cfg.evaluation.refine_chunk,
+            cfg.evaluation.shard)
 
 
 def evaluate_cell(cfg: Config, *, cache_dir: str | None = None,
@@ -120,8 +121,8 @@ def _refine(batch: Batch, block: Block, rec: dict[str, np.ndarray]) -> None:
     ``evaluation.refine_band`` of a boundary (``kernels.ambiguous``), in place: their record
     columns are replaced by the float64 ones and ``refined`` is set. The float64 run draws the
     same samples (every draw is made in float32, see ``rbmc.models.task.standard_normal``), so a
-    refined trial is the float64 reference's trial. Every chunk has REFINE_CHUNK trials (padded),
-    so that one float64 program serves every batch."""
+    refined trial is the float64 reference's trial. Every chunk has ``evaluation.refine_chunk``
+    trials (padded; ``Placement.refine_trials``), so that one float64 program serves every batch."""
     amb = rec.pop("ambiguous")
     rec["refined"] = np.zeros(amb.size, bool)
     idx = np.flatnonzero(amb)
@@ -132,7 +133,7 @@ def _refine(batch: Batch, block: Block, rec: dict[str, np.ndarray]) -> None:
     part = dict.fromkeys(("compile", "sampling", "geometry", "tensions", "transfer", "evaluating"), 0.0)
     with jax.enable_x64(True):
         data = batch.arrays(block, jnp.float64, refine=False)
-        chunks = batch.chunks(block.group_of[idx], rec["trial"][idx], batch.placement.round(REFINE_CHUNK))
+        chunks = batch.chunks(block.group_of[idx], rec["trial"][idx], batch.refine_chunk)
         for chunk, out in _run_chunks(batch, block, data, chunks, part, x64=True, where=f"{block.where} refine",
                                       announce=False, trials=int(idx.size)):
             rows = idx[chunk.start:chunk.start + chunk.n]

@@ -167,6 +167,17 @@ def test_float32_refined_in_float64_matches_the_float64_run(tmp_path):
     # refined trials carry the float64 run's numbers
     np.testing.assert_allclose(f32["strength_slack"][refined & geo_ok], ref["strength_slack"][refined & geo_ok],
                                rtol=1e-5, atol=1e-5)
+    # the re-check's chunking (evaluation.refine_chunk: here three padded chunks of 64 trials
+    # against the platform's one) changes no decision, and no number beyond float64 rounding (a
+    # wider program may order a sum differently: tensions of ~1e-12 N differ in their 4th digit)
+    narrow = evaluate_cell(load_config(None, base + ["evaluation.dtype=float32", "evaluation.refine_chunk=64"]),
+                           cache_dir=cache).records
+    assert refined.sum() > 2 * 64
+    for key, col in f32.items():
+        if np.issubdtype(col.dtype, np.floating):
+            np.testing.assert_allclose(narrow[key], col, rtol=1e-6, atol=1e-9, err_msg=key)
+        else:
+            np.testing.assert_array_equal(narrow[key], col, err_msg=key)
 
 
 def _quality_reference(cfg, family: str, assignment) -> np.ndarray:

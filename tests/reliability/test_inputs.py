@@ -118,7 +118,7 @@ VALID = {
  "evaluation.chunk_size": [1, 32, 4096], "evaluation.dtype": ["auto", "float32", "float64"],
  "evaluation.strength": ["limit-surface", "constant"], "evaluation.cone_check": [True, False],
  "evaluation.progress": [True, False], "evaluation.shard": [True, False], "evaluation.host_threads": [0, 1, 3],
- "evaluation.refine_band": [0.0, 0.01, 1.0],
+ "evaluation.refine_band": [0.0, 0.01, 1.0], "evaluation.refine_chunk": [0, 1, 64, 16384],
  "physics.enabled": [False, True], "physics.max_trials": [1, 1024], "physics.duration": [2.5, 10.0],
  "physics.physics_hz": [240.0, 480.0], "physics.control_hz": [60.0, 30.0], "physics.impulse_count": [0, 2],
  "physics.impulse_force": [0.0, 3.0], "physics.impulse_torque": [0.0, 0.3], "physics.vibration_force_std": [0.0, 1.0],
