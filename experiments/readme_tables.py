@@ -304,6 +304,9 @@ WRENCH_CPU, WRENCH_GPU = "results/bench/wrench.json", "results/bench/wrench-h100
 SIM_CPU, SIM_GPU = "results/bench/sim.json", "results/bench/sim-h100.json"
 WS_CPU, WS_GPU = "results/bench/workspace.json", "results/bench/workspace-h100.json"
 MC_CPU, MC_GPU = "results/bench/mc.json", "results/bench/mc-h100.json"
+#: one H200 call at df78c98: the float64 re-check in chunks of 16384 (the accelerator default since
+#: then) and, in the same call, of 1024 (evaluation.refine_chunk=1024, the width before)
+MC_H200, MC_H200_NARROW = "results/bench/mc-h200.json", "results/bench/mc-h200-refine1024.json"
 MC_GPU_PREV = "results/bench/mc-h100-fbaf1ea.json"  # fbaf1ea beside d39cdc8, one call (before per-pass compaction)
 FIRST_RUN = "results/bench/first-run.json"
 AGREE, AGREE_ALONE, AGREE_GPU = ("results/bench/agreement-cpu.json", "results/bench/agreement-cpu-float32-alone.json",
@@ -1145,6 +1148,17 @@ QUOTES = [
                      sig(r.get(MC_GPU, "runs", "cold", "wall_s"), 3),
                      sig(r.get(MC_GPU, "runs", "warm", "timings_s", "compile"), 3),
                      sig(r.get(MC_GPU, "runs", "warm", "wall_s"), 3))),
+    Quote("`mc-h100.json` re-checked in chunks of 1024 trials, as every float64 re-check did before "
+          "`evaluation.refine_chunk`; one H200 call at {} ran the default (16384 on an accelerator, `mc-h200.json`) "
+          "and 1024 (`mc-h200-refine1024.json`) one after the other: the re-check took {} s against {} s cold and "
+          "{} s against {} s warm, and the kernels ran {} trials/s, {} with the re-check (against {} at 1024)",
+          MC_H200,
+          lambda r: (r.get(MC_H200, "provenance", "commit")[:7],
+                     *(sig(r.get(rel, "runs", run, "timings_s", "refine")) for run in ("cold", "warm")
+                       for rel in (MC_H200, MC_H200_NARROW)),
+                     sci(r.get(MC_H200, "runs", "cold", "trials_per_s_kernels")),
+                     *(sci(r.get(rel, "runs", "cold", "n_trials") / _trial_seconds(r.get(rel, "runs", "cold", "timings_s")))
+                       for rel in (MC_H200, MC_H200_NARROW)))),
     Quote("In an earlier call ({}, `mc-h100-fbaf1ea.json`), beside {}, the tree before the one-pass check and lane "
           "compaction, in the same run: cold, {} of {} s compile against {} of {} s, kernels {} against {} trials/s",
           MC_GPU_PREV,

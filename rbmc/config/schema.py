@@ -199,8 +199,7 @@ class Evaluation(_Table):
     # re-checked in float64, so float32 outcomes match the float64 reference; 0 disables it.
     refine_band: Annotated[Float, In(0, 1e3)] = 1e-2
     # trials re-checked together in float64 (one program shape, whatever the count; padded);
-    # 0: 1024 on a CPU, 16384 on an accelerator, where a re-check call costs about the same at
-    # either width (rbmc.mc.devices.AUTO_REFINE_CHUNK)
+    # 0: 1024 on a CPU, 16384 on an accelerator (rbmc.mc.devices.AUTO_REFINE_CHUNK)
     refine_chunk: Annotated[Int, In(0, 1_000_000)] = 0
 
 

@@ -80,9 +80,10 @@ class Placement:
 AUTO_CHUNK = {"cpu": 8192}
 AUTO_CHUNK_ACCELERATOR = 65536
 #: Trials per float64 re-check chunk for ``evaluation.refine_chunk = 0``. A float32 run re-checks
-#: ~2 % of its trials (Fig. 7); on a GPU each call's time is mostly the sequential kernels of the
-#: interior-point loop, nearly independent of its width, so one wide chunk per block replaces
-#: tens of narrow ones; a CPU pays per lane, and narrow chunks waste less on padding.
+#: ~2 % of its trials (Fig. 7); on a GPU a call's time is mostly the interior-point loop's
+#: sequential kernels, so one wide chunk per block beats tens of narrow ones (Fig. 7 at 1e6 trials,
+#: one H200: 0.69 s against 1.0 s at 1024, results/bench/mc-h200*.json); a CPU pays per lane, and
+#: narrow chunks waste less on padding.
 AUTO_REFINE_CHUNK = {"cpu": 1024}
 AUTO_REFINE_CHUNK_ACCELERATOR = 16384
 

@@ -46,10 +46,11 @@ from rbmc.vocab import labels as labels_of
 
 
 #: Keys that only say where and how the trials are executed; the results do not depend on them
-#: (tests/reliability: same bytes across chunk sizes and sharding), so they are left out of the
-#: cell hash and a run resumed with another chunk size, device count or progress bar keeps its cells.
-EXECUTION_ONLY = ("output", "evaluation.chunk_size", "evaluation.shard", "evaluation.host_threads",
-                  "evaluation.progress", "evaluation.batch_cells", "planning.workers")
+#: (tests/reliability: same bytes across chunk sizes and sharding; the float64 re-check's chunking:
+#: same decisions, numbers to float64 rounding, tests/mc/test_evaluator.py), so they are left out of
+#: the cell hash and a run resumed with another chunk size, device count or progress bar keeps its cells.
+EXECUTION_ONLY = ("output", "evaluation.chunk_size", "evaluation.refine_chunk", "evaluation.shard",
+                  "evaluation.host_threads", "evaluation.progress", "evaluation.batch_cells", "planning.workers")
 
 
 def _results_keys(cfg: Config) -> dict:
