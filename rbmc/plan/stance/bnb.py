@@ -156,6 +156,9 @@ class BnbResult:
     #: top-K list: (pairs (n_booms,) pair index per boom, metric) sorted by metric, best first
     #: (the best alone for top_k = 1); empty when nothing was found.
     top: tuple = ()
+    #: the final cut pool (CT (n_pairs, Q) coefficients, r (Q,) constants; ``Pool``): every cut
+    #: says kappa(x) <= r_q + CT[:, q] . x for every stance x (experiments/probe_stance_relaxation.py)
+    pool: tuple = ()
 
 
 def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | None = None,
@@ -569,5 +572,6 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
         status = "optimal" if math.isfinite(lb) else "infeasible"
     gap = (ub - lb) / max(abs(lb), 1e-12) if math.isfinite(lb) and math.isfinite(ub) else math.inf
     ranked = tuple((p, m) for m, p in sorted(top.values(), key=lambda mp: -mp[0]))
+    pool.flush()
     return BnbResult(best, lb, status, ub, max(gap, 0.0), st["nodes"], st["leaves"], pool.size, found_by,
-                     time.perf_counter() - t0, st["tuples"], ranked)
+                     time.perf_counter() - t0, st["tuples"], ranked, (pool.CT, pool.r))
