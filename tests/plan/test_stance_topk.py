@@ -147,3 +147,50 @@ def test_cached_candidates_are_validated(tmp_path):
     q = plan_stance(robot, cave, task, top_k=3, cache_dir=tmp_path)
     assert not q.cached and "top-K candidate" in q.details["cache_rejected"]
     assert q.candidates == p.candidates
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["hold", "pick"])
+def test_float32_filter_tables_keep_the_top_k(kind):
+    # The expansions' float32 cut tables (the default) prune only below the target less their
+    # rounding slack, so on a 20-site cave (too many assignments to enumerate) the 8 best stances
+    # are the float64 tables' 8, assignment for assignment and metric for metric.
+    from rbmc.plan.stance import heuristic
+    from rbmc.plan.stance.bnb import branch_and_bound
+
+    robot = Robot()
+    cave = sample_cave(20, 3)
+    task = hold_task(robot) if kind == "hold" else pick_and_place_task(robot, pick=(-1.0, 0.0, -3.0),
+                                                                       place=(1.0, 0.0, -3.0))
+    prob = build_problem(robot, cave, task, site_qualities(robot, cave, task, "unit"))
+    starts = [(np.array(k), v) for k, v in heuristic.search(prob, n_starts=2).local_optima if v > -1e5]
+    tops = []
+    for dtype in ("float32", "float64"):
+        res = branch_and_bound(prob, starts, time_limit=300, top_k=8, bound_dtype=dtype)
+        assert res.status == "optimal" and len(res.top) == 8
+        tops.append(res.top)
+    for (p32, m32), (p64, m64) in zip(*tops):
+        assert p32.tolist() == p64.tolist() and m32 == m64
+
+
+def test_rounding_slack_bounds_float32_sums():
+    # _rounding_slack's bound against the actual float32 error of bound sums over random tables of
+    # the search's magnitudes (coefficients up to 80 N, 8 booms, 96 cuts); 0 for float64.
+    from rbmc.plan.stance.bnb import _rounding_slack
+
+    rng = np.random.default_rng(0)
+    nb, n_pairs, m = 8, 180, 96
+    M = [rng.uniform(-40.0, 80.0, (n_pairs, m)) for _ in range(nb + 1)]
+    Vc = [rng.uniform(-100.0, 600.0, m) for _ in range(nb + 1)]
+    D = [rng.uniform(0.0, 80.0, (50, m)) for _ in range(nb + 1)]
+    C = rng.uniform(0.0, 80.0, (n_pairs, m))
+    t2 = [(rng.uniform(0, 80, m), np.zeros(m, int), rng.uniform(0, 80, m)) for _ in range(nb)]
+    assert _rounding_slack(np.dtype("float64"), nb, (Vc, M, D), C, t2) == 0.0
+    f32 = [[a.astype(np.float32) for a in part] for part in (Vc, M, D)]
+    slack = _rounding_slack(np.dtype("float32"), nb, f32, C.astype(np.float32),
+                            [tuple(a.astype(np.float32) for a in lvl) for lvl in t2])
+    ids = rng.integers(0, n_pairs, (20000, nb))
+    exact = Vc[0][None] + sum(M[0][ids[:, j]] for j in range(nb))
+    approx = f32[0][0][None] + sum(f32[1][0][ids[:, j]] for j in range(nb))
+    err = float(np.max(np.abs(approx.astype(np.float64) - exact)))
+    assert 0 < err < slack < 0.05  # the search keeps (never prunes) the items that close to its target
