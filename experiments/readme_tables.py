@@ -1011,6 +1011,24 @@ def _budget_pairs(r: Results) -> list[tuple[dict, dict]]:
     return [(pick(n, 262144), pick(n, 1000000)) for n in names]
 
 
+STANCE_RELAX = "results/bench/stance-relaxation.json"
+
+
+def stance_relaxation(r: Results) -> tuple:
+    """The probe's five caves: statuses, optima, search seconds, nodes, root bounds (one cut, LP),
+    the one-pair LP's minimum, pairs eliminated, the MILP's limit and bounds."""
+    rows = r.get(STANCE_RELAX, "rows")
+    statuses = {x["status"] for x in rows}
+    return (f"{sum(x['status'] == 'optimal' for x in rows)} of {len(rows)}" if statuses != {"optimal"} else
+            f"{len(rows)} of {len(rows)}",
+            span([x["metric"] for x in rows], lambda v: f"{v:.1f}"), span([x["search_s"] for x in rows], sig),
+            span([x["nodes"] for x in rows], sci), span([x["per_cut_root"] for x in rows], lambda v: f"{v:.0f}"),
+            span([x["lp_root"] for x in rows], lambda v: f"{v:.1f}"),
+            f"{min(x['lp_one_pair']['min'] for x in rows):.1f}", sum(x["lp_one_pair"]["eliminated"] for x in rows),
+            sum(x["n_pairs"] for x in rows), f"{rows[0]['milp']['time_limit_s']:g}",
+            span([x["milp"]["dual_bound"] for x in rows], lambda v: f"{v:.1f}"))
+
+
 def _timed_schedule(r: Results, rel: str, morphology: str, schedule: str) -> dict:
     (row,) = [x for x in r.get(rel, "rows") if x["morphology"] == morphology and x["schedule"] == schedule]
     return row
@@ -1248,6 +1266,12 @@ QUOTES = [
                      str(r.get(STANCE_ALONE_BEFORE, "summary", "pick_and_place/50/fast", "statuses").get("optimal", 0)))),
     Quote("20-site 4-pose pick-and-place, < 10 s: met ({} s).", STANCE_ALONE,
           lambda r: sig(r.get(STANCE_ALONE, "summary", "pick_and_place/20/fast", "median_s"))),
+    Quote("(`experiments/probe_stance_relaxation.py`, `stance-relaxation.json`: the five 50-site hold caves, each "
+          "searched to completion, one process on the 2 cores while the test suite ran): every cave is proven optimal "
+          "({}) at {} N, in {} s ({} nodes). Over each final pool, the cuts that make the proof, the root bound is "
+          "{} for the best single cut and {} for the LP; the LP with one pair fixed stays at {} or more ({} of {} "
+          "pairs eliminated); the MILP over the pool, started from the optimum, ends its {} s at a bound of {}",
+          STANCE_RELAX, stance_relaxation),
     Quote("50 sites, < 30 s: met for pick-and-place on {} of 5 caves ({} s); not met for the hold ({} of 5)", STANCE_ALONE,
           lambda r: (lambda rows: (str(sum(x["status"] == "optimal" for x in rows("pick_and_place"))),
                                    span([x["solve_time_s"] for x in rows("pick_and_place") if x["status"] == "optimal"]),
