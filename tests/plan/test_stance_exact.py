@@ -118,8 +118,8 @@ class _SteppingClock:
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["hold", "pick"])
 def test_search_settings_do_not_change_the_optimum(kind):
-    # The cut subsets (h1 / hot / warm / pinned), the stop depths, the chunk size and the dtype of the
-    # filter tables only change how much work the search does, never its answer: every setting proves the same optimum, which the
+    # The cut subsets (h1 / hot / warm / pinned), the stop depths and the chunk size only change how much
+    # work the search does, never its answer: every setting proves the same optimum, which the
     # paper MILP (HiGHS) confirms. A search stopped by its time limit reports "time_limit" with a
     # bound that is never below the optimum (the limit is made to expire on the search's own clock,
     # after two expansions: no race with the wall clock).
@@ -134,7 +134,7 @@ def test_search_settings_do_not_change_the_optimum(kind):
     starts = [(np.array(k), v) for k, v in heuristic.search(prob, n_starts=2).local_optima if v > -1e5]
     settings = [{}, dict(h1=1, hot_size=2, warm=3), dict(stops=(), warm_stops=()),
                 dict(stops=(1, 2, 3, 4, 5, 6, 7), warm_stops=(3, 5), chunk=1, pin=False),
-                dict(h1=50, hot_size=400, warm=1000), dict(bound_dtype="float64")]
+                dict(h1=50, hot_size=400, warm=1000)]
     metrics = []
     for kw in settings:
         res = branch_and_bound(prob, starts, time_limit=300, **kw)

@@ -63,9 +63,6 @@ from rbmc.plan.stance.problem import StanceProblem
 from rbmc.plan.stance.solve import MIP_REL_GAP
 
 _INF = math.inf
-#: Sentinel magnitude: table entries this large (``top2``'s -1e30 and what it folds into) mark a
-#: level whose only site is taken.
-SENTINEL = 1e29
 
 
 def _gather_sum(const: np.ndarray, M: np.ndarray, ids: np.ndarray) -> np.ndarray:
@@ -86,27 +83,6 @@ def _min_plus(B: np.ndarray, CT: np.ndarray) -> np.ndarray:
         np.add(B[:, q:q + 1], CT[q:q + 1], out=tmp)
         np.minimum(out, tmp, out=out)
     return out
-
-
-def _rounding_slack(dtype: np.dtype, n_booms: int, fold, C: np.ndarray, t2) -> float:
-    """How far below its exact value a bound computed from these tables (``fold_levels``' Vc, M, D,
-    the level coefficients C and the ``top2`` values) can land by rounding in ``dtype``: 0 for
-    float64 (the search's reference arithmetic); for float32, 2 n u S, with n = 4 n_booms + 8
-    the most terms one bound sums (a gather over the booms, or per level the placed coefficient,
-    the relaxation term, the site correction and the min-plus/pinned/second-filter terms), u the
-    unit round-off and S the largest sum of |terms| (entries of magnitude SENTINEL or more, which
-    mark an impossible completion, aside: their bounds are about -1e30 whatever the rounding)."""
-    if dtype == np.float64:
-        return 0.0
-
-    def big(arrays) -> float:
-        return max((float(np.max(np.abs(a[np.abs(a) < SENTINEL]), initial=0.0)) for a in arrays), default=0.0)
-
-    Vc, M, D = fold
-    term = max(big(M), big([C]), big(D), big([v for lvl in t2 for v in (lvl[0], lvl[2])]))
-    S = big(Vc) + 4 * n_booms * term
-    n = 4 * n_booms + 8
-    return 2.0 * n * float(np.finfo(dtype).eps) / 2 * S
 
 
 class Pool:
@@ -190,8 +166,7 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
                      stops=(2, 4, 6), warm_stops=(6,), h1: int = 12, hot_size: int = 96, warm: int = 256,
                      hot_every: int = 16, chunk: int = 256, max_elems: int = 1 << 22, pin: bool = True,
                      top_k: int = 1, top_gap: float | None = None, lp_space: float = 1e10,
-                     lp_depths=(0, 2), dives: int = 16, polish: int = 20_000,
-                     bound_dtype: str = "float32") -> BnbResult:
+                     lp_depths=(0, 2), dives: int = 16, polish: int = 20_000) -> BnbResult:
     """Exact search (module docstring). ``incumbents``: (pairs, metric) from the local search.
 
     stops: depths at which items are pushed on the stack; warm_stops: those of them where they are
@@ -212,21 +187,12 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
     assignments ignoring site clashes (the product of the booms' candidate counts) exceeds it
     (0: always, for any task; inf: never);
     lp_depths: the stack depths whose items it bounds by the LP; dives: LP dives for incumbents;
-    polish: the local search's budget for them, in stance evaluations times poses.
-    bound_dtype: "float32" or "float64", the dtype of the hot and warm cut tables that every
-    expansion filters with (the pool, the leaves and the LP stay float64). float32 halves their
-    memory traffic; its bounds may then sit below the exact ones by rounding, at most
-    ``_rounding_slack`` of the tables, so an item is pruned only when its computed bound is that
-    much at or below the target, and a time-limited search reports its open bound that much
-    higher: exact either way (on the five seeded 50-site hold caves 1.4-2.2x faster, same optima)."""
+    polish: the local search's budget for them, in stance evaluations times poses."""
     t0 = time.perf_counter()
     if deadline is None:
         deadline = Deadline(math.inf if time_limit is None else time_limit)
     nb, ns = prob.n_booms, prob.n_sites
     boom_of, site_of = prob.boom_of, prob.site_of
-    if bound_dtype not in ("float32", "float64"):
-        raise ValueError(f"bound_dtype must be 'float32' or 'float64', got {bound_dtype!r}")
-    bdt = np.dtype(bound_dtype)
     if np.any(np.bincount(boom_of, minlength=nb) == 0):  # a boom with no allowed site
         return BnbResult(None, -_INF, "infeasible", -_INF, math.inf, 0, 0, 0, "search", time.perf_counter() - t0)
     pool = Pool(prob)
@@ -287,15 +253,10 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
     # more tuples than their bound saves (measured); lp_space <= 0 forces it for any task
     one_pose = prob.n_poses == 1
     lp = CutLP(prob) if (one_pose and space > math.log(max(lp_space, 1.0))) or lp_space <= 0 else None
-    hot = {"H": None, "hits": np.zeros(0), "q": -1, "slack": 0.0}
+    hot = {"H": None, "hits": np.zeros(0), "q": -1}
 
     def target():
         return thr + eps * max(abs(thr), 1e-9) if math.isfinite(thr) else -1e-9
-
-    def prune_target():
-        """The target less the hot and warm tables' rounding (``hot["slack"]``, 0 in float64):
-        items whose computed bound is at or below it go."""
-        return target() - hot["slack"]
 
     def best_target():
         return lb + eps * max(abs(lb), 1e-9) if math.isfinite(lb) else -1e-9
@@ -334,7 +295,7 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
         Returns the lists Vc, M, D over l = 0 .. n_booms."""
         m = C.shape[1]
         cols = np.arange(m)
-        V1, D = [np.zeros(m, C.dtype)], [np.zeros((ns, m), C.dtype)]
+        V1, D = [np.zeros(m)], [np.zeros((ns, m))]
         for v1, s1, v2 in reversed(t2):
             Dl = D[0].copy()
             np.add.at(Dl, (s1, cols), v1 - v2)
@@ -348,23 +309,19 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
         hits = np.r_[hot["hits"], np.zeros(q - hot["hits"].size)]
         H = np.argsort(-hits, kind="stable")[:hot_size]
         hot["hits"] = hits * 0.5
-        CH = pool.CT[:, H].astype(bdt)
-        hot["H"], hot["rH"], hot["CH"] = H, pool.r[H].astype(bdt), np.ascontiguousarray(CH)
+        CH = pool.CT[:, H]
+        hot["H"], hot["rH"], hot["CH"] = H, pool.r[H], np.ascontiguousarray(CH)
         # per level: the candidates' coefficients on the hot cuts
         hot["lev"] = [np.ascontiguousarray(CH[c]) for c in cands]
         hot["t2"] = top2(CH)
         hot["fold"] = fold_levels(hot["t2"], hot["CH"], hot["rH"])
         hot["q"] = q
-        slack = _rounding_slack(bdt, nb, hot["fold"], hot["CH"], hot["t2"])
         if warm:
             hot["W"] = np.argsort(-hits, kind="stable")[:warm]
-            hot["CW"] = np.ascontiguousarray(pool.CT[:, hot["W"]], dtype=bdt)
+            hot["CW"] = np.ascontiguousarray(pool.CT[:, hot["W"]])
             hot["warm_t2"] = top2(hot["CW"])
-            wfold = fold_levels(hot["warm_t2"], hot["CW"], pool.r[hot["W"]].astype(bdt))
-            Vc, M, _ = wfold
+            Vc, M, _ = fold_levels(hot["warm_t2"], hot["CW"], pool.r[hot["W"]])
             hot["warm_M"] = {d: (Vc[d], M[d]) for d in warm_stops if d < nb}
-            slack = max(slack, _rounding_slack(bdt, nb, wfold, hot["CW"], hot["warm_t2"]))
-        hot["slack"] = slack
 
     def use_warm(d):
         return warm and d < nb and pool.r.size + pool.pending > warm
@@ -396,7 +353,7 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
                 vals += used_tail(used, hot["full_t2"], d)
         b = np.min(vals, axis=-1)
         cap = b if pb is None else np.minimum(b, pb)
-        keep = cap > prune_target()
+        keep = cap > target()
         if np.any(~keep):
             am = np.argmin(vals[~keep], axis=-1)
             if W is not None:
@@ -434,7 +391,7 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
             C = lev[l]
             C1, C2 = C[:, :k1], C[:, k1:]
             C1T = np.ascontiguousarray(C1.T)
-            tgt = prune_target()
+            tgt = target()
             # each item's own tightest hot cut beyond the first h1 joins its first filter
             if pin and C2.shape[1]:
                 pc = k1 + np.argmin(bt[:, k1:], axis=1)
@@ -546,7 +503,7 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
             deadline.check("bnb")
             bnds[i] = min(bnds[i], lp.bound(ids[i]))
             st["lp"] += 1
-        keep = bnds > prune_target()
+        keep = bnds > target()
         st["lp_pruned"] += int(np.count_nonzero(~keep))
         return ids[keep], bnds[keep]
 
@@ -563,7 +520,7 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
         if ids.shape[0] > chunk:  # the rest stays on the stack as views (no copy of a long list per pop)
             stack.append((ids[chunk:], bnds[chunk:], d))
             ids, bnds = ids[:chunk], bnds[:chunk]
-        keep = bnds > prune_target()
+        keep = bnds > target()
         ids, bnds = ids[keep], bnds[keep]
         if ids.shape[0] == 0:
             continue
@@ -593,7 +550,7 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
             continue
         q_seen = pool.r.size
         for i, (row, b) in enumerate(zip(nids, nb_.tolist())):
-            if b <= prune_target():
+            if b <= target():
                 break  # sorted decreasing
             if i % 8 == 0 and deadline.expired("bnb"):
                 stack.append((nids[i:], nb_[i:], nb))  # unscored leaves stay open
@@ -602,13 +559,13 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
             if pool.size != q_seen:
                 pool.flush()
                 b = min(b, float(np.min(pool.r[q_seen:] + pool.CT[row, q_seen:].sum(0))))
-                if b <= prune_target():
+                if b <= target():
                     continue
             score_leaf(row, b)
         if timed_out:
             break
     if timed_out:
-        open_b = max([float(np.max(b)) + hot["slack"] for _, b, _ in stack if b.size] + [lb])
+        open_b = max([float(np.max(b)) for _, b, _ in stack if b.size] + [lb])
         ub, status = open_b, "time_limit"
     else:
         ub = best_target()  # = target() for the plain search
