@@ -1267,7 +1267,7 @@ QUOTES = [
     Quote("20-site 4-pose pick-and-place, < 10 s: met ({} s).", STANCE_ALONE,
           lambda r: sig(r.get(STANCE_ALONE, "summary", "pick_and_place/20/fast", "median_s"))),
     Quote("(`experiments/probe_stance_relaxation.py`, `stance-relaxation.json`: the five 50-site hold caves, each "
-          "searched to completion, one process on the 2 cores while the test suite ran): every cave is proven optimal "
+          "searched to completion, one process alone on the 2 cores): every cave is proven optimal "
           "({}) at {} N, in {} s ({} nodes). Over each final pool, the cuts that make the proof, the root bound is "
           "{} for the best single cut and {} for the LP; the LP with one pair fixed stays at {} or more ({} of {} "
           "pairs eliminated); the MILP over the pool, started from the optimum, ends its {} s at a bound of {}",
