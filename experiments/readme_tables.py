@@ -281,8 +281,8 @@ def tension_gpu_targets(r: Results) -> tuple:
     parts = []
     for m in ("cable", "boom"):
         rows = r.get(TENSION_GPU_REPEATS, "jax", f"{m}/float32")
-        rates = " and ".join(f"{sci(x['solves_per_s'])} at {x['batch']:,}".replace("1,000,000", "1e6") for x in rows)
         at = lambda x: f"{x['batch']:,}".replace("1,000,000", "1e6")  # noqa: E731
+        rates = " and ".join(f"{sci(x['solves_per_s'])} at {at(x)}" for x in rows)
         met = [at(x) for x in rows if x["solves_per_s"] > 1e7]
         short = [f"{1e7 / x['solves_per_s']:.2f}x short at {at(x)}" for x in rows if x["solves_per_s"] <= 1e7]
         parts.append(f"{m}s {rates} solves/s ("
@@ -1018,9 +1018,7 @@ def stance_relaxation(r: Results) -> tuple:
     """The probe's five caves: statuses, optima, search seconds, nodes, root bounds (one cut, LP),
     the one-pair LP's minimum, pairs eliminated, the MILP's limit and bounds."""
     rows = r.get(STANCE_RELAX, "rows")
-    statuses = {x["status"] for x in rows}
-    return (f"{sum(x['status'] == 'optimal' for x in rows)} of {len(rows)}" if statuses != {"optimal"} else
-            f"{len(rows)} of {len(rows)}",
+    return (f"{sum(x['status'] == 'optimal' for x in rows)} of {len(rows)}",
             span([x["metric"] for x in rows], lambda v: f"{v:.1f}"), span([x["search_s"] for x in rows], sig),
             span([x["nodes"] for x in rows], sci), span([x["per_cut_root"] for x in rows], lambda v: f"{v:.0f}"),
             span([x["lp_root"] for x in rows], lambda v: f"{v:.1f}"),
