@@ -150,18 +150,26 @@ def test_refilled_lanes_give_the_blocked_plans(boom, monkeypatch):
     # 64 (every instance in its own vmapped while-loop): every instance is written out once, after
     # its own iterations (rounding of the other batch shapes may move one across its convergence
     # test, by an iteration). (Until the lane count was read when traced, this test ran 64 lanes:
-    # the patched REFILL_LANES was not the loop's default argument.)
+    # the patched REFILL_LANES was not the loop's default argument.) Then in blocks of 43 instances
+    # (REFILL_BLOCK: seven blocks, the last one padded), each through the whole refilled solve.
     from rbmc.plan.tension import solver
 
     monkeypatch.setattr(solver, "REFILL_LANES", 7)
     c = instances(41 + boom, 300, boom, n_detached_max=2)
     args = [jnp.asarray(c[k]) for k in ("G", "w", "upper", "mu", "sigma")]
     sh = jnp.asarray(c["shoulder"]) if boom else None
-    plans = [jax.device_get(jax.jit(lambda G, w, u, m, s, sh: solve_tensions(
-        G, w, u, m, s, sh, chunk_size=chunk))(*args, sh)) for chunk in (64, "auto")]
-    a, b = plans
+
+    def plan(chunk):
+        return jax.device_get(jax.jit(lambda G, w, u, m, s, sh: solve_tensions(
+            G, w, u, m, s, sh, chunk_size=chunk))(*args, sh))
+
+    a, b = plan(64), plan("auto")
+    assert solver._refill_block(300) is None  # one block: 300 < REFILL_BLOCK
     _assert_same_plans(a, b)
     _assert_not_beaten_by_reference(c, b, boom)
+    monkeypatch.setattr(solver, "REFILL_BLOCK", 43)
+    assert solver._refill_block(300) == 43 and solver._refill_block(8192) == 43
+    _assert_same_plans(a, plan("auto"))
 
 
 def test_accelerator_lane_policy(monkeypatch):

@@ -411,6 +411,38 @@ iterations are launch-bound (results/bench/tension-schedule-h100-*.json)."""
 ACCEL_MIN_LANES = 1024
 
 
+REFILL_BLOCK = 2048
+"""On the CPU a batch of more instances than this is solved in blocks of at most this many
+(`_in_blocks`, equal blocks: ceil(B / ceil(B / REFILL_BLOCK)) instances each), each block through the
+whole refilled solve, so that the set-up and read-out, vmapped over a block, stay in cache: with
+the whole batch vmapped they cost as much as a phase's loop. Measured on one core of this
+project's 2-core machine (process time, fastest of 5, batch 16,384): float64 cables 22.1 -> 15.8
+us per solve, booms 44.6 -> 39.7; float32 11.9 -> 11.3 and 25.1 -> 25.1 (blocks of 1024 and 4096
+within those of 2048)."""
+
+
+def _refill_block(B: int) -> int | None:
+    """Instances per block of the CPU's refilled solve of a batch of B (None: one block)."""
+    if jax.default_backend() != "cpu" or B <= REFILL_BLOCK:
+        return None
+    return -(-B // -(-B // REFILL_BLOCK))
+
+
+def _in_blocks(batch_fn, args, size: int | None):
+    """``batch_fn`` (a function of batched arrays, leading axis B) over ``args`` in blocks of
+    ``size`` (lax.map; the last block padded with copies of instance 0, dropped), or whole when
+    size is None."""
+    if size is None:
+        return batch_fn(*args)
+    B = args[0].shape[0]
+    nb = -(-B // size)
+    pad = nb * size - B
+    blocks = [jnp.concatenate([a, jnp.broadcast_to(a[:1], (pad,) + a.shape[1:])]) if pad else a for a in args]
+    blocks = [a.reshape((nb, size) + a.shape[1:]) for a in blocks]
+    out = jax.lax.map(lambda a: batch_fn(*a), blocks)
+    return jax.tree_util.tree_map(lambda x: x.reshape((nb * size,) + x.shape[2:])[:B], out)
+
+
 def _refill_lanes(B: int) -> int:
     """Lanes of the refilled loop for a batch of B instances on the default backend."""
     if jax.default_backend() == "cpu":
@@ -523,7 +555,8 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
             converged instances; a block runs until all are done or the budget is spent).
         chunk_size: instances per vmapped block: "auto" (default) is the whole batch on
             accelerators and, on the CPU, `REFILL_LANES` lanes that are refilled as their
-            instances finish (`_refill_loop`; batches of at most REFILL_LANES: one block); None
+            instances finish (`_refill_loop`; batches of at most REFILL_LANES: one block; batches
+            of more than REFILL_BLOCK in equal blocks of at most that many); None
             is always one vmapped while-loop over the whole batch (it runs to the batch's
             slowest instance); an int forces blocks of that size. Each instance is
             solved on its own, but XLA's rounding differs between block shapes, so results
@@ -566,7 +599,8 @@ def solve_tensions(G, w, upper, mu, sigma, shoulder=None, *, max_iter_phase1: in
         return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), plan)
     if _use_refill(compact, chunk_size, G.shape[0]):
         with _lane_products(G.shape[0]):
-            plan = _solve_whole_batch(G, w, upper, mu, sigma, sh, boom=boom, max_iter=max_iter, loop=_refill_loop)
+            plan = _in_blocks(lambda *a: _solve_whole_batch(*a, boom=boom, max_iter=max_iter, loop=_refill_loop),
+                              (G, w, upper, mu, sigma, sh), _refill_block(G.shape[0]))
         return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), plan)
 
     def one(G, w, upper, mu, sigma, sh):
