@@ -9,7 +9,8 @@ stance cache and an empty compilation cache, so planning is compared too. Every 
 summary.json and every cell's summary.json must be equal as bytes; every cell's stances.json must
 have the same stances (assignments, statuses exactly; metrics, bounds, gaps, tension bounds to
 1e-12 relative; the search statistics and solve times are not compared). The script exits 1 and
-lists the files that differ otherwise. The JSON records both revisions.
+lists the files that differ otherwise. The JSON records both revisions, and for each summary.json
+that differs the values that do ("changes").
 """
 
 from __future__ import annotations
@@ -90,8 +91,32 @@ def compare(before: str, after: str) -> dict:
     a, b = _files(before), _files(after)
     common = sorted(set(a) & set(b))
     differ = [f for f in common if not _same(os.path.join(before, f), os.path.join(after, f))]
+    changes = {f: _changes(os.path.join(before, f), os.path.join(after, f))
+               for f in differ if os.path.basename(f) == "summary.json"}
     return {"files": len(common), "identical": len(common) - len(differ), "differ": differ,
-            "only_before": sorted(set(a) - set(b)), "only_after": sorted(set(b) - set(a))}
+            "changes": changes, "only_before": sorted(set(a) - set(b)), "only_after": sorted(set(b) - set(a))}
+
+
+def _changes(a: str, b: str, limit: int = 40) -> list[str]:
+    """The leaves of two summary.json files that differ, as "path: before -> after" (at most limit)."""
+    with open(a) as fa, open(b) as fb:
+        x, y = json.load(fa), json.load(fb)
+    out: list[str] = []
+
+    def walk(u, v, path):
+        if len(out) >= limit:
+            return
+        if isinstance(u, dict) and isinstance(v, dict):
+            for k in sorted(set(u) | set(v)):
+                walk(u.get(k), v.get(k), f"{path}/{k}")
+        elif isinstance(u, list) and isinstance(v, list) and len(u) == len(v):
+            for i, (p, q) in enumerate(zip(u, v)):
+                walk(p, q, f"{path}[{i}]")
+        elif u != v:
+            out.append(f"{path}: {u!r} -> {v!r}")
+
+    walk(x, y, "")
+    return out
 
 
 def main(argv=None) -> int:
