@@ -1067,20 +1067,22 @@ QUOTES = [
           "1e6 (previous revision -> true float32 products)", TENSION_GPU,
           lambda r: tuple(sci(_tension_rows(r, TENSION_GPU, f"{m}/float32", part)[1000000])
                           for m in ("cable", "boom") for part in ("before", "jax"))),
-    Quote("the chunk loops took {} s against {} s for the previous revision (c030a72: blocks of 64 lanes, `dot` "
-          "products; two host threads as here); the whole evaluation {} s against {} s with a warm compilation "
+    Quote("the chunk loops took {} s against {} s for the previous revision (7b0ea09: the tension planner's "
+          "refilled lanes without its blocks of 2048; two host threads as here); the whole evaluation {} s against {} s with a warm compilation "
           "cache, {} s against {} s cold", MC_CPU,
           lambda r: (sig(r.get(MC_CPU, "runs", "warm", "timings_s", "evaluating")),
                      sig(r.get(MC_CPU, "runs", "before", "warm", "timings_s", "evaluating")),
                      sig(r.get(MC_CPU, "runs", "warm", "wall_s")), sig(r.get(MC_CPU, "runs", "before", "warm", "wall_s")),
                      sig(r.get(MC_CPU, "runs", "cold", "wall_s")), sig(r.get(MC_CPU, "runs", "before", "cold", "wall_s")))),
-    Quote("its cold run compiled for {} s against {} s (the four tension programs {} s against {} s), and its chunk "
+    Quote("its cold run compiled for {} s against {} s (the four tension programs {} s against {} s; its two "
+          "sampling programs, the same code in both trees, {} s against {} s), and its chunk "
           "loops are within this machine's run-to-run spread (the previous revision's own cold and warm runs took {} s "
           "and {} s)", MC_CPU,
           lambda r: (sig(r.get(MC_CPU, "runs", "cold", "timings_s", "compile")),
                      sig(r.get(MC_CPU, "runs", "before", "cold", "timings_s", "compile")),
                      *(_and([f"{p['seconds']:.1f}" for p in r.get(MC_CPU, *path, "programs")
-                             if p["program"].startswith("tensions")]) for path in (("runs", "cold"), ("runs", "before", "cold"))),
+                             if p["program"].startswith(stage) and p["source"] == "compiled"])
+                       for stage in ("tensions", "sampling") for path in (("runs", "cold"), ("runs", "before", "cold"))),
                      sig(r.get(MC_CPU, "runs", "before", "cold", "timings_s", "evaluating")),
                      sig(r.get(MC_CPU, "runs", "before", "warm", "timings_s", "evaluating")))),
     Quote("the physics rollouts' planner (one instance per trial, vmapped over 1000 trials) ran {} body-steps/s "

@@ -337,15 +337,10 @@ def _batched(fn, args, chunk_size):
         raise InputError(f"chunk_size: expected a positive int, 'auto' or None, got {chunk_size!r}")
     if chunk_size is None or B <= chunk_size:
         return jax.vmap(fn)(*args)  # a loop as wide as the caller's batch: `dot` products
-    # Pad to whole blocks with copies of instance 0 (valid data), so that one block program is
-    # compiled (lax.map's batch_size would compile a second one for the remainder).
-    nb = -(-B // chunk_size)
-    pad = nb * chunk_size - B
-    blocks = [jnp.concatenate([a, jnp.broadcast_to(a[:1], (pad,) + a.shape[1:])]) if pad else a for a in args]
-    blocks = [a.reshape((nb, chunk_size) + a.shape[1:]) for a in blocks]
+    # Padded to whole blocks (`_in_blocks`), so that one block program is compiled (lax.map's
+    # batch_size would compile a second one for the remainder).
     with ipm.narrow_lanes():
-        out = jax.lax.map(lambda a: jax.vmap(fn)(*a), blocks)
-    return jax.tree_util.tree_map(lambda x: x.reshape((nb * chunk_size,) + x.shape[2:])[:B], out)
+        return _in_blocks(jax.vmap(fn), args, chunk_size)
 
 
 COMPACT_BUDGET = 6
