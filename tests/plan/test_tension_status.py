@@ -169,7 +169,9 @@ def test_refilled_lanes_give_the_blocked_plans(boom, monkeypatch):
     _assert_not_beaten_by_reference(c, b, boom)
     monkeypatch.setattr(solver, "REFILL_BLOCK", 43)
     assert solver._refill_block(300) == 43 and solver._refill_block(8192) == 43
-    _assert_same_plans(a, plan("auto"))
+    blocked = plan("auto")
+    _assert_same_plans(a, blocked)
+    _assert_not_beaten_by_reference(c, blocked, boom)
 
 
 def test_accelerator_lane_policy(monkeypatch):

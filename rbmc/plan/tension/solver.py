@@ -413,7 +413,8 @@ whole refilled solve, so that the set-up and read-out, vmapped over a block, sta
 the whole batch vmapped they cost as much as a phase's loop. Measured on one core of this
 project's 2-core machine (process time, fastest of 5, batch 16,384): float64 cables 22.1 -> 15.8
 us per solve, booms 44.6 -> 39.7; float32 11.9 -> 11.3 and 25.1 -> 25.1 (blocks of 1024 and 4096
-within those of 2048)."""
+within those of 2048; an ad-hoc run, not a committed file). The committed comparison, two threads
+against the revision without blocks in one run, is results/bench/tension.json."""
 
 
 def _refill_block(B: int) -> int | None:
