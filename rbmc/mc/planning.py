@@ -196,10 +196,14 @@ def resolve_workers(workers: int | str, n_jobs: int) -> int:
     return max(1, min(int(workers), n_jobs))
 
 
-def _worker_init(compilation_cache: str | None = None) -> None:
+def _worker_init(compilation_cache: str | None = None, search_threads: int = 1) -> None:
     """A planning worker's entry: CPU only, the parent's persistent compilation cache (its folder,
-    or None when the parent has none: the entry point's choice, made once), and exit with the
-    parent."""
+    or None when the parent has none: the entry point's choice, made once), ``search_threads``
+    threads for the exact stance search's compiled loops (``rbmc.plan.stance.search_kernels``;
+    the pool's workers share the cores), and exit with the parent."""
+    # numba reads it when first imported, which is after this (the search imports it lazily); a
+    # value the user set is kept
+    os.environ.setdefault("NUMBA_NUM_THREADS", str(max(1, int(search_threads))))
     import jax
 
     # The planner's few array ops run on the CPU: on a GPU machine every worker would otherwise
@@ -303,7 +307,8 @@ class StancePlanner:
             ctx = multiprocessing.get_context("spawn")
 
             self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_worker_init,
-                                                initargs=(jax.config.jax_compilation_cache_dir,))
+                                                initargs=(jax.config.jax_compilation_cache_dir,
+                                                          max(1, (os.cpu_count() or 1) // self.workers)))
             self._submit_all()
 
     def _read_cached(self) -> None:

@@ -19,7 +19,8 @@ first d booms is bounded by
 R_ql the best C_q of boom l over its candidates, or the second best when the best one's site is
 taken (>= the best over the free sites). Exact in the assigned booms, relaxed in the rest; any
 subset of the pool gives a valid, weaker bound. Items are kept in batches, sorted by bound, on a
-depth-first stack; a batch is popped in chunks and extended level by level in vectorised numpy:
+depth-first stack; a batch is popped in chunks and extended level by level in compiled loops
+(``search_kernels``, numba; the same arithmetic as numpy passes over the batch, 2-3x faster):
 every (item, site) extension is filtered first against the ``h1`` hottest cuts (those that most
 often decided a prune) plus the item's own tightest hot cut, then against the ``hot_size``
 hottest, and at the depths ``warm_stops`` against the ``warm`` hottest (at the leaves against the
@@ -38,6 +39,9 @@ find better. Then the items on
 the stack at ``lp_depths`` are bounded by the LP over the pool (``lpbound.CutLP``; those at or below
 the target are dropped), and every item's bound caps its extensions' bounds, so that a time-limited
 search reports the LP's bound of its open subtrees instead of the one-cut bound (~2x looser there).
+By default only the root is: on the five 50-site hold caves the LP at depth 2 as well pruned no
+item (the same nodes on every cave), cost 25-40 % of each search, and left the bound reported
+after 10 s (50 sites) or 30 s (100 sites) where the root LP puts it (measured once, ad hoc).
 
 Top-K (``top_k`` > 1 or ``top_gap``): the search keeps the ``top_k`` best distinct assignments
 found and prunes against the K-th best of them (or against best - top_gap |best| when that is
@@ -63,26 +67,6 @@ from rbmc.plan.stance.problem import StanceProblem
 from rbmc.plan.stance.solve import MIP_REL_GAP
 
 _INF = math.inf
-
-
-def _gather_sum(const: np.ndarray, M: np.ndarray, ids: np.ndarray) -> np.ndarray:
-    """const (m,) + sum_j M[ids[:, j]] -> (N, m), accumulated column by column (no (N, d, m)
-    temporary: about 2x faster than M[ids].sum(1) here)."""
-    out = const[None, :] + M[ids[:, 0]]
-    for j in range(1, ids.shape[1]):
-        out += M[ids[:, j]]
-    return out
-
-
-def _min_plus(B: np.ndarray, CT: np.ndarray) -> np.ndarray:
-    """min_q (B[i, q] + CT[q, j]) -> (N, c) for B (N, k), CT (k, c): one (N, c) pass per q (no
-    (N, c, k) temporary, and no reduction over a short last axis: ~2x faster for k ~ 12)."""
-    out = B[:, :1] + CT[:1]
-    tmp = np.empty_like(out)
-    for q in range(1, B.shape[1]):
-        np.add(B[:, q:q + 1], CT[q:q + 1], out=tmp)
-        np.minimum(out, tmp, out=out)
-    return out
 
 
 class Pool:
@@ -166,7 +150,7 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
                      stops=(2, 4, 6), warm_stops=(6,), h1: int = 12, hot_size: int = 96, warm: int = 256,
                      hot_every: int = 16, chunk: int = 256, max_elems: int = 1 << 22, pin: bool = True,
                      top_k: int = 1, top_gap: float | None = None, lp_space: float = 1e10,
-                     lp_depths=(0, 2), dives: int = 16, polish: int = 20_000) -> BnbResult:
+                     lp_depths=(0,), dives: int = 16, polish: int = 20_000) -> BnbResult:
     """Exact search (module docstring). ``incumbents``: (pairs, metric) from the local search.
 
     stops: depths at which items are pushed on the stack; warm_stops: those of them where they are
@@ -188,6 +172,8 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
     (0: always, for any task; inf: never);
     lp_depths: the stack depths whose items it bounds by the LP; dives: LP dives for incumbents;
     polish: the local search's budget for them, in stance evaluations times poses."""
+    from rbmc.plan.stance import search_kernels as kern  # numba: imported by a process that searches
+
     t0 = time.perf_counter()
     if deadline is None:
         deadline = Deadline(math.inf if time_limit is None else time_limit)
@@ -331,31 +317,32 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
         the pool is no larger than the warm set). ``part`` (P, root, d0): the items extend the
         rows root (N,) of P, the warm-set sums of their first d0 booms (from ``expand``)."""
         pool.flush()
+        am = None
         if use_warm(d):
             W = hot["W"]
             const, M = hot["warm_M"][d]
             if part is None:
-                vals = _gather_sum(const, M, ids)
+                b, am = kern.min_of_sums(const[None, :], np.zeros(ids.shape[0], np.int64), M, ids, 0)
             else:
                 P, root, d0 = part
-                vals = P[root]
-                for j in range(d0, d):
-                    vals += M[ids[:, j]]
+                b, am = kern.min_of_sums(P, root, M, ids, d0)
+        elif d == nb:
+            W = None
+            b, am = kern.min_of_sums(pool.r[None, :], np.zeros(ids.shape[0], np.int64), pool.CT, ids, 0)
         else:
             W = None
-            vals = _gather_sum(pool.r, pool.CT, ids)
-            if d < nb:
-                if hot.get("full_t2") is None or hot["full_t2"][0][0].size != pool.r.size:
-                    hot["full_t2"] = top2(pool.CT)  # only while the pool is no larger than the warm set
-                if used is None:
-                    used = np.zeros((ids.shape[0], ns), bool)
-                    used[np.arange(ids.shape[0])[:, None], site_of[ids]] = True
-                vals += used_tail(used, hot["full_t2"], d)
-        b = np.min(vals, axis=-1)
+            vals = kern.gather_sum(pool.r, pool.CT, ids)
+            if hot.get("full_t2") is None or hot["full_t2"][0][0].size != pool.r.size:
+                hot["full_t2"] = top2(pool.CT)  # only while the pool is no larger than the warm set
+            if used is None:
+                used = np.zeros((ids.shape[0], ns), bool)
+                used[np.arange(ids.shape[0])[:, None], site_of[ids]] = True
+            vals += used_tail(used, hot["full_t2"], d)
+            b = np.min(vals, axis=-1)
         cap = b if pb is None else np.minimum(b, pb)
         keep = cap > target()
         if np.any(~keep):
-            am = np.argmin(vals[~keep], axis=-1)
+            am = np.argmin(vals[~keep], axis=-1) if am is None else am[~keep]
             if W is not None:
                 am = W[am]
             h = hot["hits"]
@@ -376,7 +363,7 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
         k1 = min(h1, H.size)
         # bt: each item's bound on the hot cuts before its level-l boom is placed (levels < l
         # exact, levels > l relaxed); carried from level to level by its exact increment
-        bt = _gather_sum(Vc[d + 1], Mf[d + 1], ids) if d else np.repeat(Vc[d + 1][None, :], N, axis=0)
+        bt = kern.gather_sum(Vc[d + 1], Mf[d + 1], ids) if d else np.repeat(Vc[d + 1][None, :], N, axis=0)
         used = np.zeros((N, ns), bool)
         if d:
             used[np.arange(N)[:, None], site_of[ids]] = True
@@ -384,28 +371,18 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
         if d2 in warm_stops and use_warm(d2):  # the warm filter's sums over the first d booms, once
             pool.flush()
             const, M = hot["warm_M"][d2]
-            part = [_gather_sum(const, M, ids) if d else np.repeat(const[None, :], N, axis=0), np.arange(N), d]
+            part = [kern.gather_sum(const, M, ids) if d else np.repeat(const[None, :], N, axis=0), np.arange(N), d]
         for l in range(d, d2):
             deadline.check("bnb")
             c, cs = cands[l], csite[l]
             C = lev[l]
-            C1, C2 = C[:, :k1], C[:, k1:]
-            C1T = np.ascontiguousarray(C1.T)
             tgt = target()
-            # each item's own tightest hot cut beyond the first h1 joins its first filter
-            if pin and C2.shape[1]:
-                pc = k1 + np.argmin(bt[:, k1:], axis=1)
-                pv = bt[np.arange(bt.shape[0]), pc]
-                CT1 = C.T
             step = max(1, max_elems // (c.size * k1))
             TI, SI, V = [], [], []
             for s0 in range(0, bt.shape[0], step):
                 if s0:
                     deadline.check("bnb")
-                v = _min_plus(bt[s0:s0 + step, :k1], C1T)
-                if pin and C2.shape[1]:
-                    v = np.minimum(v, pv[s0:s0 + step, None] + CT1[pc[s0:s0 + step]])
-                v[used[s0:s0 + step][:, cs]] = -_INF
+                v = kern.level_bounds(bt[s0:s0 + step], C, cs, used[s0:s0 + step], tgt, k1, pin)
                 st["tuples"] += v.size
                 ti, si = np.nonzero(v > tgt)
                 if ti.size:
@@ -413,21 +390,12 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
             if not TI:
                 return np.zeros((0, d2), np.int64), np.zeros(0)
             ti, si, v = np.concatenate(TI), np.concatenate(SI), np.concatenate(V)
-            if C2.shape[1]:
-                v2 = np.min(bt[ti, k1:] + C2[si], axis=-1)
-                v = np.minimum(v, v2)
-                k = v > tgt
-                ti, si, v = ti[k], si[k], v[k]
-                if ti.size == 0:
-                    return np.zeros((0, d2), np.int64), np.zeros(0)
-            used = used[ti]
             if pb is not None:
                 pb = pb[ti]
             if l + 1 < d2:
-                # place site e = cs[si] at level l: add its coefficients, drop level l+1's
-                # relaxation term (it is placed next) and the later levels' loss of site e
                 v1, s1, v2 = t2[l + 1]
-                bt = bt[ti] + C[si] - np.where(used[:, s1], v2, v1) - Dl[l + 2][cs[si]]
+                bt = kern.advance(bt, C, ti, si, cs, used, s1, v1, v2, Dl[l + 2])
+            used = used[ti]
             ids = np.concatenate([ids[ti], c[si][:, None]], axis=1)
             used[np.arange(ti.size), cs[si]] = True
             if part is not None:
