@@ -14,6 +14,9 @@ median / max wall time, statuses, gaps and metrics to results/bench/stance.json.
         # second process, concurrently with the fast ones (one core each on the 2-core machine)
 
 Rows carry the fast search's node / leaf / tuple counts (``details``): a load-independent measure.
+Before the timed plans, one 10-site hold cave (seed 1000, not in any size's seeds) is planned
+untimed with the fast formulation (and the paper one when it runs in this process), so that a process's one-off costs (imports, solver set-up, the
+exact search's compiled loops loaded from numba's cache) are not charged to the first instance.
 """
 
 from __future__ import annotations
@@ -83,6 +86,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     machine = _machine()  # load average at the start
+    for form in ["fast"] + (["paper"] if args.paper_sizes and not args.paper_process else []):
+        _plan_row(10, 1000, "hold", form, "optimal", args.fast_time_limit)  # untimed warm-up (module doc)
     t_start = time.perf_counter()
     jobs = []
     for n in args.sizes:
