@@ -15,8 +15,9 @@ median / max wall time, statuses, gaps and metrics to results/bench/stance.json.
 
 Rows carry the fast search's node / leaf / tuple counts (``details``): a load-independent measure.
 Before the timed plans, one 10-site hold cave (seed 1000, not in any size's seeds) is planned
-untimed with the fast formulation (and the paper one when it runs in this process), so that a process's one-off costs (imports, solver set-up, the
-exact search's compiled loops loaded from numba's cache) are not charged to the first instance.
+untimed with the fast formulation (and the paper one when it runs in this process), so that a
+process's one-off costs (imports, solver set-up, the exact search's compiled loops loaded from
+numba's cache) are not charged to the first instance.
 """
 
 from __future__ import annotations
