@@ -13,7 +13,10 @@ kappa(x) <= r_q + C_q . x valid for every stance x; ``BnbResult.pool``), measure
   how many pairs it would eliminate, i.e. bound <= the optimum): what pair fixing by probing gives;
 - ``milp``: the MILP over the pool (x binary, HiGHS), started from the search's best stance, with
   ``--milp-time-limit``: its status, incumbent and dual bound, the "MILP warm-started with the
-  search's incumbent and cuts" of the issue.
+  search's incumbent and cuts" of the issue;
+- ``lp_depth2``: the same search again from the same incumbents with the LP bounding the items at
+  depth 2 too (``lp_depths=(0, 2)``, the default before the compiled loops; the default bounds
+  only the root): its seconds, nodes, status and optimum.
 
 Writes results/bench/stance-relaxation.json.
 
@@ -94,6 +97,11 @@ def probe_cave(n_sites: int, seed: int, time_limit: float, milp_time_limit: floa
     inc = heuristic.search(prob, deadline=deadline)  # as rbmc.plan.stance.fast.solve
     res = branch_and_bound(prob, [(np.array(k), v) for k, v in inc.local_optima if v > -1e5], deadline=deadline)
     search_s = time.perf_counter() - t0
+    starts = [(np.array(k), v) for k, v in inc.local_optima if v > -1e5]
+    t2 = time.perf_counter()
+    deeper = branch_and_bound(prob, starts, time_limit=time_limit, lp_depths=(0, 2))
+    lp_depth2 = {"search_s": time.perf_counter() - t2, "nodes": deeper.nodes, "status": deeper.status,
+                 "metric": deeper.metric}
     CT, r = res.pool
     target = res.metric * (1 + 1e-6)
     relax = np.stack([CT[prob.boom_of == b].max(0) for b in range(prob.n_booms)]).sum(0)
@@ -109,12 +117,13 @@ def probe_cave(n_sites: int, seed: int, time_limit: float, milp_time_limit: floa
            "per_cut_root": float(np.min(r + relax)), "lp_root": root,
            "lp_one_pair": {"min": float(finite.min()), "median": float(np.median(finite)),
                            "eliminated": int(np.sum(one <= target)), "time_s": lp_s},
-           "milp": pool_milp(prob, CT, r, res.pairs, milp_time_limit)}
+           "milp": pool_milp(prob, CT, r, res.pairs, milp_time_limit), "lp_depth2": lp_depth2}
     m = row["milp"]
     print(f"seed {seed}: {res.status} {res.metric:.4f} in {search_s:.1f} s, {r.size} cuts; root bounds: one cut "
           f"{row['per_cut_root']:.1f}, LP {root:.1f}; one pair fixed: LP >= {finite.min():.1f} "
           f"({row['lp_one_pair']['eliminated']} eliminated); MILP {m['status']} bound {m['dual_bound']:.1f} "
-          f"after {m['time_s']:.0f} s", flush=True)
+          f"after {m['time_s']:.0f} s; LP at depth 2 too: {lp_depth2['search_s']:.1f} s, {lp_depth2['nodes']} nodes "
+          f"(against {res.nodes})", flush=True)
     return row
 
 

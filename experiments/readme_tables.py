@@ -415,6 +415,13 @@ def wrench_gpu_text(r: Results) -> str:
             f"(batch {sci(c32['batch']).replace('1.0e', '1e')})")
 
 
+def _proven(s: dict, limit: float) -> str:
+    """'5/5 proven (median 16 s)', or with the largest gap at the limit when some were not proven."""
+    done = s["statuses"].get("optimal", 0)
+    text = f"{done}/{s['n']} proven (median {sig(s['median_s'])} s)"
+    return text if done == s["n"] else text + f", gap <= {sig(s['max_gap'])} at {limit:g} s"
+
+
 def performance_table(r: Results) -> str:
     a, b = (lambda k: r.get(STANCE_ALONE, "summary", k)), (lambda k: r.get(STANCE_BOTH, "summary", k))
     ms, mb = r.mark(STANCE_ALONE), r.mark(STANCE_BOTH)
@@ -430,9 +437,7 @@ def performance_table(r: Results) -> str:
          f"{sig(b('hold/30/fast')['median_s'])} s beside another job); paper formulation "
          f"{p30['statuses'].get('optimal', 0)}/{p30['n']} proven in {paper_limit:g} s{mb}", "-"),
         ("stance, 50 sites", "-", "< 30 s",
-         f"pick-and-place {p50['statuses'].get('optimal', 0)}/{p50['n']} proven (median {sig(p50['median_s'])} s); "
-         f"hold {h50['statuses'].get('optimal', 0)}/{h50['n']} (gap <= {sig(h50['max_gap'])} at {fast_limit:g} s){ms}",
-         "-"),
+         f"hold {_proven(h50, fast_limit)}; pick-and-place {_proven(p50, fast_limit)}{ms}", "-"),
         ("stance, 4-pose pick-and-place, 20 sites", "123 s HiGHS (original check)", "< 10 s",
          f"{sig(a('pick_and_place/20/fast')['median_s'])} s median{ms}", "-"),
     ]
@@ -1014,6 +1019,17 @@ def _budget_pairs(r: Results) -> list[tuple[dict, dict]]:
 STANCE_RELAX = "results/bench/stance-relaxation.json"
 
 
+def stance_50(r: Results) -> tuple:
+    """50-site hold and pick-and-place, this tree (stance-fast-alone.json) and the previous one
+    (stance-fast-alone-before.json): proven count, median and max seconds."""
+    out = []
+    for task in ("hold", "pick_and_place"):
+        now, before = (r.get(rel, "summary", f"{task}/50/fast") for rel in (STANCE_ALONE, STANCE_ALONE_BEFORE))
+        out += [str(now["statuses"].get("optimal", 0)), sig(now["median_s"]), sig(now["max_s"]),
+                str(before["statuses"].get("optimal", 0)), sig(before["median_s"])]
+    return tuple(out)
+
+
 def stance_relaxation(r: Results) -> tuple:
     """The probe's five caves: statuses, optima, search seconds, nodes, root bounds (one cut, LP),
     the one-pair LP's minimum, pairs eliminated, the MILP's limit and bounds."""
@@ -1249,21 +1265,17 @@ QUOTES = [
     Quote("The search as measured then took {} s median on the five 30-site hold caves against {} s for", "results/bench/stance-search.json",
           lambda r: (sig(r.get("results/bench/stance-search.json", "summary", "current", "median_s"), 3),
                      sig(r.get("results/bench/stance-search.json", "summary", "baseline", "median_s"), 3))),
-    Quote("30-site single-pose, < 3 s: met when the planner runs alone (median {} s, {}/5 proven)", STANCE_ALONE,
+    Quote("30-site single-pose, < 3 s, and issue 21's < 2 s: met when the planner runs alone (median {} s, {}/5 "
+          "proven, against {} s for the previous revision, the numpy passes, run right after it on the same idle "
+          "machine: `stance-fast-alone-before.json`)", STANCE_ALONE,
           lambda r: (sig(r.get(STANCE_ALONE, "summary", "hold/30/fast", "median_s"), 3),
-                     str(r.get(STANCE_ALONE, "summary", "hold/30/fast", "statuses").get("optimal", 0)))),
-    Quote("Issue 21's < 2 s: median {} s, against {} s for the previous revision (chunks of 64 items per "
-          "expansion) run right after it on the same idle machine (`stance-fast-alone-before.json`)", STANCE_ALONE,
-          lambda r: (sig(r.get(STANCE_ALONE, "summary", "hold/30/fast", "median_s"), 3),
+                     str(r.get(STANCE_ALONE, "summary", "hold/30/fast", "statuses").get("optimal", 0)),
                      sig(r.get(STANCE_ALONE_BEFORE, "summary", "hold/30/fast", "median_s"), 3))),
     Quote("the fast search's incumbent after 30 s is at least the paper MILP's after 120 s on {} of the {} hold "
           "caves (smallest margin {} N)", STANCE_ALONE, stance_50_hold_vs_milp),
-    Quote("50-site pick-and-place: median {} s against {} s for the previous revision ({} / {} of 5 proven)",
-          STANCE_ALONE,
-          lambda r: (sig(r.get(STANCE_ALONE, "summary", "pick_and_place/50/fast", "median_s"), 3),
-                     sig(r.get(STANCE_ALONE_BEFORE, "summary", "pick_and_place/50/fast", "median_s"), 3),
-                     str(r.get(STANCE_ALONE, "summary", "pick_and_place/50/fast", "statuses").get("optimal", 0)),
-                     str(r.get(STANCE_ALONE_BEFORE, "summary", "pick_and_place/50/fast", "statuses").get("optimal", 0)))),
+    Quote("50 sites, < 30 s: met. The hold: {} of 5 proven within the 30 s limit (median {} s, max {} s), "
+          "against {} of 5 for the previous revision (median {} s); pick-and-place: {} of 5 (median {} s, max {} s), "
+          "against {} of 5 (median {} s)", STANCE_ALONE, stance_50),
     Quote("20-site 4-pose pick-and-place, < 10 s: met ({} s).", STANCE_ALONE,
           lambda r: sig(r.get(STANCE_ALONE, "summary", "pick_and_place/20/fast", "median_s"))),
     Quote("(`experiments/probe_stance_relaxation.py`, `stance-relaxation.json`: the five 50-site hold caves, each "
@@ -1272,15 +1284,6 @@ QUOTES = [
           "{} for the best single cut and {} for the LP; the LP with one pair fixed stays at {} or more ({} of {} "
           "pairs eliminated); the MILP over the pool, started from the optimum, ends its {} s at a bound of {}",
           STANCE_RELAX, stance_relaxation),
-    Quote("50 sites, < 30 s: met for pick-and-place on {} of 5 caves ({} s); not met for the hold ({} of 5)", STANCE_ALONE,
-          lambda r: (lambda rows: (str(sum(x["status"] == "optimal" for x in rows("pick_and_place"))),
-                                   span([x["solve_time_s"] for x in rows("pick_and_place") if x["status"] == "optimal"]),
-                                   str(sum(x["status"] == "optimal" for x in rows("hold")))))(
-              lambda task: [x for x in r.get(STANCE_ALONE, "rows") if x["n_sites"] == 50 and x["task"] == task
-                            and x["method"] == "optimal"])),
-    Quote("(gap <= {}, against <= {} for the fast search's bound after 30 s, its LP phase included)", STANCE_ALONE,
-          lambda r: (sig(r.get(STANCE_BOTH, "summary", "hold/50/paper", "max_gap")),
-                     sig(r.get(STANCE_ALONE, "summary", "hold/50/fast", "max_gap")))),
     Quote("Strict xfails left in tests/: {}.", "tests/ (xfail markers)",
           _strict_xfails),
 ]

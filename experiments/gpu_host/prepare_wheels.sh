@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # Prepare the wheels rbmc needs on an offline GPU host that already has Python 3.12, JAX (CUDA),
 # numpy, scipy, pyarrow, rich, tqdm, absl-py and etils (the device image), but not mujoco, MJX,
-# cvxpy and its solvers, or pydantic. Rerun is not needed there: evaluation never imports it.
+# cvxpy and its solvers, or pydantic. Rerun is not needed there: evaluation never imports it. Nor is
+# numba (its llvmlite wheel alone is ~42 MB, past the carry limit with these): only the exact
+# stance search imports it, when a search starts, and GPU runs read their stances from the
+# carried stance cache.
 #
 #   bash experiments/gpu_host/prepare_wheels.sh [DEST=.whl]     # here, with internet
 #   bash experiments/gpu_host/install_wheels.sh [DEST=.whl]     # there (offline), then run rbmc
