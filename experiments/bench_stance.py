@@ -41,6 +41,8 @@ def _machine():
     return {"platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count(),
             "python": sys.version.split()[0], "numpy": np.__version__, "jax": jax.__version__,
             "cvxpy": cvxpy.__version__, "highspy": getattr(highspy, "__version__", "1.16"),
+            # threads of the exact search's compiled loops (numba reads NUMBA_NUM_THREADS; default: every core)
+            "search_threads": int(os.environ.get("NUMBA_NUM_THREADS") or os.cpu_count() or 1),
             "note": "shared 2-core CPU machine (other jobs running): wall times are indicative and noisy",
             "load_avg_1_5_15": list(os.getloadavg())}
 
