@@ -16,7 +16,8 @@ kappa(x) <= r_q + C_q . x valid for every stance x; ``BnbResult.pool``), measure
   search's incumbent and cuts" of the issue;
 - ``lp_depth2``: the same search again from the same incumbents with the LP bounding the items at
   depth 2 too (``lp_depths=(0, 2)``, the default before the compiled loops; the default bounds
-  only the root): its seconds, nodes, status and optimum.
+  only the root): its seconds, nodes, status and optimum, against ``bnb_s``, the default exact
+  search's own seconds (``search_s`` adds the local search that gives both their incumbents).
 
 Writes results/bench/stance-relaxation.json.
 
@@ -98,9 +99,8 @@ def probe_cave(n_sites: int, seed: int, time_limit: float, milp_time_limit: floa
     res = branch_and_bound(prob, [(np.array(k), v) for k, v in inc.local_optima if v > -1e5], deadline=deadline)
     search_s = time.perf_counter() - t0
     starts = [(np.array(k), v) for k, v in inc.local_optima if v > -1e5]
-    t2 = time.perf_counter()
     deeper = branch_and_bound(prob, starts, time_limit=time_limit, lp_depths=(0, 2))
-    lp_depth2 = {"search_s": time.perf_counter() - t2, "nodes": deeper.nodes, "status": deeper.status,
+    lp_depth2 = {"search_s": deeper.time_s, "nodes": deeper.nodes, "status": deeper.status,
                  "metric": deeper.metric}
     CT, r = res.pool
     target = res.metric * (1 + 1e-6)
@@ -113,7 +113,7 @@ def probe_cave(n_sites: int, seed: int, time_limit: float, milp_time_limit: floa
     lp_s = time.perf_counter() - t1
     finite = one[np.isfinite(one)]
     row = {"n_sites": n_sites, "seed": seed, "n_pairs": prob.n_pairs, "status": res.status, "metric": res.metric,
-           "bound": res.bound, "search_s": search_s, "nodes": res.nodes, "cuts": int(r.size),
+           "bound": res.bound, "search_s": search_s, "bnb_s": res.time_s, "nodes": res.nodes, "cuts": int(r.size),
            "per_cut_root": float(np.min(r + relax)), "lp_root": root,
            "lp_one_pair": {"min": float(finite.min()), "median": float(np.median(finite)),
                            "eliminated": int(np.sum(one <= target)), "time_s": lp_s},

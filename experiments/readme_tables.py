@@ -1030,6 +1030,18 @@ def stance_50(r: Results) -> tuple:
     return tuple(out)
 
 
+def stance_same_search(r: Results) -> tuple:
+    """Instances both trees proved (or proved infeasible) in stance-fast-alone(-before).json: how
+    many, and on how many of them the node count, the optimum and the stance are the same."""
+    key = lambda x: (x["n_sites"], x["seed"], x["task"])  # noqa: E731
+    fast = lambda rel: {key(x): x for x in r.get(rel, "rows") if x["formulation"] == "fast"}  # noqa: E731
+    now, before = fast(STANCE_ALONE), fast(STANCE_ALONE_BEFORE)
+    both = [k for k in now if now[k]["status"] == "optimal" and before.get(k, {}).get("status") == "optimal"]
+    same = sum(now[k]["details"]["nodes"] == before[k]["details"]["nodes"] and now[k]["assignment"] == before[k]["assignment"]
+               and now[k]["metric"] == before[k]["metric"] for k in both)
+    return str(same), str(len(both))
+
+
 def stance_relaxation(r: Results) -> tuple:
     """The probe's five caves: statuses, optima, search seconds, nodes, root bounds (one cut, LP),
     the one-pair LP's minimum, pairs eliminated, the MILP's limit and bounds."""
@@ -1041,6 +1053,15 @@ def stance_relaxation(r: Results) -> tuple:
             f"{min(x['lp_one_pair']['min'] for x in rows):.1f}", sum(x["lp_one_pair"]["eliminated"] for x in rows),
             sum(x["n_pairs"] for x in rows), f"{rows[0]['milp']['time_limit_s']:g}",
             span([x["milp"]["dual_bound"] for x in rows], lambda v: f"{v:.1f}"))
+
+
+def stance_lp_depth2(r: Results) -> tuple:
+    """The probe's caves searched again with the LP at depth 2 too: on how many the nodes are the
+    same, and the two searches' seconds."""
+    rows = r.get(STANCE_RELAX, "rows")
+    same = sum(x["lp_depth2"]["nodes"] == x["nodes"] and x["lp_depth2"]["metric"] == x["metric"] for x in rows)
+    return (str(same), str(len(rows)), span([x["lp_depth2"]["search_s"] for x in rows], sig),
+            span([x["bnb_s"] for x in rows], sig))
 
 
 def _timed_schedule(r: Results, rel: str, morphology: str, schedule: str) -> dict:
@@ -1276,6 +1297,8 @@ QUOTES = [
     Quote("50 sites, < 30 s: met. The hold: {} of 5 proven within the 30 s limit (median {} s, max {} s), "
           "against {} of 5 for the previous revision (median {} s); pick-and-place: {} of 5 (median {} s, max {} s), "
           "against {} of 5 (median {} s)", STANCE_ALONE, stance_50),
+    Quote("The search visits the same nodes as before: on {} of the {} instances both revisions proved optimal, "
+          "the same node count, stance and optimum", STANCE_ALONE, stance_same_search),
     Quote("20-site 4-pose pick-and-place, < 10 s: met ({} s).", STANCE_ALONE,
           lambda r: sig(r.get(STANCE_ALONE, "summary", "pick_and_place/20/fast", "median_s"))),
     Quote("(`experiments/probe_stance_relaxation.py`, `stance-relaxation.json`: the five 50-site hold caves, each "
@@ -1284,6 +1307,9 @@ QUOTES = [
           "{} for the best single cut and {} for the LP; the LP with one pair fixed stays at {} or more ({} of {} "
           "pairs eliminated); the MILP over the pool, started from the optimum, ends its {} s at a bound of {}",
           STANCE_RELAX, stance_relaxation),
+    Quote("The LP now bounds only the root by default: with the LP at depth 2 too, the five 50-site hold "
+          "searches visit the same nodes, with the same optimum, on {} of {} caves, and take {} s against {} s",
+          STANCE_RELAX, stance_lp_depth2),
     Quote("Strict xfails left in tests/: {}.", "tests/ (xfail markers)",
           _strict_xfails),
 ]

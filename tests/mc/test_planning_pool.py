@@ -153,6 +153,31 @@ def test_workers_follow_the_parents_persistent_compilation_cache(tmp_path, monke
         assert folder == parent and env == parent
 
 
+def _search_threads() -> tuple:
+    import numba
+
+    from rbmc.plan.stance import search_kernels  # noqa: F401  (the search's import)
+
+    return os.environ.get("NUMBA_NUM_THREADS"), numba.get_num_threads()
+
+
+def test_workers_give_the_exact_search_their_share_of_the_cores(monkeypatch):
+    """A worker's exact stance search runs its compiled loops on the threads the pool gives it
+    (initargs), unless the user set NUMBA_NUM_THREADS, which is kept."""
+    import concurrent.futures as cf
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    for user, share, want in ((None, 1, 1), ("1", 2, 1)):
+        if user is None:
+            monkeypatch.delenv("NUMBA_NUM_THREADS", raising=False)
+        else:
+            monkeypatch.setenv("NUMBA_NUM_THREADS", user)
+        with cf.ProcessPoolExecutor(1, mp_context=ctx, initializer=planning._worker_init,
+                                    initargs=(None, share)) as pool:
+            assert pool.submit(_search_threads).result() == (str(want), want)
+
+
 def test_robust_selection_deferred_to_the_parent_gives_the_workers_plans():
     """On an accelerator the workers make a robust stance's top-K candidates and the parent runs
     its selection (``select_here``); forced here on the CPU, the plans (and each selection's
