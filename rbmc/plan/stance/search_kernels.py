@@ -28,6 +28,18 @@ from numba import prange
 _JIT = dict(parallel=True, cache=True, boundscheck=False)
 
 
+@numba.njit(cache=True, boundscheck=False, inline="always")
+def _running_min(bt, C, i, s, lo, hi, v, target):
+    """min(v, min over q in [lo, hi) of bt[i, q] + C[s, q]), stopping once it is <= target."""
+    for q in range(lo, hi):
+        x = bt[i, q] + C[s, q]
+        if x < v:
+            v = x
+        if v <= target:
+            break
+    return v
+
+
 @numba.njit(**_JIT)
 def level_bounds(bt, C, cs, used, target, k1, pin):
     """Bounds of placing each candidate on each item, where they beat ``target``.
@@ -59,29 +71,12 @@ def level_bounds(bt, C, cs, used, target, k1, pin):
             if used[i, cs[s]]:
                 out[i, s] = -np.inf
                 continue
-            v = np.inf
-            dead = False
-            for q in range(min(k1, H)):
-                x = bt[i, q] + C[s, q]
-                if x < v:
-                    v = x
-                if v <= target:
-                    dead = True
-                    break
-            if not dead and pc >= 0:
-                x = bt[i, pc] + C[s, pc]
-                if x < v:
-                    v = x
-                dead = v <= target
-            if not dead:
-                for q in range(k1, H):
-                    x = bt[i, q] + C[s, q]
-                    if x < v:
-                        v = x
-                    if v <= target:
-                        dead = True
-                        break
-            out[i, s] = -np.inf if dead else v
+            v = _running_min(bt, C, i, s, 0, min(k1, H), np.inf, target)
+            if v > target and pc >= 0:
+                v = _running_min(bt, C, i, s, pc, pc + 1, v, target)
+            if v > target:
+                v = _running_min(bt, C, i, s, k1, H, v, target)
+            out[i, s] = v if v > target else -np.inf
     return out
 
 
