@@ -1017,6 +1017,7 @@ def _budget_pairs(r: Results) -> list[tuple[dict, dict]]:
 
 
 STANCE_RELAX = "results/bench/stance-relaxation.json"
+STANCE_RELAX_BEFORE = "results/bench/stance-relaxation-before.json"  # 7fbdc6a: the numpy passes (380b075's search)
 
 
 def stance_50(r: Results) -> tuple:
@@ -1045,10 +1046,12 @@ def stance_same_search(r: Results) -> tuple:
 def stance_relaxation(r: Results) -> tuple:
     """The probe's five caves: statuses, optima, search seconds, nodes, root bounds (one cut, LP),
     the one-pair LP's minimum, pairs eliminated, the MILP's limit and bounds."""
-    rows = r.get(STANCE_RELAX, "rows")
+    rows, before = r.get(STANCE_RELAX, "rows"), {x["seed"]: x for x in r.get(STANCE_RELAX_BEFORE, "rows")}
+    same = sum(x["nodes"] == before[x["seed"]]["nodes"] for x in rows if x["seed"] in before)
     return (f"{sum(x['status'] == 'optimal' for x in rows)} of {len(rows)}",
             span([x["metric"] for x in rows], lambda v: f"{v:.1f}"), span([x["search_s"] for x in rows], sig),
-            span([x["nodes"] for x in rows], sci), span([x["per_cut_root"] for x in rows], lambda v: f"{v:.0f}"),
+            span([x["nodes"] for x in rows], sci), span([x["search_s"] for x in before.values()], sig),
+            str(same), str(len(rows)), span([x["per_cut_root"] for x in rows], lambda v: f"{v:.0f}"),
             span([x["lp_root"] for x in rows], lambda v: f"{v:.1f}"),
             f"{min(x['lp_one_pair']['min'] for x in rows):.1f}", sum(x["lp_one_pair"]["eliminated"] for x in rows),
             sum(x["n_pairs"] for x in rows), f"{rows[0]['milp']['time_limit_s']:g}",
@@ -1279,6 +1282,9 @@ QUOTES = [
     Quote("a synthetic {}-trial run (`rbmc.dash.synthetic`) builds in ~{} s into {} MB", DASH,
           lambda r: (sci(r.get(DASH, "n_trials")).replace("1.0e", "1e"), sig(r.get(DASH, "best_build_s"), 1),
                      sig(r.get(DASH, "rrd_mb")))),
+    Quote("`results/bench/stance.json`, {} min in all). The fast formulation was also timed alone, on both cores "
+          "(`--paper-sizes` empty, `results/bench/stance-fast-alone.json`, {} min)", STANCE_BOTH,
+          lambda r: (sig(r.get(STANCE_BOTH, "total_time_s") / 60), sig(r.get(STANCE_ALONE, "total_time_s") / 60))),
     Quote("Where both proved optimality ({} instances), fast and paper agree exactly (relative difference {})",
           STANCE_BOTH, lambda r: (str(sum(1 for x in r.get(STANCE_BOTH, "rows")
                                           if x["formulation"] == "paper" and x["status"] == "optimal")),
@@ -1287,8 +1293,8 @@ QUOTES = [
           lambda r: (sig(r.get("results/bench/stance-search.json", "summary", "current", "median_s"), 3),
                      sig(r.get("results/bench/stance-search.json", "summary", "baseline", "median_s"), 3))),
     Quote("30-site single-pose, < 3 s, and issue 21's < 2 s: met when the planner runs alone (median {} s, {}/5 "
-          "proven, against {} s for the previous revision, the numpy passes, run right after it on the same idle "
-          "machine: `stance-fast-alone-before.json`)", STANCE_ALONE,
+          "proven, against {} s for the previous revision, the numpy passes, run in the same sitting on the same "
+          "idle machine: `stance-fast-alone-before.json`)", STANCE_ALONE,
           lambda r: (sig(r.get(STANCE_ALONE, "summary", "hold/30/fast", "median_s"), 3),
                      str(r.get(STANCE_ALONE, "summary", "hold/30/fast", "statuses").get("optimal", 0)),
                      sig(r.get(STANCE_ALONE_BEFORE, "summary", "hold/30/fast", "median_s"), 3))),
@@ -1303,7 +1309,8 @@ QUOTES = [
           lambda r: sig(r.get(STANCE_ALONE, "summary", "pick_and_place/20/fast", "median_s"))),
     Quote("(`experiments/probe_stance_relaxation.py`, `stance-relaxation.json`: the five 50-site hold caves, each "
           "searched to completion, one process alone on the 2 cores): every cave is proven optimal "
-          "({}) at {} N, in {} s ({} nodes). Over each final pool, the cuts that make the proof, the root bound is "
+          "({}) at {} N, in {} s ({} nodes; {} s for the numpy passes, `stance-relaxation-before.json`, the same "
+          "node count on {} of {} caves). Over each final pool, the cuts that make the proof, the root bound is "
           "{} for the best single cut and {} for the LP; the LP with one pair fixed stays at {} or more ({} of {} "
           "pairs eliminated); the MILP over the pool, started from the optimum, ends its {} s at a bound of {}",
           STANCE_RELAX, stance_relaxation),

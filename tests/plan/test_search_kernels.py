@@ -81,3 +81,22 @@ def test_min_of_sums_is_min_and_first_argmin(j0):
     b, am = kern.min_of_sums(base, root, M, ids, j0)
     np.testing.assert_array_equal(b, vals.min(-1))
     np.testing.assert_array_equal(am, vals.argmin(-1))
+
+
+def test_numba_is_imported_only_when_a_search_starts():
+    """Evaluation (a GPU host carries no numba) and the CLI never import numba; the exact search
+    does, when it starts."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    code = ("import sys, json, rbmc, rbmc.mc.run, rbmc.mc.evaluator, rbmc.plan.stance, rbmc.cli; "
+            "rbmc.cli.build_parser(); before = 'numba' in sys.modules; "
+            "from rbmc.models import Robot, hold_task, sample_cave; from rbmc.plan.stance import plan_stance; "
+            "r = Robot(); plan_stance(r, sample_cave(9, 0), hold_task(r), 'optimal', formulation='fast'); "
+            "print(json.dumps([before, 'numba' in sys.modules]))")
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == [False, True]

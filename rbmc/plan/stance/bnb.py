@@ -40,8 +40,9 @@ the stack at ``lp_depths`` are bounded by the LP over the pool (``lpbound.CutLP`
 the target are dropped), and every item's bound caps its extensions' bounds, so that a time-limited
 search reports the LP's bound of its open subtrees instead of the one-cut bound (~2x looser there).
 By default only the root is: on the five 50-site hold caves the LP at depth 2 as well pruned no
-item (the same nodes on every cave), cost 25-40 % of each search, and left the bound reported
-after 10 s (50 sites) or 30 s (100 sites) where the root LP puts it (measured once, ad hoc).
+item (the same nodes on every cave) and the searches took 13-32 s against 11-24 s
+(results/bench/stance-relaxation.json, ``lp_depth2``); in one ad-hoc run it also left the bound
+reported after 10 s (50 sites) or 30 s (100 sites) where the root LP puts it.
 
 Top-K (``top_k`` > 1 or ``top_gap``): the search keeps the ``top_k`` best distinct assignments
 found and prunes against the K-th best of them (or against best - top_gap |best| when that is
@@ -393,6 +394,8 @@ def branch_and_bound(prob: StanceProblem, incumbents, *, time_limit: float | Non
             if pb is not None:
                 pb = pb[ti]
             if l + 1 < d2:
+                # place site e = cs[si] at level l: add its coefficients, drop level l+1's
+                # relaxation term (it is placed next) and the later levels' loss of site e
                 v1, s1, v2 = t2[l + 1]
                 bt = kern.advance(bt, C, ti, si, cs, used, s1, v1, v2, Dl[l + 2])
             used = used[ti]

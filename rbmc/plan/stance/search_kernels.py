@@ -11,9 +11,9 @@ Each function computes exactly what the numpy expression in its docstring comput
 floating-point operations in the same order (tests/plan/test_search_kernels.py compares them bit
 for bit), so the search's nodes, cuts and optimum are those of the numpy formulation.
 
-Measured (2-core CPU, five seeded 50-site hold caves, each search alone): 12-24 s against 28-63 s
-for the numpy passes (results/bench/stance-fast-alone.json against stance-fast-alone-before.json);
-see README, "Stance planner".
+Measured (2-core CPU, one process alone): the five seeded 50-site hold caves are proven optimal
+in 11.5-24.7 s, local search included, against 28-63 s with the numpy passes, 2-3x less, with the
+same node counts (results/bench/stance-relaxation.json against stance-relaxation-before.json).
 
 This module is imported by ``bnb.branch_and_bound`` when a search starts, not with the package:
 numba's import and cache load (~0.5 s) are paid only by a process that searches.
