@@ -3,7 +3,7 @@
 The search bounds every (partial assignment, candidate site) tuple by a min over cuts of sums of
 per-pair coefficients. In numpy each step was a pass over an (items, candidates, cuts) block and a
 temporary per pass; here each is one loop that reads the coefficients once, stops bounding a
-tuple at the first cut that prunes it, and writes only what survives. The loops over items run in
+tuple at the first cut that prunes it, and writes one value per tuple (or per item). The loops over items run in
 parallel (``prange``); every output slot belongs to one item or survivor, so the result does not
 depend on the thread count or schedule.
 
@@ -16,7 +16,9 @@ in 11.5-24.7 s, local search included, against 28-63 s with the numpy passes, 2-
 same node counts (results/bench/stance-relaxation.json against stance-relaxation-before.json).
 
 This module is imported by ``bnb.branch_and_bound`` when a search starts, not with the package:
-numba's import and cache load (~0.5 s) are paid only by a process that searches.
+numba's import and cache load (a fraction of a second) are paid only by a process that searches,
+and a GPU host that only evaluates needs no numba. The first call after an install compiles the
+loops (~5 s on the 2-core machine) into numba's on-disk cache (``cache=True``).
 """
 
 from __future__ import annotations
