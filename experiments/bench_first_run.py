@@ -1,5 +1,5 @@
 """A newcomer's first run, measured: `rbmc run` with no config (the shipped default, the paper's
-Fig. 7 study) into a fresh run directory with an empty JAX compilation cache, then the same
+Fig. 7 study) into a fresh run directory with empty JAX and numba caches, then the same
 command again (every cell kept), and whether the printed study equals the committed headline
 (results/paper/fig7.json, variant "paper"): same groups, same counts. Writes
 results/bench/first-run.json.
@@ -56,7 +56,10 @@ def main() -> int:
     ap.add_argument("--out", default=os.path.join(ROOT, "results", "bench", "first-run.json"))
     args = ap.parse_args()
     work = args.workdir or tempfile.mkdtemp(prefix="rbmc-first-run-")
-    env = {**os.environ, "RBMC_JAX_CACHE": os.path.join(work, "jax-cache")}  # a cold compilation cache
+    # cold compilation caches: JAX's, and numba's for the exact stance search's compiled loops
+    # (NUMBA_CACHE_DIR overrides where numba keeps them, beside the installed package by default)
+    env = {**os.environ, "RBMC_JAX_CACHE": os.path.join(work, "jax-cache"),
+           "NUMBA_CACHE_DIR": os.path.join(work, "numba-cache")}
     out = os.path.join(work, "runs", "default")
     rbmc = [sys.executable, "-m", "rbmc.cli"]
     t_help, p_help = _run(rbmc + ["--help"], work, env)
