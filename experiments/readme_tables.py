@@ -1031,6 +1031,12 @@ def stance_50(r: Results) -> tuple:
     return tuple(out)
 
 
+def _stance_metric(r: Results, rel: str, sites: int, seed: int, task: str, formulation: str) -> float:
+    """The metric of one optimal-method row of a bench_stance JSON."""
+    return next(x["metric"] for x in r.get(rel, "rows") if x["n_sites"] == sites and x["seed"] == seed
+                and x["task"] == task and x["formulation"] == formulation and x["method"] == "optimal")
+
+
 def stance_same_search(r: Results) -> tuple:
     """Instances both trees proved (or proved infeasible) in stance-fast-alone(-before).json: how
     many, and on how many of them the node count, the optimum and the stance are the same."""
@@ -1285,6 +1291,8 @@ QUOTES = [
     Quote("`results/bench/stance.json`, {} min in all). The fast formulation was also timed alone, on both cores "
           "(`--paper-sizes` empty, `results/bench/stance-fast-alone.json`, {} min)", STANCE_BOTH,
           lambda r: (sig(r.get(STANCE_BOTH, "total_time_s") / 60), sig(r.get(STANCE_ALONE, "total_time_s") / 60))),
+    Quote("beats the fast optimum (30-site seed 1 pick-and-place: {} against {})", STANCE_BOTH,
+          lambda r: tuple(f"{_stance_metric(r, STANCE_BOTH, 30, 1, 'pick_and_place', form):.2f}" for form in ("paper", "fast"))),
     Quote("Where both proved optimality ({} instances), fast and paper agree exactly (relative difference {})",
           STANCE_BOTH, lambda r: (str(sum(1 for x in r.get(STANCE_BOTH, "rows")
                                           if x["formulation"] == "paper" and x["status"] == "optimal")),
