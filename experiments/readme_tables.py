@@ -473,7 +473,7 @@ def performance_table(r: Results) -> str:
                  + (f"; the previous revision in the same run, cold: {_mc_run(mc['before']['cold'])}, warm: "
                     f"{_mc_run(mc['before']['warm'])}" if "before" in mc else "")
                  + (f"; planning included: {sig(mc['uncached']['wall_s'])} s" if "uncached" in mc else "")
-                 + f" (`mc.json`){r.mark(MC_CPU)}; a first `rbmc run`, empty compilation cache: {fr['wall_s']:.0f} s "
+                 + f" (`mc.json`){r.mark(MC_CPU)}; a first `rbmc run`, empty JAX and numba caches: {fr['wall_s']:.0f} s "
                  f"(`first-run.json`){r.mark(FIRST_RUN)}", "-"))
     g = r.get(MC_GPU, "runs")
     if "cold" in g:
@@ -921,7 +921,7 @@ def quickstart_table(r: Results) -> str:
     loads = [v for x in st["runs"] for v in (x["load_average_start"][0], x["load_average_end"][0])]
     passed = sum(x["returncode"] == 0 for x in st["runs"])
     lines = ["| command | wall time | notes |", "|---|---|---|",
-             f"| `rbmc run`, first time{mf} | {cold['wall_s'] / 60:.1f} min | empty compilation cache: stances "
+             f"| `rbmc run`, first time{mf} | {cold['wall_s'] / 60:.1f} min | empty JAX and numba caches: stances "
              + (f"ready after {t['stances_ready']:.0f} s ({t['planning']:.0f} s of solves, in parallel)"
                 if "stances_ready" in t else f"planned in {t['planning']:.0f} s")
              + f", compiling {t['compile']:.0f} s, trials "
@@ -1113,24 +1113,15 @@ QUOTES = [
           "1e6 (previous revision -> true float32 products)", TENSION_GPU,
           lambda r: tuple(sci(_tension_rows(r, TENSION_GPU, f"{m}/float32", part)[1000000])
                           for m in ("cable", "boom") for part in ("before", "jax"))),
-    Quote("the chunk loops took {} s against {} s for the previous revision (7b0ea09: the tension planner's "
-          "refilled lanes without its blocks of 2048; two host threads as here); the whole evaluation {} s against {} s with a warm compilation "
-          "cache, {} s against {} s cold", MC_CPU,
+    Quote("the chunk loops took {} s against {} s for the previous revision (380b075, whose evaluation code is "
+          "this one's: the difference is this machine's run-to-run spread; two host threads in both); the whole "
+          "evaluation {} s against {} s with a warm compilation cache, {} s against {} s cold; planning the stances "
+          "too (an empty stance cache), {} s", MC_CPU,
           lambda r: (sig(r.get(MC_CPU, "runs", "warm", "timings_s", "evaluating")),
                      sig(r.get(MC_CPU, "runs", "before", "warm", "timings_s", "evaluating")),
                      sig(r.get(MC_CPU, "runs", "warm", "wall_s")), sig(r.get(MC_CPU, "runs", "before", "warm", "wall_s")),
-                     sig(r.get(MC_CPU, "runs", "cold", "wall_s")), sig(r.get(MC_CPU, "runs", "before", "cold", "wall_s")))),
-    Quote("its cold run compiled for {} s against {} s (the four tension programs {} s against {} s; its two "
-          "sampling programs, the same code in both trees, {} s against {} s), and its chunk "
-          "loops are within this machine's run-to-run spread (the previous revision's own cold and warm runs took {} s "
-          "and {} s)", MC_CPU,
-          lambda r: (sig(r.get(MC_CPU, "runs", "cold", "timings_s", "compile")),
-                     sig(r.get(MC_CPU, "runs", "before", "cold", "timings_s", "compile")),
-                     *(_and([f"{p['seconds']:.1f}" for p in r.get(MC_CPU, *path, "programs")
-                             if p["program"].startswith(stage) and p["source"] == "compiled"])
-                       for stage in ("tensions", "sampling") for path in (("runs", "cold"), ("runs", "before", "cold"))),
-                     sig(r.get(MC_CPU, "runs", "before", "cold", "timings_s", "evaluating")),
-                     sig(r.get(MC_CPU, "runs", "before", "warm", "timings_s", "evaluating")))),
+                     sig(r.get(MC_CPU, "runs", "cold", "wall_s")), sig(r.get(MC_CPU, "runs", "before", "cold", "wall_s")),
+                     sig(r.get(MC_CPU, "runs", "uncached", "wall_s")))),
     Quote("the physics rollouts' planner (one instance per trial, vmapped over 1000 trials) ran {} body-steps/s "
           "with the summed form in every loop (`sim-cfd6c60.json`), {} now (`sim.json`) and {} for the revision "
           "before both changes (`sim-c030a72.json`)", SIM_CPU,
