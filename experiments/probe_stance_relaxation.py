@@ -96,9 +96,9 @@ def probe_cave(n_sites: int, seed: int, time_limit: float, milp_time_limit: floa
     t0 = time.perf_counter()
     deadline = Deadline(time_limit)
     inc = heuristic.search(prob, deadline=deadline)  # as rbmc.plan.stance.fast.solve
-    res = branch_and_bound(prob, [(np.array(k), v) for k, v in inc.local_optima if v > -1e5], deadline=deadline)
-    search_s = time.perf_counter() - t0
     starts = [(np.array(k), v) for k, v in inc.local_optima if v > -1e5]
+    res = branch_and_bound(prob, starts, deadline=deadline)
+    search_s = time.perf_counter() - t0
     deeper = branch_and_bound(prob, starts, time_limit=time_limit, lp_depths=(0, 2))
     lp_depth2 = {"search_s": deeper.time_s, "nodes": deeper.nodes, "status": deeper.status,
                  "metric": deeper.metric}

@@ -129,8 +129,9 @@ def min_of_sums(base, root, M, ids, j0):
         vals = base[root] + M[ids[:, j0]] + M[ids[:, j0 + 1]] + ...  (summed left to right)
         return vals.min(-1), vals.argmin(-1)
 
-    base (R, m), root (N,) int, M (n_pairs, m), ids (N, d) int; returns (N,) float, (N,) int64.
-    No (N, m) array is kept."""
+    base (R, m), root (N,) int, M (n_pairs, m), ids (N, d) int, m >= 1 (the search's pool and warm
+    set always hold the task's own directions); returns (N,) float, (N,) int64. No (N, m) array
+    is kept."""
     N, d = ids.shape
     m = base.shape[1]
     b = np.empty(N)
