@@ -92,8 +92,14 @@ def vdot(a, b):
 def gram(M, w=None):
     """M^T diag(w) M for M (p, q), w (p,) (None: M^T M): (q, q)."""
     if _summed():
+        # A sum of outer products row by row, not a reduce over the row axis: XLA's CPU backend
+        # hands such a reduce of (lanes, p, q, q) products to YNNPACK, whose call on these
+        # tiny shapes cost a third of an iteration (measured, see the module's products note).
         Mw = M if w is None else w[:, None] * M
-        return jnp.sum(M[:, :, None] * Mw[:, None, :], axis=0)
+        out = M[0][:, None] * Mw[0][None, :]
+        for i in range(1, M.shape[0]):
+            out = out + M[i][:, None] * Mw[i][None, :]
+        return out
     return M.T @ M if w is None else (M.T * w[None, :]) @ M
 
 
