@@ -12,7 +12,9 @@ HLO of the fusion each one runs where the kernel's name matches an instruction o
 module's text (truncated; null where it does not: XLA's GPU kernel names often differ from the
 module's instruction names, as in results/bench/tension-profile-h100.json). The wall time of the traced runs is recorded beside
 the summed kernel time, so launch gaps show. On a CPU the trace has no device tracks; the script
-then records the host-side XLA events instead (their names are the thunks' names).
+then records the host-side XLA events instead (their names are the thunks' names; the trace's
+own cost per event inflates the wall time, so compare kernels' shares and per-launch times, not
+the traced rate, with untraced benchmarks).
 """
 
 from __future__ import annotations
@@ -56,8 +58,11 @@ def _device_events(trace: dict):
     out = [(e["name"], float(e.get("dur", 0.0))) for e in events if e.get("ph") == "X" and e.get("pid") in dev]
     if out:
         return out, True
+    # On a CPU each thunk (a fusion, a library call, a copy) is one host event named after its HLO
+    # instruction; Python frames ("$file:line ...") and the executor's own spans ("ThunkExecutor::...")
+    # are not kernels.
     host = [(e["name"], float(e.get("dur", 0.0))) for e in events if e.get("ph") == "X"
-            and re.match(r"^(loop_|input_|wrapped_|fusion|while|copy|custom|dot|reduce|scatter|gather)", e["name"])]
+            and re.fullmatch(r"[A-Za-z_][\w.\-]*", e["name"])]
     return host, False
 
 
@@ -91,10 +96,13 @@ def profile_one(inst, morph: str, dtype, size: int, reps: int, top: int) -> dict
     rows = []
     for name, dur in total.most_common(top):
         rows.append(dict(kernel=name, ms_per_run=dur / reps / 1e3, share=dur / max(sum(total.values()), 1e-9),
-                         launches_per_run=count[name] / reps, hlo=_fusion_hlo(hlo, name)))
+                         launches_per_run=count[name] / reps, us_per_launch=dur / count[name],
+                         hlo=_fusion_hlo(hlo, name)))
     return dict(morphology=morph, dtype=np.dtype(dtype).name, batch=size, reps=reps, device_tracks=on_device,
                 wall_ms_per_run=wall * 1e3, kernel_ms_per_run=busy / 1e3, distinct_kernels=len(total),
-                launches_per_run=sum(count.values()) / reps, solves_per_s_traced=size / wall, top=rows)
+                launches_per_run=sum(count.values()) / reps,
+                us_per_launch=sum(total.values()) / max(sum(count.values()), 1), solves_per_s_traced=size / wall,
+                top=rows)
 
 
 def main(argv=None):
