@@ -1157,7 +1157,7 @@ QUOTES = [
     Quote("the batched planner is {}x that on 2 CPU cores", TENSION_CPU,
           lambda r: f"{r.get(TENSION_CPU, 'headline', 'speedup_vs_paper_baseline'):.0f}"),
     Quote("on 2 cores, batches of 1e4 and more, against > 1e5/s: {}; against the previous revision "
-          "(refilled lanes without the blocks of 2048) in the same run, {}x, with the same plans to rounding ({} of {} compared "
+          "(09c48c3, whose Gram matrices were a reduce over the row axis) in the same run, {}x, with the same plans to rounding ({} of {} compared "
           "statuses differ, each between OPTIMAL, NEAR_OPTIMAL and MAX_ITERATIONS; |log_p difference| at most {})",
           TENSION_CPU, tension_cpu_targets),
     Quote("On an H100, float32, each program timed as the fastest of 3 passes after its compile "

@@ -92,10 +92,15 @@ def vdot(a, b):
 def gram(M, w=None):
     """M^T diag(w) M for M (p, q), w (p,) (None: M^T M): (q, q)."""
     if _summed():
-        # A sum of outer products row by row, not a reduce over the row axis: XLA's CPU backend
-        # hands such a reduce of (lanes, p, q, q) products to YNNPACK, whose call on these
-        # tiny shapes cost a third of an iteration (measured, see the module's products note).
         Mw = M if w is None else w[:, None] * M
+        if M.dtype != jnp.float64:
+            return jnp.sum(M[:, :, None] * Mw[:, None, :], axis=0)
+        # float64: a sum of outer products row by row, not a reduce over the row axis. XLA's CPU
+        # backend hands that reduce of (lanes, p, q, q) products to YNNPACK, and in float64 its
+        # calls were the slowest kernels of a boom iteration (jax.profiler, one core, 64 lanes:
+        # results/bench/tension-profile-cpu-before.json); summed by rows, float64 booms ran
+        # 1.3-1.7x (batches 1e4-1e6, two threads, against 09c48c3 in one run). In float32 the
+        # same change ran 0.87-0.93x (interleaved runs, batch 1e5, ad hoc), so float32 keeps it.
         out = M[0][:, None] * Mw[0][None, :]
         for i in range(1, M.shape[0]):
             out = out + M[i][:, None] * Mw[i][None, :]
