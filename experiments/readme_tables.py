@@ -292,6 +292,45 @@ def tension_gpu_targets(r: Results) -> tuple:
             tension_max_iterations(r, TENSION_GPU_REPEATS, "boom"), _and([f"{t:.3f}" for t in boom["run_s_all"]]))
 
 
+TENSION_PROFILE_CPU_BEFORE = "results/bench/tension-profile-cpu-before.json"  # 09c48c3's planner
+TENSION_PROFILE_CPU = "results/bench/tension-profile-cpu.json"
+
+
+def _ynn_launches(r: Results, rel: str, dtype: str) -> tuple[list[float], float]:
+    """(us per launch of each YNNPACK kernel among a CPU boom profile's heaviest, us per launch on
+    average over every kernel) of one dtype."""
+    (run,) = [x for x in r.get(rel, "runs") if x["dtype"] == dtype and x["morphology"] == "boom"]
+    return [t["us_per_launch"] for t in run["top"] if t["kernel"].startswith("ynn_")], run["us_per_launch"]
+
+
+def tension_cpu_profile(r: Results) -> tuple:
+    """The previous revision's YNNPACK reductions per launch (float64, float32) against the average
+    launch, and how many YNNPACK kernels are among this revision's heaviest float64 ones."""
+    y64, a64 = _ynn_launches(r, TENSION_PROFILE_CPU_BEFORE, "float64")
+    y32, a32 = _ynn_launches(r, TENSION_PROFILE_CPU_BEFORE, "float32")
+    now, _ = _ynn_launches(r, TENSION_PROFILE_CPU, "float64")
+    top = len(r.get(TENSION_PROFILE_CPU, "runs")[0]["top"])
+    return (span(y64, lambda v: f"{v:.1f}"), span(y32, lambda v: f"{v:.1f}"), f"{a64:.2f}", f"{a32:.2f}",
+            str(len(y64)), str(len(now)), str(top))
+
+
+def tension_cpu_float32_spread(r: Results) -> str:
+    """float32 rows, every batch: this revision / the previous one (same run). Both trees trace the
+    same float32 programs (asserted: their plans agree exactly), so this is the machine's spread."""
+    agree = r.get(TENSION_CPU, "agreement")
+    assert all(a["status_differs"] == 0 and a["max_abs_log_p_diff"] == 0 for k, a in agree.items()
+               if "/float32/" in k), "README says the float32 programs are the same"
+    ratios = [x["solves_per_s"] / b["solves_per_s"] for m in ("cable", "boom")
+              for x, b in zip(*(r.get(TENSION_CPU, part, f"{m}/float32") for part in ("jax", "before")))]
+    return span(ratios)
+
+
+def tension_cpu_boom64_gain(r: Results) -> str:
+    """float64 booms, batches of 1e4 and more: this revision / the previous one (same run)."""
+    now, before = (r.get(TENSION_CPU, part, "boom/float64") for part in ("jax", "before"))
+    return span([x["solves_per_s"] / b["solves_per_s"] for x, b in zip(now, before) if x["batch"] >= 1e4])
+
+
 def tension_max_iterations(r: Results, rel: str, morph: str, part: str = "jax") -> str:
     """Share of float32 benchmark plans ending MAX_ITERATIONS in one file, as '1.8-2.0 %'."""
     return span([row["max_iterations_share"] for row in r.get(rel, part, f"{morph}/float32")],
@@ -1160,6 +1199,15 @@ QUOTES = [
           "(09c48c3, whose Gram matrices were a reduce over the row axis) in the same run, {}x, with the same plans to rounding ({} of {} compared "
           "statuses differ, each between OPTIMAL, NEAR_OPTIMAL and MAX_ITERATIONS; |log_p difference| at most {})",
           TENSION_CPU, tension_cpu_targets),
+    Quote("its {} YNNPACK calls are the slowest kernels, {} us per launch in float64 and {} us in float32, against "
+          "{} and {} us for the average launch",
+          TENSION_PROFILE_CPU_BEFORE, lambda r: (lambda v: (v[4], v[0], v[1], v[2], v[3]))(tension_cpu_profile(r))),
+    Quote("{} YNNPACK calls among the {} heaviest kernels of the float64 boom loops", TENSION_PROFILE_CPU,
+          lambda r: tension_cpu_profile(r)[5:7]),
+    Quote("float64 booms run {}x the previous revision at batches of 1e4 and more", TENSION_CPU,
+          tension_cpu_boom64_gain),
+    Quote("the float32 programs, the same in both trees (their plans agree exactly), measured {}x", TENSION_CPU,
+          tension_cpu_float32_spread),
     Quote("On an H100, float32, each program timed as the fastest of 3 passes after its compile "
           "(`bench_tension.py --repeats 3`, `tension-h100-repeats.json`): {}; `MAX_ITERATIONS` ends {} of cable "
           "and {} of boom plans. The first timed pass of a program is the slow one (booms at 1e6: {} s)",

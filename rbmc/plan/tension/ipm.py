@@ -96,11 +96,13 @@ def gram(M, w=None):
         if M.dtype != jnp.float64:
             return jnp.sum(M[:, :, None] * Mw[:, None, :], axis=0)
         # float64: a sum of outer products row by row, not a reduce over the row axis. XLA's CPU
-        # backend hands that reduce of (lanes, p, q, q) products to YNNPACK, and in float64 its
-        # calls were the slowest kernels of a boom iteration (jax.profiler, one core, 64 lanes:
-        # results/bench/tension-profile-cpu-before.json); summed by rows, float64 booms ran
-        # 1.3-1.7x (batches 1e4-1e6, two threads, against 09c48c3 in one run). In float32 the
-        # same change ran 0.87-0.93x (interleaved runs, batch 1e5, ad hoc), so float32 keeps it.
+        # backend hands that reduce of (lanes, p, q, q) products to YNNPACK, whose calls are the
+        # slowest kernels of a boom iteration in both dtypes (10-24 us per launch, against 1-2 us
+        # for the average kernel: results/bench/tension-profile-cpu-before.json). Summed by rows,
+        # float64 booms ran 1.1-1.2x against 09c48c3 (batches 1e4-1e6, two threads, one run:
+        # results/bench/tension.json, where the unchanged float32 programs measured 0.68-1.1x, the
+        # machine's spread; 1.3-1.7x in an earlier, uncommitted run). float32 booms summed by rows
+        # ran 0.87-0.93x (interleaved runs, batch 1e5, ad hoc), so float32 keeps the reduce.
         out = M[0][:, None] * Mw[0][None, :]
         for i in range(1, M.shape[0]):
             out = out + M[i][:, None] * Mw[i][None, :]
