@@ -1152,10 +1152,11 @@ QUOTES = [
           "1e6 (previous revision -> true float32 products)", TENSION_GPU,
           lambda r: tuple(sci(_tension_rows(r, TENSION_GPU, f"{m}/float32", part)[1000000])
                           for m in ("cable", "boom") for part in ("before", "jax"))),
-    Quote("the chunk loops took {} s against {} s for the previous revision (380b075, whose evaluation code is "
-          "this one's: the difference is this machine's run-to-run spread; two host threads in both); the whole "
+    Quote("the chunk loops took {} s against {} s for the previous revision (09c48c3, whose float64 Gram "
+          "matrices were a reduce over the row axis; two host threads in both); the whole "
           "evaluation {} s against {} s with a warm compilation cache, {} s against {} s cold; planning the stances "
-          "too (an empty stance cache), {} s", MC_CPU,
+          "too (an empty stance cache, and numba's cache empty in that fresh checkout, so the search's loops were "
+          "compiled too), {} s", MC_CPU,
           lambda r: (sig(r.get(MC_CPU, "runs", "warm", "timings_s", "evaluating")),
                      sig(r.get(MC_CPU, "runs", "before", "warm", "timings_s", "evaluating")),
                      sig(r.get(MC_CPU, "runs", "warm", "wall_s")), sig(r.get(MC_CPU, "runs", "before", "warm", "wall_s")),
