@@ -314,6 +314,31 @@ def tension_cpu_profile(r: Results) -> tuple:
             str(len(y64)), str(len(now)), str(top))
 
 
+IDENTICAL = "results/bench/identical.json"
+
+
+def _identical_changes(r: Results, study: str) -> list[tuple[str, str, str]]:
+    """(key, before, after) of every value check_identical found changed in a study's cell summaries."""
+    out = []
+    for f, changes in r.get(IDENTICAL, "studies", study, "changes").items():
+        if "cells/" in f:  # each cell once (the run summary.json repeats them)
+            out += [tuple([c.split(": ")[0]] + c.split(": ", 1)[1].split(" -> ")) for c in changes]
+    return out
+
+
+def identical_tension_counts(r: Results) -> tuple:
+    """The smoke run's and Fig. 7's changed plan counts (smallest and largest change), and the first
+    changed p_success mean of Fig. 7 (before, after)."""
+    def deltas(study):
+        return [abs(int(b) - int(a)) for k, b, a in _identical_changes(r, study) if "/tension_" in k]
+    fig7 = _identical_changes(r, "fig7")
+    assert all("/tension_" in k or k.endswith(("/p_success/mean", "/predicted_rate", "/margin/median"))
+               for k, _, _ in fig7 + _identical_changes(r, "smoke")), "README says only these changed"
+    p = [(b, a) for k, b, a in fig7 if k.endswith("/p_success/mean")][0]
+    smoke = deltas("smoke")
+    return (str(max(smoke)), str(min(deltas("fig7"))), str(max(deltas("fig7"))), *p)
+
+
 def tension_cpu_float32_spread(r: Results) -> str:
     """float32 rows, every batch: this revision / the previous one (same run). Both trees trace the
     same float32 programs (asserted: their plans agree exactly), so this is the machine's spread."""
@@ -1209,6 +1234,9 @@ QUOTES = [
           tension_cpu_boom64_gain),
     Quote("the float32 programs, the same in both trees (their plans agree exactly), measured {}x", TENSION_CPU,
           tension_cpu_float32_spread),
+    Quote("smoke run by {} plan, Fig. 7's groups by {} to {} of thousands", IDENTICAL,
+          lambda r: identical_tension_counts(r)[:3]),
+    Quote("(`p_success`, e.g. {} against {})", IDENTICAL, lambda r: identical_tension_counts(r)[3:]),
     Quote("On an H100, float32, each program timed as the fastest of 3 passes after its compile "
           "(`bench_tension.py --repeats 3`, `tension-h100-repeats.json`): {}; `MAX_ITERATIONS` ends {} of cable "
           "and {} of boom plans. The first timed pass of a program is the slow one (booms at 1e6: {} s)",
