@@ -264,8 +264,7 @@ def tension_cpu_targets(r: Results) -> tuple:
         met = [e(x["batch"]) for x in big if x["solves_per_s"] > 1e5]
         parts.append(f"{name} {span(rate, sci)} " + (f"(> 1e5/s at batch {' and '.join(met)})" if met
                                                     else f"({span([1e5 / v for v in rate])}x short)"))
-    before = r.get(TENSION_CPU, "before")
-    gain = [x["solves_per_s"] / b["solves_per_s"] for k in rows for x, b in zip(rows[k], before[k])]
+    gain = [g for k in rows for g in _cpu_ratios(r, k)]
     agree = list(r.get(TENSION_CPU, "agreement").values())
     phase2 = {"0", "3", "6"}  # OPTIMAL, MAX_ITERATIONS, NEAR_OPTIMAL: the labels rounding may move between
     assert all(set(p.split("->")) <= phase2 for a in agree for p in a["pairs"]), "README says phase-2 labels only"
@@ -303,15 +302,20 @@ def _ynn_launches(r: Results, rel: str, dtype: str) -> tuple[list[float], float]
     return [t["us_per_launch"] for t in run["top"] if t["kernel"].startswith("ynn_")], run["us_per_launch"]
 
 
-def tension_cpu_profile(r: Results) -> tuple:
-    """The previous revision's YNNPACK reductions per launch (float64, float32) against the average
-    launch, and how many YNNPACK kernels are among this revision's heaviest float64 ones."""
+def tension_cpu_profile_before(r: Results) -> tuple:
+    """The previous revision's YNNPACK calls: how many, us per launch in float64 and float32, and
+    the average launch of each dtype."""
     y64, a64 = _ynn_launches(r, TENSION_PROFILE_CPU_BEFORE, "float64")
     y32, a32 = _ynn_launches(r, TENSION_PROFILE_CPU_BEFORE, "float32")
+    one = lambda v: f"{v:.1f}"  # noqa: E731
+    return str(len(y64)), span(y64, one), span(y32, one), f"{a64:.2f}", f"{a32:.2f}"
+
+
+def tension_cpu_profile_now(r: Results) -> tuple:
+    """YNNPACK calls among this revision's heaviest float64 boom kernels, and how many were listed."""
     now, _ = _ynn_launches(r, TENSION_PROFILE_CPU, "float64")
-    top = len(r.get(TENSION_PROFILE_CPU, "runs")[0]["top"])
-    return (span(y64, lambda v: f"{v:.1f}"), span(y32, lambda v: f"{v:.1f}"), f"{a64:.2f}", f"{a32:.2f}",
-            str(len(y64)), str(len(now)), str(top))
+    (run,) = [x for x in r.get(TENSION_PROFILE_CPU, "runs") if x["dtype"] == "float64"]
+    return str(len(now)), str(len(run["top"]))
 
 
 IDENTICAL = "results/bench/identical.json"
@@ -326,17 +330,26 @@ def _identical_changes(r: Results, study: str) -> list[tuple[str, str, str]]:
     return out
 
 
-def identical_tension_counts(r: Results) -> tuple:
-    """The smoke run's and Fig. 7's changed plan counts (smallest and largest change), and the first
-    changed p_success mean of Fig. 7 (before, after)."""
-    def deltas(study):
-        return [abs(int(b) - int(a)) for k, b, a in _identical_changes(r, study) if "/tension_" in k]
-    fig7 = _identical_changes(r, "fig7")
+def identical_plan_counts(r: Results) -> tuple:
+    """The largest change of a plan count in the smoke run, and the smallest and largest in Fig. 7's
+    groups; asserts that nothing but those counts and a few rounding-level statistics changed."""
+    changes = {study: _identical_changes(r, study) for study in ("smoke", "fig7")}
     assert all("/tension_" in k or k.endswith(("/p_success/mean", "/predicted_rate", "/margin/median"))
-               for k, _, _ in fig7 + _identical_changes(r, "smoke")), "README says only these changed"
-    p = [(b, a) for k, b, a in fig7 if k.endswith("/p_success/mean")][0]
-    smoke = deltas("smoke")
-    return (str(max(smoke)), str(min(deltas("fig7"))), str(max(deltas("fig7"))), *p)
+               for rows in changes.values() for k, _, _ in rows), "README says only these changed"
+    deltas = {study: [abs(int(b) - int(a)) for k, b, a in rows if "/tension_" in k]
+              for study, rows in changes.items()}
+    return str(max(deltas["smoke"])), str(min(deltas["fig7"])), str(max(deltas["fig7"]))
+
+
+def identical_p_success(r: Results) -> tuple:
+    """The first changed p_success mean of Fig. 7's cells (before, after)."""
+    return next((b, a) for k, b, a in _identical_changes(r, "fig7") if k.endswith("/p_success/mean"))
+
+
+def _cpu_ratios(r: Results, key: str, min_batch: float = 0) -> list[float]:
+    """This revision's solves/s over the previous revision's (same run), per batch >= min_batch."""
+    now, before = (r.get(TENSION_CPU, part, key) for part in ("jax", "before"))
+    return [x["solves_per_s"] / b["solves_per_s"] for x, b in zip(now, before) if x["batch"] >= min_batch]
 
 
 def tension_cpu_float32_spread(r: Results) -> str:
@@ -345,15 +358,12 @@ def tension_cpu_float32_spread(r: Results) -> str:
     agree = r.get(TENSION_CPU, "agreement")
     assert all(a["status_differs"] == 0 and a["max_abs_log_p_diff"] == 0 for k, a in agree.items()
                if "/float32/" in k), "README says the float32 programs are the same"
-    ratios = [x["solves_per_s"] / b["solves_per_s"] for m in ("cable", "boom")
-              for x, b in zip(*(r.get(TENSION_CPU, part, f"{m}/float32") for part in ("jax", "before")))]
-    return span(ratios)
+    return span(_cpu_ratios(r, "cable/float32") + _cpu_ratios(r, "boom/float32"))
 
 
 def tension_cpu_boom64_gain(r: Results) -> str:
     """float64 booms, batches of 1e4 and more: this revision / the previous one (same run)."""
-    now, before = (r.get(TENSION_CPU, part, "boom/float64") for part in ("jax", "before"))
-    return span([x["solves_per_s"] / b["solves_per_s"] for x, b in zip(now, before) if x["batch"] >= 1e4])
+    return span(_cpu_ratios(r, "boom/float64", 1e4))
 
 
 def tension_max_iterations(r: Results, rel: str, morph: str, part: str = "jax") -> str:
@@ -1227,16 +1237,16 @@ QUOTES = [
           TENSION_CPU, tension_cpu_targets),
     Quote("its {} YNNPACK calls are the slowest kernels, {} us per launch in float64 and {} us in float32, against "
           "{} and {} us for the average launch",
-          TENSION_PROFILE_CPU_BEFORE, lambda r: (lambda v: (v[4], v[0], v[1], v[2], v[3]))(tension_cpu_profile(r))),
+          TENSION_PROFILE_CPU_BEFORE, tension_cpu_profile_before),
     Quote("{} YNNPACK calls among the {} heaviest kernels of the float64 boom loops", TENSION_PROFILE_CPU,
-          lambda r: tension_cpu_profile(r)[5:7]),
+          tension_cpu_profile_now),
     Quote("float64 booms run {}x the previous revision at batches of 1e4 and more", TENSION_CPU,
           tension_cpu_boom64_gain),
     Quote("the float32 programs, the same in both trees (their plans agree exactly), measured {}x", TENSION_CPU,
           tension_cpu_float32_spread),
     Quote("smoke run by {} plan, Fig. 7's groups by {} to {} of thousands", IDENTICAL,
-          lambda r: identical_tension_counts(r)[:3]),
-    Quote("(`p_success`, e.g. {} against {})", IDENTICAL, lambda r: identical_tension_counts(r)[3:]),
+          identical_plan_counts),
+    Quote("(`p_success`, e.g. {} against {})", IDENTICAL, identical_p_success),
     Quote("On an H100, float32, each program timed as the fastest of 3 passes after its compile "
           "(`bench_tension.py --repeats 3`, `tension-h100-repeats.json`): {}; `MAX_ITERATIONS` ends {} of cable "
           "and {} of boom plans. The first timed pass of a program is the slow one (booms at 1e6: {} s)",

@@ -101,8 +101,8 @@ def gram(M, w=None):
         # for the average kernel: results/bench/tension-profile-cpu-before.json). Summed by rows,
         # float64 booms ran 1.1-1.2x against 09c48c3 (batches 1e4-1e6, two threads, one run:
         # results/bench/tension.json, where the unchanged float32 programs measured 0.68-1.1x, the
-        # machine's spread; 1.3-1.7x in an earlier, uncommitted run). float32 booms summed by rows
-        # ran 0.87-0.93x (interleaved runs, batch 1e5, ad hoc), so float32 keeps the reduce.
+        # machine's spread). float32 booms summed by rows ran 0.87-0.93x (interleaved runs, batch
+        # 1e5, ad hoc), so float32 keeps the reduce.
         out = M[0][:, None] * Mw[0][None, :]
         for i in range(1, M.shape[0]):
             out = out + M[i][:, None] * Mw[i][None, :]
